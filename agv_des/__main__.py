@@ -1,0 +1,5 @@
+import sys
+
+from agv_des.cli import main
+
+sys.exit(main())
