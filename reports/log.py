@@ -1,0 +1,124 @@
+"""The event log of one simulated shift: plain records, filled by the simulator.
+
+Times are simulated seconds from the start of the shift; energies in Wh; SoC in %.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+__all__ = ["STATES", "TaskRecord", "StateSpan", "ChargeRecord", "ConflictRecord",
+           "VehicleRecord", "SocSample", "RunLog"]
+
+#: AGV states, in the column order of ``vehicles.csv``.
+STATES: tuple[str, ...] = (
+    "idle",             # at its depot (or park cell) with nothing to do
+    "to_pickup",        # travelling empty to a task's pickup station
+    "loading",
+    "to_drop",          # travelling loaded to the drop station
+    "unloading",
+    "to_charger",
+    "waiting_charger",  # queued for a charging point
+    "charging",
+    "parking",          # travelling empty to its depot
+    "waiting_traffic",  # held in place: no conflict-free route yet (planning retry)
+    "broken",           # broken down (fault model)
+)
+
+
+@dataclass
+class TaskRecord:
+    id: int
+    origin: str
+    destination: str
+    created_s: float
+    assigned_s: float | None = None
+    picked_s: float | None = None       # loading finished
+    delivered_s: float | None = None    # unloading finished
+    agv: int | None = None
+    due_s: float | None = None          # absolute due time, when the scenario gives one
+    failed: str = ""                    # why the task was abandoned, if it was
+    arrived_pickup_s: float | None = None
+    arrived_drop_s: float | None = None
+
+
+@dataclass(frozen=True)
+class StateSpan:
+    agv: int
+    state: str
+    start_s: float
+    end_s: float
+
+
+@dataclass
+class ChargeRecord:
+    agv: int
+    charger: str
+    point: int
+    queued_s: float
+    start_s: float
+    end_s: float
+    soc_in_pct: float
+    soc_out_pct: float
+    wh: float
+
+
+@dataclass(frozen=True)
+class ConflictRecord:
+    t_s: float
+    kind: str          # "wait" | "replan" | "plan_failed" | "deadlock" | "watchdog" ...
+    agv: int | None
+    seconds: float = 0.0
+    detail: str = ""
+
+
+@dataclass
+class VehicleRecord:
+    agv: int
+    depot: str
+    soc_start_pct: float
+    soc_end_pct: float = 0.0
+    energy_consumed_wh: float = 0.0
+    energy_charged_wh: float = 0.0
+    distance_m: float = 0.0
+    distance_loaded_m: float = 0.0
+    tasks_done: int = 0
+    depletions: int = 0
+
+
+@dataclass(frozen=True)
+class SocSample:
+    t_s: float
+    agv: int
+    soc_pct: float
+
+
+@dataclass
+class RunLog:
+    """Everything a report needs about one run."""
+
+    scenario: str
+    seed: int
+    fleet_size: int
+    shift_hours: float
+    warmup_hours: float = 0.0
+    scenario_hash: str = ""
+    version: str = ""
+    planner: str = ""
+    tasks: list[TaskRecord] = field(default_factory=list)
+    spans: list[StateSpan] = field(default_factory=list)
+    charges: list[ChargeRecord] = field(default_factory=list)
+    conflicts: list[ConflictRecord] = field(default_factory=list)
+    vehicles: list[VehicleRecord] = field(default_factory=list)
+    soc_samples: list[SocSample] = field(default_factory=list)
+    routes: dict[int, list[list[tuple[int, int]]]] = field(default_factory=dict)
+    cell_visits: dict[tuple[int, int], int] = field(default_factory=dict)
+    collisions: int = 0
+    teleports: int = 0
+    min_separation_m: float = float("inf")
+    replans: int = 0
+    planner_calls: int = 0
+    planner_seconds: float = 0.0
+    wall_seconds: float = 0.0
+    complete: bool = True
+    reason: str = ""
