@@ -80,7 +80,7 @@ class Battery:
     consumed_wh: float = 0.0
     charged_wh: float = 0.0
     depleted: int = 0
-    _last_t: float = 0.0
+    last_t: float = 0.0
 
     @property
     def soc(self) -> float:
@@ -88,10 +88,10 @@ class Battery:
 
     def idle_until(self, t: float) -> None:
         """Book the idle draw from the last booking up to simulated time ``t`` (s)."""
-        dt = t - self._last_t
+        dt = t - self.last_t
         if dt > 0:
             self._drain(self.idle_w * dt / 3600.0)
-        self._last_t = max(self._last_t, t)
+        self.last_t = max(self.last_t, t)
 
     def drive(self, t: float, distance_m: float, wh_per_m: float) -> float:
         """Book a leg that ended at ``t``: idle draw up to ``t`` plus the driving energy."""
@@ -123,7 +123,7 @@ class Battery:
             self.energy_wh += gross
             self._drain(idle_wh)
         self.charged_wh += gross
-        self._last_t = max(self._last_t, t_end)
+        self.last_t = max(self.last_t, t_end)
         return gross
 
     def time_to_charge_s(self, soc_to: float, *, power_w: float, taper_above_pct: float) -> float:

@@ -96,14 +96,18 @@ def summary_row(log: RunLog) -> dict[str, object]:
     }
 
 
+def _time(value: float | None) -> float | None:
+    return None if value is None else float(value)
+
+
 def task_rows(log: RunLog) -> list[dict[str, object]]:
     rows = []
     for t in sorted(log.tasks, key=lambda t: t.id):
         rows.append({
             "id": t.id, "from": t.origin, "to": t.destination, "agv": t.agv,
-            "created_s": t.created_s, "assigned_s": t.assigned_s, "picked_s": t.picked_s,
-            "delivered_s": t.delivered_s,
-            "lead_time_s": None if t.delivered_s is None else t.delivered_s - t.created_s,
+            "created_s": _time(t.created_s), "assigned_s": _time(t.assigned_s),
+            "picked_s": _time(t.picked_s), "delivered_s": _time(t.delivered_s),
+            "lead_time_s": None if t.delivered_s is None else float(t.delivered_s - t.created_s),
             "failed": t.failed,
         })
     return rows

@@ -1,0 +1,84 @@
+"""``agv-des run``: simulate one shift of a scenario and write its report."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+from agv_des.commands._args import nonneg_int, positive_float
+from agv_des.errors import UsageError
+
+__all__ = ["add_parser", "run", "default_out_dir"]
+
+PLANNERS = ("pp-iac", "pp-sipp", "pp-astar")
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("run", help="simulate one shift of a scenario and write its report")
+    p.add_argument("scenario", help="scenario TOML file (see scenarios/README.md)")
+    p.add_argument("--out", metavar="DIR", help="report folder (default runs/<scenario>-<seed>)")
+    p.add_argument("--seed", type=nonneg_int, help="override the scenario's seed")
+    p.add_argument("--hours", type=positive_float, help="shift length in hours (may be fractional)")
+    p.add_argument("--planner", choices=PLANNERS, help="override the scenario's planner")
+    p.add_argument("--gui", action="store_true", help="watch the run in sumo-gui (needs a display)")
+    p.set_defaults(handler=run)
+
+
+def default_out_dir(name: str, seed: int) -> str:
+    return os.path.join("runs", f"{name}-{seed}")
+
+
+def run(args: argparse.Namespace) -> int:
+    from agv_des.scenario import load_scenario
+    from agv_des.simulation import run_shift
+    from reports import write_report
+
+    if args.gui and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise UsageError("--gui: no display found (DISPLAY is not set); run without --gui, "
+                         "or open the network later with the sumo-gui command that "
+                         "'agv-des net' prints")
+    scenario = load_scenario(args.scenario)
+    overrides = {k: v for k, v in (("seed", args.seed), ("hours", args.hours),
+                                   ("planner", args.planner)) if v is not None}
+    if overrides:
+        scenario = scenario.with_overrides(**overrides)
+    out = args.out or default_out_dir(scenario.name, scenario.seed)
+    with _Progress(scenario.shift.hours * 3600.0) as bar:
+        log = run_shift(scenario, out_dir=out, gui=args.gui, progress=bar.update)
+    paths = write_report(log, out)
+    print(f"{scenario.name} seed {scenario.seed}: {len(log.tasks)} tasks arrived, "
+          f"{sum(1 for t in log.tasks if t.delivered_s is not None)} delivered in "
+          f"{log.shift_hours:g} h; collisions {log.collisions}, teleports {log.teleports}, "
+          f"min separation {log.min_separation_m:.2f} m; wall {log.wall_seconds:.1f} s")
+    print(f"reports: {os.path.abspath(out)}/ ({', '.join(os.path.basename(p) for p in paths)})")
+    return 0
+
+
+class _Progress:
+    """A tqdm bar over simulated time on a terminal; silent otherwise."""
+
+    def __init__(self, total_s: float) -> None:
+        self.total = total_s
+        self.bar = None
+        if sys.stderr.isatty():
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=round(total_s / 60.0), unit="sim min", file=sys.stderr,
+                            leave=False, dynamic_ncols=True)
+        self.last = 0
+
+    def update(self, t_s: float, done: int) -> None:
+        if self.bar is None:
+            return
+        now = round(t_s / 60.0)
+        self.bar.update(now - self.last)
+        self.bar.set_postfix(tasks=done, refresh=False)
+        self.last = now
+
+    def __enter__(self) -> "_Progress":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.bar is not None:
+            self.bar.close()

@@ -1,0 +1,97 @@
+"""Task dispatching: which AGV serves which task.
+
+Open tasks wait in one first-come-first-served queue. Two moments assign work:
+
+* a task arrives while AGVs are idle: the rule picks one of the idle AGVs that can afford
+  the task (finish it and still reach a charger with the reserve, see
+  :meth:`agv_des.agv.Agv.can_afford`):
+
+  - ``nearest``: the shortest path (exact grid distance) from the AGV to the pickup station;
+  - ``fcfs``: the AGV that has been idle longest;
+  - ``battery``: the AGV with the most charge (spreads the wear, keeps low AGVs charging);
+
+  ties go to the lower AGV number;
+* an AGV becomes free: it takes the oldest open task it can afford; if there are open tasks
+  but it can afford none, it goes to charge.
+
+Decisions iterate over lists in task and AGV order, never over sets, so a run is
+reproducible.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from typing import TYPE_CHECKING
+
+from reports.log import TaskRecord
+
+if TYPE_CHECKING:  # pragma: no cover
+    from agv_des.agv import Agv
+    from agv_des.simulation import World
+
+__all__ = ["Dispatcher", "RULES"]
+
+RULES = ("nearest", "fcfs", "battery")
+
+
+class Dispatcher:
+    def __init__(self, world: "World", rule: str) -> None:
+        if rule not in RULES:
+            raise ValueError(f"dispatch rule: expected one of {', '.join(RULES)}, got {rule!r}")
+        self.world = world
+        self.rule = rule
+        self.open: deque[TaskRecord] = deque()
+        self.idle: list["Agv"] = []
+
+    def add_task(self, task: TaskRecord) -> None:
+        self.open.append(task)
+        self._assign()
+
+    def agv_idle(self, agv: "Agv") -> None:
+        self.idle.append(agv)
+        self._assign()
+
+    def task_for(self, agv: "Agv") -> TaskRecord | str | None:
+        """The oldest open task ``agv`` can afford, ``"charge"`` if it can afford none."""
+        for task in self.open:
+            if agv.can_afford(task):
+                self.open.remove(task)
+                return task
+        return "charge" if self.open and agv.soc < self.world.policy.resume_above_pct else None
+
+    def withdraw(self, agv: "Agv") -> None:
+        if agv in self.idle:
+            self.idle.remove(agv)
+
+    def _assign(self) -> None:
+        if not self.idle:
+            return
+        for task in list(self.open):
+            able = [a for a in self.idle if a.can_afford(task)]
+            if not able:
+                continue
+            agv = self._choose(task, able)
+            self.open.remove(task)
+            self._wake(agv, task)
+            if not self.idle:
+                return
+        # idle AGVs that cannot afford the oldest waiting task go and charge
+        if self.open:
+            oldest = self.open[0]
+            for agv in list(self.idle):
+                if not agv.can_afford(oldest) and agv.soc < self.world.policy.resume_above_pct:
+                    self._wake(agv, "charge")
+
+    def _choose(self, task: TaskRecord, able: list["Agv"]) -> "Agv":
+        if self.rule == "nearest":
+            pickup = self.world.stations[task.origin]
+            return min(able, key=lambda a: (self.world.distance_m(a.cell, pickup), a.idx))
+        if self.rule == "fcfs":
+            return min(able, key=lambda a: (a.idle_since, a.idx))
+        return min(able, key=lambda a: (-a.soc, a.idx))
+
+    def _wake(self, agv: "Agv", what: TaskRecord | str) -> None:
+        self.idle.remove(agv)
+        if isinstance(what, TaskRecord):
+            what.assigned_s = self.world.env.now
+        agv.wake.succeed(what)

@@ -1,0 +1,331 @@
+"""One simulated shift: SimPy drives the logic, SUMO moves the vehicles, on one clock.
+
+``run_shift(scenario, ...) -> RunLog``:
+
+1. the SUMO network of the scenario's map is built (cached) by :mod:`networks`;
+2. SUMO starts through :mod:`agv_des.sumo_bridge`; every AGV is inserted at its depot;
+3. SimPy processes: task arrivals, one process per AGV (:mod:`agv_des.agv`), the dispatcher
+   (:mod:`agv_des.dispatch`), the SoC sampler, and the *stepper*, which advances SUMO one
+   step (``sumo.step_s``) at a time while any AGV moves, turns SUMO's arrivals into SimPy
+   events within that step, and sleeps while nothing moves (SUMO then catches up in one call
+   when the next vehicle departs);
+4. at the end of the shift every AGV's open state is closed, energy booked, and the log
+   handed to :mod:`reports`.
+
+Randomness: one ``numpy.random.SeedSequence(seed)`` is spawned into independent children
+for the task stream (one child per flow), initial SoC draws, and the planner. The task
+stream depends only on the seed and the flows, never on the fleet: sweeps over fleet size
+use common random numbers.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+import simpy
+
+from agv_des.agv import Agv
+from agv_des.battery import Battery
+from agv_des.dispatch import Dispatcher
+from agv_des.errors import SimulationError
+from agv_des.sumo_bridge import SumoBridge
+from agv_des.traffic import Route, Traffic
+from networks import AgvType, ChargerSite, Sites, build_network
+from networks.ids import edge_id
+from planner.distance import distance_field
+from planner.grid import Cell
+from reports.log import RunLog, SocSample, TaskRecord, VehicleRecord
+
+__all__ = ["World", "run_shift", "task_stream"]
+
+log = logging.getLogger(__name__)
+
+SOC_SAMPLE_S = 60.0  #: interval of soc_trace samples (s)
+
+
+def task_stream(scenario, seed: int, horizon_s: float) -> list[tuple[float, str, str]]:
+    """All task arrivals ``(time_s, from, to)`` up to ``horizon_s``, sorted by time.
+
+    Poisson flows draw from one child generator each (``SeedSequence(seed).spawn``), so the
+    stream depends only on the seed and the flows; a schedule is taken as it is.
+    """
+    tasks = scenario.tasks
+    out: list[tuple[float, int, str, str]] = []
+    flows = tuple(tasks.flows)
+    root = np.random.SeedSequence([int(seed), 1])
+    for i, (flow, child) in enumerate(zip(flows, root.spawn(len(flows)))):
+        rng = np.random.default_rng(child)
+        rate_s = flow.rate_per_h / 3600.0
+        if rate_s <= 0:
+            continue
+        t = 0.0
+        while True:
+            t += float(rng.exponential(1.0 / rate_s))
+            if t >= horizon_s:
+                break
+            out.append((t, i, flow.origin, flow.destination))
+    for j, item in enumerate(tasks.schedule):
+        if item.time_s < horizon_s:
+            out.append((float(item.time_s), len(flows) + j, item.origin, item.destination))
+    out.sort(key=lambda e: (e[0], e[1]))
+    return [(t, a, b) for t, _, a, b in out]
+
+
+@dataclass(frozen=True)
+class _Charger:
+    cells: tuple[Cell, ...]
+    power_kw: float
+    efficiency: float
+    taper_above_pct: float
+
+
+class World:
+    """Everything the processes of one shift share."""
+
+    def __init__(self, scenario, *, seed: int, hours: float, out_dir: str,
+                 planner: str | None = None, gui: bool = False,
+                 progress: Callable[[float, int], None] | None = None) -> None:
+        self.scenario = scenario
+        self.seed = int(seed)
+        self.hours = float(hours)
+        self.horizon_s = self.hours * 3600.0
+        self.grid = scenario.grid
+        self.fleet = scenario.fleet
+        self.policy = scenario.policy
+        self.load_s = float(scenario.tasks.load_s)
+        self.unload_s = float(scenario.tasks.unload_s)
+        self.due_s = scenario.tasks.due_s
+        self.stations: dict[str, Cell] = dict(scenario.stations)
+        self.depots: dict[str, Cell] = dict(scenario.depots)
+        self.chargers: dict[str, _Charger] = {
+            name: _Charger(tuple(map(tuple, c.cells)), c.power_kw, c.efficiency, c.taper_above_pct)
+            for name, c in scenario.chargers.items()}
+        self._site_cells = set(self.stations.values()) | {
+            p for c in self.chargers.values() for p in c.cells}
+        self.planner_name = planner or scenario.planner.name
+        self.retry_s = max(5.0, 2 * scenario.plan_step_s)
+        self.max_charge_s = 24 * 3600.0
+        self._progress = progress
+        self._distance_cache: dict[Cell, np.ndarray] = {}
+
+        self.env = simpy.Environment()
+        self.log = RunLog(scenario=scenario.name, seed=self.seed, fleet_size=self.fleet.count,
+                          shift_hours=self.hours, warmup_hours=scenario.shift.warmup_h,
+                          scenario_hash=scenario.hash, version=_version(),
+                          planner=self.planner_name)
+        ss = np.random.SeedSequence([self.seed, 0])
+        soc_seq, plan_seq = ss.spawn(2)
+        self.station_res = {name: simpy.Resource(self.env, capacity=1) for name in self.stations}
+        self.charger_res = {name: simpy.Resource(self.env, capacity=len(c.cells))
+                            for name, c in self.chargers.items()}
+        self._free_points = {name: list(range(len(c.cells))) for name, c in self.chargers.items()}
+
+        self.traffic = Traffic(self.env, self.grid, connectivity=scenario.connectivity,
+                               dt_steps=scenario.dt_steps, step_s=scenario.plan_step_s,
+                               planner=_planner_key(self.planner_name),
+                               planner_options=scenario.planner.options(self.planner_name),
+                               seed=int(plan_seq.generate_state(1)[0] % (2**31)),
+                               on_plan=self._on_plan)
+        self.dispatcher = Dispatcher(self, self.policy.dispatch)
+        self.mover = self._start_sumo(out_dir, gui)
+        socs = _initial_socs(self.fleet, np.random.default_rng(soc_seq))
+        self.agvs: list[Agv] = []
+        depot_names = list(self.fleet.depots)
+        for i in range(self.fleet.count):
+            name = depot_names[i]
+            self.traffic.place(i + 1, self.depots[name])
+            self.mover.add_agv(i + 1, self.depots[name])
+            battery = Battery(capacity_wh=self.fleet.capacity_wh,
+                              energy_wh=self.fleet.capacity_wh * socs[i] / 100.0,
+                              idle_w=self.fleet.idle_w)
+            self.agvs.append(Agv(self, i + 1, name, self.depots[name], battery))
+        self.urgent = set(getattr(scenario.policy, "urgent_agvs", ()) or ())
+        self._motion = self.env.event()
+        self.env.process(self._arrivals())
+        self.env.process(self._stepper())
+        self.env.process(self._sampler())
+
+    # -- set-up ---------------------------------------------------------------------------
+    def _start_sumo(self, out_dir: str, gui: bool) -> SumoBridge:
+        sc = self.scenario
+        f = self.fleet
+        vtype = AgvType(length_m=f.length_m, width_m=f.width_m, max_speed_mps=f.speed_mps,
+                        accel_mps2=f.accel_mps2, decel_mps2=f.decel_mps2)
+        sites = Sites(stations=dict(self.stations), depots=dict(self.depots),
+                      chargers={n: ChargerSite(cells=c.cells, power_kw=c.power_kw,
+                                               efficiency=c.efficiency)
+                                for n, c in self.chargers.items()})
+        net = build_network(self.grid, connectivity=sc.connectivity,
+                            out_dir=os.path.join(out_dir, "net"), sites=sites, vtype=vtype,
+                            cache=True)
+        nbr, _ = self.grid.neighbor_table(sc.connectivity)
+        edges: dict[tuple[Cell, Cell], str] = {}
+        for i in range(nbr.shape[0]):
+            a = self.grid.cell(i)
+            for j in nbr[i]:
+                if j >= 0:
+                    b = self.grid.cell(int(j))
+                    edges[(a, b)] = edge_id(a, b)
+        return SumoBridge(net_file=str(net.net_file), add_file=str(net.add_file), edges=edges,
+                          pitch_m=self.grid.pitch, length_m=f.length_m, vtype_id=net.vtype_id,
+                          step_s=sc.sumo.step_s, gui=gui, seed=self.seed)
+
+    # -- services for the AGVs --------------------------------------------------------------
+    def distance_m(self, a: Cell, b: Cell) -> float:
+        """Exact grid path length from ``a`` to ``b`` in metres (fields cached per target)."""
+        field = self._distance_cache.get(b)
+        if field is None:
+            field = distance_field(self.grid, b, connectivity=self.scenario.connectivity)
+            self._distance_cache[b] = field
+        return float(field[a[1], a[0]]) * self.grid.pitch
+
+    def nearest_charger_m(self, cell: Cell) -> float:
+        return min(self.distance_m(cell, p) for c in self.chargers.values() for p in c.cells)
+
+    def is_site(self, cell: Cell) -> bool:
+        return cell in self._site_cells
+
+    def is_urgent(self, agv: Agv) -> bool:
+        return agv.idx in self.urgent
+
+    def choose_charger(self, agv: Agv) -> tuple[str, simpy.Resource]:
+        """The charger with the fewest AGVs ahead (queued + charging - points), then nearest."""
+        def key(name: str):
+            res = self.charger_res[name]
+            ahead = len(res.queue) + res.count - res.capacity
+            return (max(ahead, -1) if ahead < 0 else ahead,
+                    min(self.distance_m(agv.cell, p) for p in self.chargers[name].cells), name)
+        name = min(self.chargers, key=key)
+        return name, self.charger_res[name]
+
+    def take_charging_point(self, charger: str) -> tuple[int, Cell]:
+        free = self._free_points[charger]
+        if not free:  # the resource's capacity equals the number of points
+            raise SimulationError(f"charger {charger}: granted with no free point")
+        idx = free.pop(0)
+        return idx, self.chargers[charger].cells[idx]
+
+    def release_charging_point(self, charger: str, idx: int) -> None:
+        self._free_points[charger].append(idx)
+        self._free_points[charger].sort()
+
+    def drive(self, agv: int, route: Route) -> None:
+        """Hand a committed route to SUMO; wakes the stepper."""
+        for done in self.mover.advance(self.env.now):  # catch SUMO up before the new route
+            self._arrived(done)
+        self.mover.drive(agv, route.cells, route.times)
+        if not self._motion.triggered:
+            self._motion.succeed()
+
+    def _arrived(self, agv_idx: int) -> None:
+        agv = self.agvs[agv_idx - 1]
+        if agv.arrival is not None and not agv.arrival.triggered:
+            agv.arrival.succeed()
+
+    def _on_plan(self, t: float, n: int, seconds: float) -> None:
+        self.log.planner_calls += 1
+        self.log.planner_seconds += seconds
+
+    # -- processes ------------------------------------------------------------------------
+    def _arrivals(self):
+        for i, (t, origin, dest) in enumerate(task_stream(self.scenario, self.seed, self.horizon_s)):
+            if t > self.env.now:
+                yield self.env.timeout(t - self.env.now)
+            task = TaskRecord(id=i + 1, origin=origin, destination=dest, created_s=self.env.now,
+                              due_s=None if self.due_s is None else self.env.now + self.due_s)
+            self.log.tasks.append(task)
+            self.dispatcher.add_task(task)
+
+    def _stepper(self):
+        step = self.mover.step_s
+        while True:
+            if self.mover.moving_count() == 0:
+                self._motion = self.env.event()
+                yield self._motion
+            k = math.floor(self.env.now / step + 1e-9) + 1
+            yield self.env.timeout(max(k * step - self.env.now, 0.0))
+            for agv in self.mover.advance(self.env.now):
+                self._arrived(agv)
+
+    def _sampler(self):
+        while True:
+            for a in self.agvs:
+                if a.charging is None:
+                    a.book_energy()
+                self.log.soc_samples.append(SocSample(self.env.now, a.idx, round(a.soc, 6)))
+            if self._progress is not None:
+                self._progress(self.env.now, sum(1 for t in self.log.tasks if t.delivered_s))
+            yield self.env.timeout(SOC_SAMPLE_S)
+
+    # -- run ------------------------------------------------------------------------------
+    def run(self) -> RunLog:
+        t0 = time.perf_counter()
+        try:
+            self.env.run(until=self.horizon_s)
+        finally:
+            self.log.wall_seconds = time.perf_counter() - t0
+        self._finish()
+        return self.log
+
+    def _finish(self) -> None:
+        end = self.horizon_s
+        self.mover.advance(end)
+        for a in self.agvs:
+            if a.charging is not None:
+                a.end_charging(end)  # the partial charge up to the end of the shift
+            a.book_energy()
+            a.battery.idle_until(end)
+            a.close_state(end)
+            self.log.vehicles.append(VehicleRecord(
+                agv=a.idx, depot=a.depot, soc_start_pct=a.soc_start, soc_end_pct=a.soc,
+                energy_consumed_wh=a.battery.consumed_wh, energy_charged_wh=a.battery.charged_wh,
+                distance_m=a.distance_m, distance_loaded_m=a.distance_loaded_m,
+                tasks_done=a.tasks_done, depletions=a.battery.depleted))
+            self.log.routes[a.idx] = a.routes
+        self.log.collisions = self.mover.collisions
+        self.log.teleports = self.mover.teleports
+        self.log.min_separation_m = self.mover.min_separation_m
+
+    def close(self) -> None:
+        self.mover.close()
+
+
+def _initial_socs(fleet, rng: np.random.Generator) -> list[float]:
+    spec = fleet.initial_soc_pct
+    if isinstance(spec, (int, float)):
+        return [float(spec)] * fleet.count
+    if isinstance(spec, (tuple, list)):
+        return [float(s) for s in spec]
+    return [float(rng.uniform(spec.low, spec.high)) for _ in range(fleet.count)]
+
+
+def _planner_key(name: str) -> str:
+    return {"pp-iac": "iac", "pp-sipp": "sipp", "pp-astar": "astar"}.get(name, name)
+
+
+def _version() -> str:
+    try:
+        from importlib.metadata import version
+
+        return version("agv-des")
+    except Exception:  # not installed (running from a source tree)
+        return "0+unknown"
+
+
+def run_shift(scenario, *, seed: int | None = None, hours: float | None = None,
+              out_dir: str = "runs", planner: str | None = None, gui: bool = False,
+              progress: Callable[[float, int], None] | None = None) -> RunLog:
+    """Simulate one shift of ``scenario``; returns the run log (reports are written by the caller)."""
+    world = World(scenario, seed=scenario.seed if seed is None else seed,
+                  hours=scenario.shift.hours if hours is None else hours, out_dir=out_dir,
+                  planner=planner, gui=gui, progress=progress)
+    try:
+        return world.run()
+    finally:
+        world.close()

@@ -1,0 +1,157 @@
+"""Route every dispatch with prioritized planning against one shift-long reservation table.
+
+Time: the planner counts integer steps of ``step_s = pitch / v`` seconds (one cell at speed
+v); step ``k`` is simulated time ``k * step_s``. A request made at time ``t`` is planned to
+start at step ``ceil(t / step_s)``, the first step boundary not in the past.
+
+Batching: all AGVs that ask for a route at the same simulated instant are planned together,
+in battery order (lowest SoC first; urgent AGVs before all others), against the reservations
+of AGVs already under way (Algorithm 1 with the start cells of lower-priority AGVs avoided).
+Idle AGVs are obstacles at their cells (``ReservationTable.park``); an AGV that arrives parks
+at its goal until its next plan.
+
+Failure: when the batch cannot be planned, the AGV the planner names is taken out, its
+parking reservation restored, and the rest re-planned; the failed AGV gets ``None`` and asks
+again after ``retry_s`` (the simulation counts it as a re-plan and records the wait).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import simpy
+
+from planner.grid import Cell, Grid
+from planner.prioritized import Agent, prioritized_plan
+from planner.reservations import ReservationTable
+
+__all__ = ["Route", "Traffic"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Route:
+    """A committed plan: ``cells[i]`` is reached at ``times[i]`` (s); waits repeat a cell."""
+
+    agv: int
+    cells: tuple[Cell, ...]
+    times: tuple[float, ...]
+    start_step: int
+    wait_steps: int          # planned waits (steps the AGV stands still on its way)
+    priority_rank: int       # 0 = planned first in its batch
+    batch_size: int
+
+    @property
+    def arrival_s(self) -> float:
+        return self.times[-1]
+
+
+@dataclass
+class _Request:
+    agv: int
+    goal: Cell
+    battery: float
+    urgent: bool
+    event: simpy.Event
+
+
+class Traffic:
+    """Plans routes for AGVs; one instance per simulation."""
+
+    def __init__(self, env: simpy.Environment, grid: Grid, *, connectivity: int, dt_steps: int,
+                 step_s: float, planner: str, planner_options: dict, seed: int,
+                 on_plan: Callable[[float, int, float], None] | None = None) -> None:
+        self.env = env
+        self.grid = grid
+        self.connectivity = connectivity
+        self.step_s = float(step_s)
+        self.planner = planner
+        self.options = dict(planner_options)
+        self.seed = int(seed)
+        self.table = ReservationTable(grid, dt_steps=dt_steps)
+        self.cells: dict[int, Cell] = {}
+        self._pending: list[_Request] = []
+        self._batch_scheduled = False
+        self._on_plan = on_plan
+        self.calls = 0
+        self.failures = 0
+        self.seconds = 0.0
+        self._batches = 0
+
+    def place(self, agv: int, cell: Cell) -> None:
+        """Put an AGV at ``cell`` (its depot) at time 0: an obstacle until its first plan."""
+        self.cells[agv] = tuple(cell)
+        self.table.park(agv, tuple(cell), from_time=0)
+
+    def step_at(self, t: float) -> int:
+        """The first planner step at or after simulated time ``t``."""
+        return int(math.ceil(t / self.step_s - 1e-9))
+
+    def request(self, agv: int, goal: Cell, *, battery: float, urgent: bool = False) -> simpy.Event:
+        """Ask for a route from the AGV's cell to ``goal``; the event's value is a
+        :class:`Route`, or ``None`` when no conflict-free route was found this time."""
+        ev = self.env.event()
+        self._pending.append(_Request(agv, tuple(goal), float(battery), bool(urgent), ev))
+        if not self._batch_scheduled:
+            self._batch_scheduled = True
+            self.env.process(self._plan_batch())
+        return ev
+
+    def _plan_batch(self):
+        # yield once so that every request made at this instant joins the batch
+        yield self.env.timeout(0)
+        batch, self._pending = self._pending, []
+        self._batch_scheduled = False
+        now = self.env.now
+        k0 = self.step_at(now)
+        self.table.prune(before=k0 - 2 * self.table.dt_steps - 2)
+        todo = sorted(batch, key=lambda r: r.agv)
+        results: dict[int, Route | None] = {}
+        while todo:
+            agents = [Agent(id=r.agv, start=self.cells[r.agv], goal=r.goal, battery=r.battery,
+                            start_time=k0) for r in todo]
+            urgent = tuple(r.agv for r in todo if r.urgent)
+            for r in todo:
+                self.table.release(r.agv, from_time=k0)
+            t0 = time.perf_counter()
+            res = prioritized_plan(self.grid, agents, reservations=self.table,
+                                   planner=self.planner, connectivity=self.connectivity,
+                                   priority="battery", urgent=urgent,
+                                   seed=self.seed + self._batches, commit=True, **self.options)
+            elapsed = time.perf_counter() - t0
+            self.seconds += elapsed
+            self.calls += 1
+            self._batches += 1
+            if self._on_plan is not None:
+                self._on_plan(now, len(todo), elapsed)
+            if res.solved:
+                order = list(res.order)
+                for r in todo:
+                    plan = res.plans[r.agv]
+                    cells = tuple(tuple(c) for c in plan.cells)
+                    times = tuple((plan.start_time + i) * self.step_s for i in range(len(cells)))
+                    waits = sum(1 for a, b in zip(cells, cells[1:]) if a == b)
+                    results[r.agv] = Route(agv=r.agv, cells=cells, times=times,
+                                           start_step=plan.start_time, wait_steps=waits,
+                                           priority_rank=order.index(r.agv),
+                                           batch_size=len(todo))
+                    self.cells[r.agv] = cells[-1]
+                break
+            failed = res.failed_agent
+            log.debug("t=%.1f: planning failed for AGV %s: %s", now, failed, res.reason)
+            self.failures += 1
+            for r in todo:  # nothing was committed: everyone is back where they stand
+                self.table.park(r.agv, self.cells[r.agv], from_time=k0)
+            if failed is None or all(r.agv != failed for r in todo):
+                for r in todo:
+                    results[r.agv] = None
+                break
+            results[failed] = None
+            todo = [r for r in todo if r.agv != failed]
+        for r in batch:
+            r.event.succeed(results.get(r.agv))
