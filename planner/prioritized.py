@@ -1,0 +1,350 @@
+"""Prioritized planning of an AGV fleet: Algorithm 1 of the seed paper (revised PP, Cap et al.).
+
+::
+
+    Delta <- {}                                   (the ReservationTable)
+    for i = 1..n in priority order:
+        S  <- union of the start cells of agents j > i
+        pi <- Best-traj(W \\ S, Delta)              (sipp | astar | iac)
+        if pi is empty: report failure and stop   (PPResult.failed_agent, .reason)
+        Delta <- Delta + R_i(pi)                  (Eq. 1, with the window dt of Eq. 2)
+
+The priority order is :mod:`planner.priority` (battery, lowest first, by default; ``urgent``
+agents first). Avoiding the start cells of lower-priority agents (``avoid_starts``, on by
+default) is what makes the revised algorithm complete on well-formed infrastructures: an
+agent that has not been planned yet still stands on its start. An arrived agent parks on its
+goal until it is re-planned, so the single-agent planners accept a goal only where the agent
+can stay for good.
+
+A batch either succeeds for every agent or reports the agent that could not be planned and
+why; it never returns a partial plan. With ``restarts > 0`` a failed batch is retried with
+another priority order, at most ``restarts`` times, each retry counted in
+:attr:`PPResult.restarts`. The next order is derived from the failure: when the start cells
+of lower-priority agents cut the failed agent off from its goal (checked for the whole order
+before any search), those agents move just ahead of it; when the traffic of higher-priority
+agents stops it, it moves to the top; an order already tried is replaced by a random one
+(the random restarts of the PP baselines of MAPF-LNS2). Urgent agents always keep the lead.
+Restarts are off by default because they break the battery order the paper requires.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+import numpy as np
+from numba import njit
+
+from planner.errors import NoPathError, ParameterError, PlanningFailed
+from planner.grid import Cell, Grid, moves
+from planner.priority import PRIORITIES, priority_order
+from planner.reservations import Plan, ReservationTable
+from planner.sipp import sipp
+from planner.spacetime_astar import spacetime_astar
+
+__all__ = ["Agent", "PLANNERS", "PPResult", "Plan", "prioritized_plan"]
+
+#: Single-agent planners usable as Best-traj, by name.
+PLANNERS: tuple[str, ...] = ("sipp", "astar", "iac")
+
+_OPTIONS = {
+    "sipp": frozenset({"max_expansions"}),
+    "astar": frozenset({"max_expansions"}),
+}
+
+
+@dataclass(frozen=True)
+class Agent:
+    """One AGV to plan: ``start`` and ``goal`` are ``(x, y)`` cells, ``battery`` the remaining
+    charge (any unit, lower plans first), ``start_time`` the absolute step it leaves its start."""
+
+    id: int
+    start: Cell
+    goal: Cell
+    battery: float | None = None
+    start_time: int = 0
+
+    def __post_init__(self) -> None:
+        if isinstance(self.id, bool) or not isinstance(self.id, (int, np.integer)):
+            raise ParameterError(f"agent id: expected an integer, got {self.id!r}")
+        for name in ("start", "goal"):
+            cell = getattr(self, name)
+            try:
+                x, y = cell
+                cell = (int(x), int(y))
+            except (TypeError, ValueError):
+                raise ParameterError(f"agent {self.id}: {name}: expected a cell (x, y), got {cell!r}") from None
+            object.__setattr__(self, name, cell)
+        if self.battery is not None and not (isinstance(self.battery, (int, float))
+                                             and math.isfinite(self.battery)):
+            raise ParameterError(f"agent {self.id}: battery: expected a finite number, got {self.battery!r}")
+        if isinstance(self.start_time, bool) or not isinstance(self.start_time, (int, np.integer)):
+            raise ParameterError(f"agent {self.id}: start_time: expected an integer step, got {self.start_time!r}")
+        object.__setattr__(self, "id", int(self.id))
+        object.__setattr__(self, "start_time", int(self.start_time))
+
+
+@dataclass(frozen=True)
+class PPResult:
+    """The outcome of :func:`prioritized_plan`.
+
+    When ``solved``, ``plans`` holds one :class:`Plan` per agent; otherwise it is empty and
+    ``failed_agent`` and ``reason`` say who could not be planned and why. ``order`` is the
+    priority order of the last attempt (highest first), ``restarts`` the number of retries
+    used. ``sum_of_costs`` adds the steps from start to arrival of each agent; ``makespan`` is
+    the last arrival minus the earliest start. ``seconds`` is the wall time.
+    """
+
+    solved: bool
+    order: tuple[int, ...]
+    plans: dict[int, Plan] = field(default_factory=dict)
+    failed_agent: int | None = None
+    reason: str = ""
+    restarts: int = 0
+    seconds: float = 0.0
+
+    @property
+    def sum_of_costs(self) -> int:
+        return sum(p.cost for p in self.plans.values())
+
+    @property
+    def makespan(self) -> int:
+        if not self.plans:
+            return 0
+        return (max(p.end_time for p in self.plans.values())
+                - min(p.start_time for p in self.plans.values()))
+
+    def raise_for_failure(self) -> "PPResult":
+        """Return self when solved, else raise :class:`~planner.errors.PlanningFailed`."""
+        if not self.solved:
+            raise PlanningFailed(self.failed_agent, self.reason)
+        return self
+
+
+def _best_traj(planner: str) -> Callable[..., Plan]:
+    if planner == "sipp":
+        return sipp
+    if planner == "astar":
+        return spacetime_astar
+    from planner.pp_iac import pp_iac  # the ant colony is imported only when asked for
+
+    return pp_iac
+
+
+def _check_batch(grid: Grid, agents: Sequence[Agent], table: ReservationTable,
+                 connectivity: int) -> dict[int, int]:
+    """Validate the batch; return each agent's free-space step distance start -> goal."""
+    if not agents:
+        return {}
+    seen: dict[int, Agent] = {}
+    starts: dict[Cell, int] = {}
+    goals: dict[Cell, int] = {}
+    dist: dict[int, int] = {}
+    for a in agents:
+        if not isinstance(a, Agent):
+            raise ParameterError(f"agents: expected planner.prioritized.Agent, got {type(a).__name__}")
+        if a.id in seen:
+            raise ParameterError(f"agent {a.id} is listed twice")
+        seen[a.id] = a
+        grid.require_free(a.start, f"agent {a.id}: start")
+        grid.require_free(a.goal, f"agent {a.id}: goal")
+        if a.start in starts:
+            raise ParameterError(f"agents {starts[a.start]} and {a.id} share the start cell {a.start}")
+        if a.goal in goals:
+            raise ParameterError(f"agents {goals[a.goal]} and {a.id} share the goal cell {a.goal}")
+        starts[a.start] = a.id
+        goals[a.goal] = a.id
+        table._check_not_pruned(a.start_time, f"agent {a.id}: start_time")
+        d = int(table.step_distances(a.goal, connectivity)[grid.index(a.start)])
+        if d < 0:
+            raise NoPathError(a.start, a.goal, agent=a.id, reason="the goal is not connected to the start")
+        dist[a.id] = d
+    return dist
+
+
+def prioritized_plan(grid: Grid, agents: Sequence[Agent], *,
+                     reservations: ReservationTable | None = None, planner: str = "sipp",
+                     connectivity: int = 4, priority: str = "battery", urgent: Sequence[int] = (),
+                     restarts: int = 0, seed: int | None = None, time_limit: float | None = None,
+                     commit: bool = True, avoid_starts: bool = True, **options: object) -> PPResult:
+    """Plan ``agents`` one after another in priority order (Algorithm 1).
+
+    ``reservations`` holds the higher-priority traffic already planned (parked AGVs
+    included); a fresh table with ``dt_steps=0`` is used when it is ``None``. Each batch
+    agent's own reservations from its ``start_time`` on are superseded by the new plan. With
+    ``commit`` the plans of a solved batch are added to the table (arrived agents parked on
+    their goals); a failed batch, or ``commit=False``, leaves the table as it was.
+
+    ``priority`` is ``"battery"`` (lowest first, ties by id), ``"given"`` (input order) or
+    ``"distance"`` (longest free-space path first); ``urgent`` ids go first. ``restarts``
+    bounds the random-order retries after a failure (drawn from ``seed``); ``time_limit``
+    (seconds) bounds the whole call. ``options`` go to the single-agent planner
+    (``max_expansions`` for sipp and astar; the colony and repair options of
+    :func:`planner.pp_iac.pp_iac` for iac).
+
+    Input errors raise (:class:`~planner.errors.ParameterError`,
+    :class:`~planner.errors.GridError`, :class:`~planner.errors.NoPathError` for a goal not
+    connected to its start); a planning failure is reported in the result.
+    """
+    t_begin = time.perf_counter()
+    if planner not in PLANNERS:
+        raise ParameterError(f"planner: expected one of {', '.join(PLANNERS)}, got {planner!r}")
+    if priority not in PRIORITIES:
+        raise ParameterError(f"priority: expected one of {', '.join(PRIORITIES)}, got {priority!r}")
+    moves(connectivity)
+    if isinstance(restarts, bool) or not isinstance(restarts, int) or restarts < 0:
+        raise ParameterError(f"restarts: expected a non-negative integer, got {restarts!r}")
+    if time_limit is not None and not (isinstance(time_limit, (int, float)) and time_limit > 0):
+        raise ParameterError(f"time_limit: expected a positive number of seconds, got {time_limit!r}")
+    allowed = _OPTIONS.get(planner)
+    if allowed is not None:
+        unknown = sorted(set(options) - allowed)
+        if unknown:
+            raise ParameterError(f"planner {planner!r}: unknown option(s) {', '.join(unknown)}")
+    table = reservations if reservations is not None else ReservationTable(grid)
+    if table.grid is not grid:
+        raise ParameterError("reservations: the table belongs to another grid")
+    agents = list(agents)
+    dist = _check_batch(grid, agents, table, connectivity)
+    by_id = {a.id: a for a in agents}
+    ids = [a.id for a in agents]
+    order = priority_order(ids, priority, battery=lambda i: by_id[i].battery,
+                           distance=lambda i: dist[i], urgent=urgent)
+    n_urgent = len(tuple(urgent))
+    best_traj = _best_traj(planner)
+    if planner == "iac":
+        options = {**options, "seed": seed} if "seed" not in options else options
+    deadline = None if time_limit is None else t_begin + float(time_limit)
+    rng = np.random.default_rng(seed)
+    snapshot = table._snapshot()
+    nbr, _ = grid.neighbor_table(connectivity)
+    n_cells = grid.width * grid.height
+    start_idx = {a.id: grid.index(a.start) for a in agents}
+    goal_idx = {a.id: grid.index(a.goal) for a in agents}
+    owner = {grid.index(a.start): a.id for a in agents}
+    tried = {tuple(order)}
+    used = 0
+    while True:
+        failed: int | None = None
+        reason = ""
+        blockers: list[int] = []
+        lower = np.zeros(n_cells, dtype=np.uint8)
+        if avoid_starts:
+            for a in agents:
+                lower[start_idx[a.id]] = 1
+            # revised PP: an agent cut off from its goal by the start cells of lower-priority
+            # agents fails whatever the traffic; find it before planning anyone
+            for i in order:
+                lower[start_idx[i]] = 0
+                cut = _cut_cells(nbr, lower, np.int64(start_idx[i]), np.int64(goal_idx[i]))
+                if cut.size:
+                    failed = i
+                    blockers = [owner[int(c)] for c in cut]
+                    reason = (f"the start cells of lower-priority agents "
+                              f"{', '.join(map(str, blockers))} cut it off from its goal "
+                              f"{by_id[i].goal} (revised PP avoids them)")
+                    break
+            for a in agents:
+                lower[start_idx[a.id]] = 1
+        plans: dict[int, Plan] = {}
+        if failed is None:
+            for a in agents:
+                table.release(a.id, from_time=a.start_time)
+            for i in order:
+                a = by_id[i]
+                lower[start_idx[i]] = 0
+                if deadline is not None and time.perf_counter() > deadline:
+                    failed, reason = i, f"time limit of {time_limit:g} s reached"
+                    break
+                kwargs = dict(options)
+                if planner == "iac":
+                    kwargs["deadline"] = deadline
+                try:
+                    plan = best_traj(grid, a.start, a.goal, reservations=table, agent=i,
+                                     start_time=a.start_time, connectivity=connectivity,
+                                     avoid=lower, **kwargs)
+                except NoPathError as exc:
+                    failed, reason = i, str(exc).removeprefix(f"agent {i}: ")
+                    break
+                table.reserve(plan, park=True)
+                plans[i] = plan
+        if failed is None:
+            if not commit:
+                table._restore(snapshot)
+            return PPResult(True, tuple(order), plans, restarts=used,
+                            seconds=time.perf_counter() - t_begin)
+        table._restore(snapshot)
+        out_of_time = deadline is not None and time.perf_counter() > deadline
+        if used >= restarts or out_of_time or len(agents) < 2:
+            if used:
+                reason += f" (after {used} restart{'s' if used > 1 else ''})"
+            return PPResult(False, tuple(order), {}, failed_agent=failed, reason=reason,
+                            restarts=used, seconds=time.perf_counter() - t_begin)
+        used += 1
+        order = _next_order(order, failed, blockers, n_urgent, rng, tried)
+
+
+def _next_order(order: list[int], failed: int, blockers: list[int], n_urgent: int,
+                rng: np.random.Generator, tried: set[tuple[int, ...]]) -> list[int]:
+    """The priority order of the next attempt after ``failed`` could not be planned.
+
+    Agents whose start cells cut ``failed`` off move just ahead of it; an agent stopped by
+    the traffic of higher-priority agents moves to the top. Urgent agents keep the lead. An
+    order tried before is replaced by a random one (a random restart).
+    """
+    head, rest = order[:n_urgent], order[n_urgent:]
+    if failed in rest:
+        if blockers:
+            moved = [a for a in rest if a in set(blockers)]
+            others = [a for a in rest if a not in set(blockers)]
+            k = others.index(failed)
+            rest = others[:k] + moved + others[k:]
+        else:
+            rest = [failed] + [a for a in rest if a != failed]
+    new = head + rest
+    if tuple(new) in tried:
+        new = head + [rest[j] for j in rng.permutation(len(rest))]
+    tried.add(tuple(new))
+    return new
+
+
+@njit(cache=True)
+def _cut_cells(nbr, avoid, start, goal):
+    """The avoided cells on a path from ``start`` to ``goal`` that crosses as few of them as
+    possible (then as short as possible); empty when the avoided cells do not cut them apart."""
+    n = nbr.shape[0]
+    big = n + 1
+    cost = np.full(n, np.int64(2) ** 62, dtype=np.int64)
+    parent = np.full(n, -1, dtype=np.int64)
+    cost[start] = 0
+    heap = [(np.int64(0), start)]
+    while len(heap) > 0:
+        c, u = heapq.heappop(heap)
+        if c > cost[u]:
+            continue
+        if u == goal:
+            break
+        for m in range(nbr.shape[1]):
+            v = np.int64(nbr[u, m])
+            if v < 0:
+                continue
+            cv = c + 1 + (big if avoid[v] else 0)
+            if cv < cost[v]:
+                cost[v] = cv
+                parent[v] = u
+                heapq.heappush(heap, (cv, v))
+    if cost[goal] < big:
+        return np.empty(0, dtype=np.int64)
+    out = []
+    v = goal
+    while v >= 0:
+        if avoid[v]:
+            out.append(v)
+        v = parent[v]
+    res = np.empty(len(out), dtype=np.int64)
+    for j in range(len(out)):
+        res[j] = out[len(out) - 1 - j]
+    return res

@@ -1,0 +1,491 @@
+"""The space-time reservation table Delta of Algorithm 1, with the safety window dt of Eq. 2.
+
+Time is an integer step: one step is the time to cross one cell at the normal speed v, and a
+move of either connectivity (orthogonal or diagonal) takes one step.
+
+A planned AGV occupies cell ``c`` during a *run* of steps ``[t_from, t_to]`` (a wait is a run
+longer than one step). Runs are stored unexpanded; the window is applied on every query: a
+run blocks ``c`` for every other agent during ``[t_from - dt, t_to + dt]``, where
+
+    dt = ceil((l + r) / v / step_seconds)    (Eq. 2; l body length, r buffer distance)
+
+is converted to steps and rounded up by the caller and passed as ``dt_steps``. ``dt_steps=0``
+is the plain MAPF model (vertex and swap conflicts). Beyond vertices, two moves are
+forbidden to other agents:
+
+* a *swap*: moving ``v -> u`` while the reserving agent moves ``u -> v`` in the same step
+  (with ``dt_steps >= 1`` the window already excludes it);
+* a *diagonal crossing* (8-connected): traversing the other diagonal of the same 2x2 block
+  with departures less than or equal to dt steps apart.
+
+An agent's reservations never block the agent itself. A run may last forever
+(``t_to == FOREVER``): an AGV that has arrived is parked on its goal, an idle AGV on its
+cell, until it is released or re-planned.
+
+Storage: for each cell a short array of runs sorted by ``t_from``, in preallocated numpy
+arrays ``(cells, capacity)`` that double when a cell overflows. :meth:`prune` forgets what
+lies wholly in the past, so memory stays flat over a long shift.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import dataclass
+from typing import Iterator
+
+import numpy as np
+from numba import njit
+
+from planner.errors import ParameterError
+from planner.grid import Cell, Grid, moves
+
+__all__ = ["FOREVER", "Plan", "ReservationTable"]
+
+#: A time later than any plan: the end of a run that lasts until it is released.
+FOREVER: int = 2 ** 62
+#: The agent id that owns no reservation (queries made on behalf of nobody).
+NOBODY: int = -(2 ** 63)
+
+_HEURISTIC_CACHE = 256
+
+
+@dataclass(frozen=True)
+class Plan:
+    """One agent's space-time path.
+
+    ``cells[k]`` is the cell occupied at step ``start_time + k``; a wait is a repeated cell.
+    The plan ends on arrival at the goal (``end_time``); the agent stays there afterwards.
+    """
+
+    agent_id: int
+    start_time: int
+    cells: tuple[Cell, ...]
+
+    def __post_init__(self) -> None:
+        if not self.cells:
+            raise ParameterError(f"agent {self.agent_id}: a plan needs at least one cell")
+        object.__setattr__(self, "cells", tuple((int(x), int(y)) for x, y in self.cells))
+        object.__setattr__(self, "start_time", int(self.start_time))
+
+    @property
+    def end_time(self) -> int:
+        """The step at which the agent reaches its goal (and stays)."""
+        return self.start_time + len(self.cells) - 1
+
+    @property
+    def cost(self) -> int:
+        """Steps from start to arrival, waits included (the MAPF sum-of-costs term)."""
+        return len(self.cells) - 1
+
+    @property
+    def start(self) -> Cell:
+        return self.cells[0]
+
+    @property
+    def goal(self) -> Cell:
+        return self.cells[-1]
+
+    def at(self, t: int) -> Cell | None:
+        """The cell at step ``t``: the goal after ``end_time``, ``None`` before ``start_time``."""
+        k = int(t) - self.start_time
+        if k < 0:
+            return None
+        return self.cells[min(k, len(self.cells) - 1)]
+
+    def runs(self) -> Iterator[tuple[Cell, int, int]]:
+        """``(cell, t_from, t_to)`` for each stay, in time order (waits merged)."""
+        t0 = self.start_time
+        k0 = 0
+        cells = self.cells
+        for k in range(1, len(cells) + 1):
+            if k == len(cells) or cells[k] != cells[k0]:
+                yield cells[k0], t0 + k0, t0 + k - 1
+                k0 = k
+
+
+# -- compiled kernels on the (cells, capacity) arrays --------------------------------------
+@njit(cache=True)
+def _insert_runs(cnt, lo, hi, ag, cells, los, his, agent, first):
+    """Insert runs ``first..`` keeping each cell sorted by ``lo``; return the index of the
+    first run that did not fit (capacity), or -1 when all were inserted."""
+    cap = lo.shape[1]
+    for i in range(first, cells.shape[0]):
+        c = cells[i]
+        n = cnt[c]
+        if n >= cap:
+            return i
+        j = n
+        while j > 0 and lo[c, j - 1] > los[i]:
+            lo[c, j] = lo[c, j - 1]
+            hi[c, j] = hi[c, j - 1]
+            ag[c, j] = ag[c, j - 1]
+            j -= 1
+        lo[c, j] = los[i]
+        hi[c, j] = his[i]
+        ag[c, j] = agent
+        cnt[c] = n + 1
+    return -1
+
+
+@njit(cache=True)
+def _release(cnt, lo, hi, ag, agent, t):
+    """Cut the runs of ``agent`` at ``t``: runs starting at or after ``t`` go, runs across
+    ``t`` end at ``t - 1``. Returns the number of runs removed or shortened."""
+    changed = 0
+    for c in range(cnt.shape[0]):
+        n = cnt[c]
+        k = 0
+        for j in range(n):
+            keep = True
+            if ag[c, j] == agent and hi[c, j] >= t:
+                changed += 1
+                if lo[c, j] >= t:
+                    keep = False
+                else:
+                    hi[c, j] = t - 1
+            if keep:
+                lo[c, k] = lo[c, j]
+                hi[c, k] = hi[c, j]
+                ag[c, k] = ag[c, j]
+                k += 1
+        cnt[c] = k
+    return changed
+
+
+@njit(cache=True)
+def _prune(cnt, lo, hi, ag, before):
+    """Drop runs whose blocking window ends before ``before`` (``hi + dt < before``)."""
+    dropped = 0
+    for c in range(cnt.shape[0]):
+        n = cnt[c]
+        k = 0
+        for j in range(n):
+            if hi[c, j] < before:
+                dropped += 1
+                continue
+            lo[c, k] = lo[c, j]
+            hi[c, k] = hi[c, j]
+            ag[c, k] = ag[c, j]
+            k += 1
+        cnt[c] = k
+    return dropped
+
+
+class ReservationTable:
+    """Space-time reservations of planned AGVs on ``grid`` (Delta of Algorithm 1).
+
+    ``dt_steps`` is the safety window dt of Eq. 2 in steps (see the module docstring). A
+    table is meant to live for a whole simulated shift: :meth:`reserve` adds a plan,
+    :meth:`park` an idle AGV, :meth:`release` drops an AGV's future, :meth:`prune` the past.
+    """
+
+    def __init__(self, grid: Grid, dt_steps: int = 0, *, capacity: int = 8) -> None:
+        if not isinstance(grid, Grid):
+            raise ParameterError(f"grid: expected a planner.grid.Grid, got {type(grid).__name__}")
+        if isinstance(dt_steps, bool) or not isinstance(dt_steps, (int, np.integer)) or dt_steps < 0:
+            raise ParameterError(f"dt_steps: expected a non-negative integer, got {dt_steps!r}")
+        if not isinstance(capacity, int) or capacity < 1:
+            raise ParameterError(f"capacity: expected a positive integer, got {capacity!r}")
+        self.grid = grid
+        self.dt_steps = int(dt_steps)
+        n = grid.width * grid.height
+        self._cnt = np.zeros(n, dtype=np.int32)
+        self._lo = np.zeros((n, capacity), dtype=np.int64)
+        self._hi = np.zeros((n, capacity), dtype=np.int64)
+        self._ag = np.zeros((n, capacity), dtype=np.int64)
+        self._pruned_before = -FOREVER
+        self._fields: OrderedDict[tuple[int, int], np.ndarray] = OrderedDict()
+
+    # -- bookkeeping -----------------------------------------------------------------------
+    def __len__(self) -> int:
+        """The number of stored runs."""
+        return int(self._cnt.sum())
+
+    def __repr__(self) -> str:
+        return (f"ReservationTable({self.grid.name}, dt_steps={self.dt_steps}, runs={len(self)}, "
+                f"agents={len(self.agents())})")
+
+    @property
+    def pruned_before(self) -> int:
+        """Queries before this step are meaningless: :meth:`prune` forgot them."""
+        return self._pruned_before
+
+    def agents(self) -> frozenset[int]:
+        """The ids that hold at least one run."""
+        mask = np.arange(self._lo.shape[1])[None, :] < self._cnt[:, None]
+        return frozenset(int(a) for a in np.unique(self._ag[mask]))
+
+    def copy(self) -> "ReservationTable":
+        """An independent copy (the heuristic cache is shared, it depends on the grid only)."""
+        other = object.__new__(ReservationTable)
+        other.grid = self.grid
+        other.dt_steps = self.dt_steps
+        other._cnt = self._cnt.copy()
+        other._lo = self._lo.copy()
+        other._hi = self._hi.copy()
+        other._ag = self._ag.copy()
+        other._pruned_before = self._pruned_before
+        other._fields = self._fields
+        return other
+
+    def _snapshot(self) -> tuple:
+        return (self._cnt.copy(), self._lo.copy(), self._hi.copy(), self._ag.copy(),
+                self._pruned_before)
+
+    def _restore(self, snap: tuple) -> None:
+        cnt, lo, hi, ag, pruned = snap
+        self._cnt, self._lo, self._hi, self._ag = cnt.copy(), lo.copy(), hi.copy(), ag.copy()
+        self._pruned_before = pruned
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(count, t_from, t_to, agent)``: the raw runs per flat cell index, read by the
+        compiled planners. Row ``c`` holds ``count[c]`` runs sorted by ``t_from``."""
+        return self._cnt, self._lo, self._hi, self._ag
+
+    def _grow(self) -> None:
+        n, cap = self._lo.shape
+        for name in ("_lo", "_hi", "_ag"):
+            old = getattr(self, name)
+            new = np.zeros((n, cap * 2), dtype=np.int64)
+            new[:, :cap] = old
+            setattr(self, name, new)
+
+    def _cell_index(self, cell: Cell, what: str = "cell") -> int:
+        return self.grid.index(self.grid.require_free(cell, what))
+
+    @staticmethod
+    def _agent(agent: object) -> int:
+        if isinstance(agent, bool) or not isinstance(agent, (int, np.integer)):
+            raise ParameterError(f"agent id: expected an integer, got {agent!r}")
+        if int(agent) == NOBODY:
+            raise ParameterError(f"agent id {agent} is reserved")
+        return int(agent)
+
+    @staticmethod
+    def _time(t: object, what: str) -> int:
+        if isinstance(t, bool) or not isinstance(t, (int, np.integer)):
+            raise ParameterError(f"{what}: expected an integer step, got {t!r}")
+        return int(t)
+
+    def _check_not_pruned(self, t: int, what: str) -> None:
+        if t < self._pruned_before:
+            raise ParameterError(f"{what} {t} lies before the pruned horizon {self._pruned_before}")
+
+    # -- writing ---------------------------------------------------------------------------
+    def _add_runs(self, agent: int, cells: np.ndarray, los: np.ndarray, his: np.ndarray) -> None:
+        first = 0
+        while True:
+            first = _insert_runs(self._cnt, self._lo, self._hi, self._ag, cells, los, his,
+                                 np.int64(agent), first)
+            if first < 0:
+                return
+            self._grow()
+
+    def reserve(self, plan: Plan, *, park: bool = True) -> None:
+        """Add ``plan``; it supersedes the agent's reservations from ``plan.start_time`` on.
+
+        With ``park`` (the default) the agent stays on its goal after ``end_time`` until it
+        is released or re-planned; without it the reservation ends at ``end_time``.
+        """
+        agent = self._agent(plan.agent_id)
+        self._check_not_pruned(plan.start_time, "plan start_time")
+        runs = list(plan.runs())
+        for cell, _, _ in runs:
+            self._cell_index(cell, f"agent {agent}: plan cell")
+        for (a, _, _), (b, _, _) in zip(runs, runs[1:]):
+            if not (self.grid.can_move(a, b, connectivity=8)):
+                raise ParameterError(f"agent {agent}: plan jumps from {a} to {b}")
+        self.release(agent, from_time=plan.start_time)
+        cells = np.array([self.grid.index(c) for c, _, _ in runs], dtype=np.int64)
+        los = np.array([lo for _, lo, _ in runs], dtype=np.int64)
+        his = np.array([hi for _, _, hi in runs], dtype=np.int64)
+        if park:
+            his[-1] = FOREVER
+        self._add_runs(agent, cells, los, his)
+
+    def park(self, agent_id: int, cell: Cell, *, from_time: int) -> None:
+        """``agent_id`` occupies ``cell`` from ``from_time`` until released (an idle AGV).
+
+        Supersedes the agent's reservations from ``from_time`` on.
+        """
+        agent = self._agent(agent_id)
+        t = self._time(from_time, "from_time")
+        self._check_not_pruned(t, "from_time")
+        c = self._cell_index(cell)
+        self.release(agent, from_time=t)
+        self._add_runs(agent, np.array([c], dtype=np.int64), np.array([t], dtype=np.int64),
+                       np.array([FOREVER], dtype=np.int64))
+
+    def release(self, agent_id: int, *, from_time: int) -> int:
+        """Drop ``agent_id``'s reservations from ``from_time`` on (the agent gets a new plan,
+        or leaves). Returns how many runs were removed or shortened."""
+        agent = self._agent(agent_id)
+        t = self._time(from_time, "from_time")
+        return int(_release(self._cnt, self._lo, self._hi, self._ag, np.int64(agent), np.int64(t)))
+
+    def prune(self, *, before: int) -> int:
+        """Forget runs that can no longer block anything at or after ``before``.
+
+        Afterwards plans and queries must not start before ``before``. Returns the number of
+        runs dropped.
+        """
+        t = self._time(before, "before")
+        if t <= self._pruned_before:
+            return 0
+        self._pruned_before = t
+        return int(_prune(self._cnt, self._lo, self._hi, self._ag, np.int64(t - self.dt_steps)))
+
+    # -- reading (plain Python; the compiled planners read :meth:`arrays`) ----------------
+    def runs(self, cell: Cell) -> list[tuple[int, int, int]]:
+        """``(agent, t_from, t_to)`` of every run on ``cell``, sorted by ``t_from``."""
+        c = self._cell_index(cell)
+        n = int(self._cnt[c])
+        return list(zip(self._ag[c, :n].tolist(), self._lo[c, :n].tolist(), self._hi[c, :n].tolist()))
+
+    def _others(self, c: int, agent: int) -> list[tuple[int, int, int]]:
+        n = int(self._cnt[c])
+        return [(a, lo, hi) for a, lo, hi in zip(self._ag[c, :n].tolist(), self._lo[c, :n].tolist(),
+                                                  self._hi[c, :n].tolist()) if a != agent]
+
+    def _window(self, lo: int, hi: int) -> tuple[int, int]:
+        dt = self.dt_steps
+        return lo - dt, (FOREVER if hi >= FOREVER else hi + dt)
+
+    def blockers(self, cell: Cell, t: int, *, agent: int | None = None) -> tuple[int, ...]:
+        """The agents whose runs block ``cell`` at step ``t`` for ``agent`` (window applied)."""
+        c = self._cell_index(cell)
+        me = NOBODY if agent is None else self._agent(agent)
+        found = []
+        for a, lo, hi in self._others(c, me):
+            w_lo, w_hi = self._window(lo, hi)
+            if w_lo <= t <= w_hi and a not in found:
+                found.append(a)
+        return tuple(found)
+
+    def is_blocked(self, cell: Cell, t: int, *, agent: int | None = None) -> bool:
+        """True if another agent's run blocks ``cell`` at step ``t`` for ``agent``."""
+        return bool(self.blockers(cell, t, agent=agent))
+
+    def _occupies(self, c: int, agent: int, t: int) -> bool:
+        n = int(self._cnt[c])
+        for j in range(n):
+            if self._ag[c, j] == agent and self._lo[c, j] <= t <= self._hi[c, j]:
+                return True
+        return False
+
+    def move_blocker(self, a: Cell, b: Cell, t: int, *, agent: int | None = None) -> int | None:
+        """The agent whose move forbids ``agent`` to move ``a -> b`` departing at step ``t``
+        (a swap, or a diagonal crossing within the window), or ``None``. Vertex occupancy of
+        ``a`` and ``b`` is not checked here (see :meth:`is_blocked`)."""
+        ia, ib = self._cell_index(a), self._cell_index(b)
+        me = NOBODY if agent is None else self._agent(agent)
+        if self.dt_steps == 0:
+            for other, lo, hi in self._others(ib, me):
+                if lo <= t <= hi and self._occupies(ia, other, t + 1):
+                    return other
+        dx, dy = b[0] - a[0], b[1] - a[1]
+        if dx and dy:
+            p = self.grid.index((a[0] + dx, a[1]))
+            q = self.grid.index((a[0], a[1] + dy))
+            for other, lo_p, hi_p in self._others(p, me):
+                for other_q, lo_q, hi_q in self._others(q, me):
+                    if other_q != other:
+                        continue
+                    # a run ending at s on one cell and the same agent's next run starting at
+                    # s + 1 on the other is a move between them departing at s
+                    if lo_q == hi_p + 1 and abs(hi_p - t) <= self.dt_steps:
+                        return other
+                    if lo_p == hi_q + 1 and abs(hi_q - t) <= self.dt_steps:
+                        return other
+        return None
+
+    def move_blocked(self, a: Cell, b: Cell, t: int, *, agent: int | None = None) -> bool:
+        """True if :meth:`move_blocker` names an agent."""
+        return self.move_blocker(a, b, t, agent=agent) is not None
+
+    def safe_intervals(self, cell: Cell, *, agent: int | None = None,
+                       after: int | None = None) -> list[tuple[int, int]]:
+        """Maximal ``(t_from, t_to)`` step intervals in which ``cell`` is free for ``agent``,
+        from ``after`` (default: the pruned horizon) on; ``t_to == FOREVER`` is unbounded."""
+        c = self._cell_index(cell)
+        me = NOBODY if agent is None else self._agent(agent)
+        cur = self._pruned_before if after is None else int(after)
+        out = []
+        for _, lo, hi in self._others(c, me):  # sorted by lo, so the windows are too
+            w_lo, w_hi = self._window(lo, hi)
+            if w_hi < cur:
+                continue
+            if w_lo > cur:
+                out.append((cur, w_lo - 1))
+            if w_hi >= FOREVER:
+                return out
+            cur = w_hi + 1
+        out.append((cur, FOREVER))
+        return out
+
+    def free_from(self, cell: Cell, *, agent: int | None = None) -> int:
+        """The first step from which ``cell`` stays free for ``agent`` forever: the start of
+        its last safe interval, ``FOREVER`` if another agent is parked there for good."""
+        c = self._cell_index(cell)
+        me = NOBODY if agent is None else self._agent(agent)
+        last = self._pruned_before
+        for _, lo, hi in self._others(c, me):
+            if hi >= FOREVER:
+                return FOREVER
+            last = max(last, hi + self.dt_steps + 1)
+        return last
+
+    def horizon(self) -> int:
+        """The last finite step of any run, plus the window (``pruned_before`` if none)."""
+        mask = (np.arange(self._lo.shape[1])[None, :] < self._cnt[:, None]) & (self._hi < FOREVER)
+        finite = self._hi[mask]
+        top = int(finite.max()) if finite.size else self._pruned_before
+        starts = self._lo[np.arange(self._lo.shape[1])[None, :] < self._cnt[:, None]]
+        if starts.size:
+            top = max(top, int(starts.max()))
+        return top + self.dt_steps
+
+    # -- distance fields shared by the planners --------------------------------------------
+    def step_distances(self, goal: Cell, connectivity: int) -> np.ndarray:
+        """Steps from every cell to ``goal`` (flat int32, -1 unreachable), cached per goal.
+
+        One move of either kind is one step, so for 8-connected moves this is the unit-cost
+        BFS over the move rule (not the octile metric); for 4-connected moves it equals
+        :func:`planner.distance.distance_field`.
+        """
+        moves(connectivity)
+        g = self._cell_index(goal, "goal")
+        key = (connectivity, g)
+        field = self._fields.get(key)
+        if field is None:
+            nbr, _ = self.grid.neighbor_table(connectivity)
+            field = _bfs(nbr, np.int64(g))
+            field.setflags(write=False)
+            self._fields[key] = field
+            if len(self._fields) > _HEURISTIC_CACHE:
+                self._fields.popitem(last=False)
+        else:
+            self._fields.move_to_end(key)
+        return field
+
+
+@njit(cache=True)
+def _bfs(nbr, source):
+    n = nbr.shape[0]
+    dist = np.full(n, -1, dtype=np.int32)
+    queue = np.empty(n, dtype=np.int64)
+    dist[source] = 0
+    queue[0] = source
+    head, tail = 0, 1
+    while head < tail:
+        u = queue[head]
+        head += 1
+        du = dist[u] + 1
+        for m in range(nbr.shape[1]):
+            v = nbr[u, m]
+            if v >= 0 and dist[v] < 0:
+                dist[v] = du
+                queue[tail] = v
+                tail += 1
+    return dist
+
