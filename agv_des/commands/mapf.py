@@ -1,0 +1,90 @@
+"""``agv-des mapf``: prioritized planning of the first K agents of a MovingAI scen file.
+
+Agent i is the i-th row (MovingAI protocol), 4-connected by default, and dt = 0 (plain vertex
+and swap conflicts, the benchmark's model) unless ``--dt-steps N``. The plan is checked by the
+validator before anything is reported. Priority ``distance`` (the default: shortest trip
+first) and ``given`` (row order) retry failed batches with other orders until the time limit;
+``battery`` keeps its order and never retries (scen files carry no battery levels, so all
+agents are equal and the order falls back to the tie-break, the row order).
+
+Exit codes: 0 solved; 1 the planner gave up (failure or time limit), with ``solved: false``;
+2 malformed or unsolvable input (a goal walled off from its start, shared cells).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from agv_des.commands._args import nonneg_int, positive_float, positive_int
+from agv_des.mapf_io import check_scen, read_scen, write_solution
+from agv_des.errors import UsageError
+from planner import read_map
+from planner.prioritized import Agent, prioritized_plan
+from planner.reservations import ReservationTable
+from planner.validate import validate
+
+__all__ = ["add_parser", "run", "PLANNERS"]
+
+#: CLI planner name -> Best-traj of :func:`planner.prioritized.prioritized_plan`.
+PLANNERS = {"pp-sipp": "sipp", "pp-astar": "astar", "pp-iac": "iac"}
+_RETRIES = 100_000   # bounded in practice by --time-limit
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("mapf", help="plan the first K agents of a MovingAI scen file")
+    p.add_argument("map", help="MovingAI .map file")
+    p.add_argument("scen", help="MovingAI .scen file (agent i = row i)")
+    p.add_argument("--agents", type=positive_int, required=True, metavar="K",
+                   help="plan the first K rows")
+    p.add_argument("--planner", choices=tuple(PLANNERS), default="pp-sipp")
+    p.add_argument("--connectivity", type=int, choices=(4, 8), default=4)
+    p.add_argument("--priority", choices=("battery", "given", "distance"), default="distance")
+    p.add_argument("--time-limit", type=positive_float, default=60.0, metavar="S",
+                   help="give up after S seconds (default 60)")
+    p.add_argument("--dt-steps", type=nonneg_int, default=0, metavar="N",
+                   help="safety window dt in steps (default 0)")
+    p.add_argument("--out", metavar="CSV", help="write the solution (agent,t,x,y)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(handler=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    grid = read_map(args.map)
+    entries = read_scen(args.scen, limit=args.agents)
+    if len(entries) < args.agents:
+        raise UsageError(f"--agents {args.agents}: {args.scen} has only {len(entries)} agents")
+    check_scen(entries, grid, source=args.scen)
+    agents = [Agent(i, e.start, e.goal, battery=100.0) for i, e in enumerate(entries)]
+    table = ReservationTable(grid, dt_steps=args.dt_steps)
+    lower_bound = sum(int(table.step_distances(a.goal, args.connectivity)[grid.index(a.start)])
+                      for a in agents if a.start != a.goal)
+    res = prioritized_plan(grid, agents, reservations=table, planner=PLANNERS[args.planner],
+                           connectivity=args.connectivity, priority=args.priority,
+                           restarts=0 if args.priority == "battery" else _RETRIES, seed=0,
+                           time_limit=args.time_limit, commit=False)
+    if res.solved:
+        validate(grid, res.plans, agents=agents, connectivity=args.connectivity,
+                 dt_steps=args.dt_steps)
+        if args.out:
+            write_solution(args.out, res.plans)
+    if args.json:
+        print(json.dumps({
+            "solved": res.solved, "planner": args.planner, "agents": len(agents),
+            "sum_of_costs": res.sum_of_costs if res.solved else None,
+            "makespan": res.makespan if res.solved else None,
+            "lower_bound": lower_bound, "seconds": res.seconds, "restarts": res.restarts,
+            "failed_agent": res.failed_agent, "reason": res.reason or None,
+        }))
+    elif res.solved:
+        gap = (res.sum_of_costs / lower_bound - 1) * 100 if lower_bound else 0.0
+        print(f"{args.planner}: {len(agents)} agents solved in {res.seconds * 1000:.1f} ms "
+              f"({res.restarts} restarts); sum of costs {res.sum_of_costs} "
+              f"(lower bound {lower_bound}, +{gap:.1f} %), makespan {res.makespan}")
+        if args.out:
+            print(f"solution: {args.out}")
+    else:
+        print(f"{args.planner}: not solved after {res.seconds:.2f} s ({res.restarts} restarts): "
+              f"agent {res.failed_agent}: {res.reason}", file=sys.stdout)
+    return 0 if res.solved else 1
