@@ -4,9 +4,9 @@ States are ``(cell, step)``; a successor is a move or a wait, one step later. A 
 allowed when no other agent's reservation blocks the cell at that step (window included),
 the move neither swaps with nor crosses another agent's move, and the cell is not avoided.
 The goal counts when the agent can stay on it for good (from
-:meth:`~planner.reservations.ReservationTable.free_from` on). The search is bounded by the
-last finite reservation plus the number of free cells: after that the world no longer
-changes, so a later arrival can never be optimal and "no path" is proven.
+:meth:`~planner.reservations.ReservationTable.free_from` on). After the last finite
+reservation (window included) the world no longer changes, so states later than that step
+are merged with the state at that step: the search space is finite and "no path" is proven.
 
 It reads the table only through its public queries, independently of the compiled SIPP
 kernel, which makes it the cross-check of :func:`planner.sipp.sipp` in the tests (equal
@@ -38,10 +38,11 @@ def spacetime_astar(grid: Grid, start: Cell, goal: Cell, *,
     goal = grid.require_free(goal, "goal")
     t0 = ReservationTable._time(start_time, "start_time")
     table._check_not_pruned(t0, "start_time")
-    offsets = moves(connectivity)
+    moves(connectivity)
     mask = avoid_mask(grid, avoid)
     h = table.step_distances(goal, connectivity)
     w = grid.width
+    g = grid.index(goal)
 
     if h[grid.index(start)] < 0:
         raise NoPathError(start, goal, agent=agent, reason="the goal is not connected to the start")
@@ -66,44 +67,51 @@ def spacetime_astar(grid: Grid, start: Cell, goal: Cell, *,
     goal_from = table.free_from(goal, agent=agent)
     if goal_from >= FOREVER:
         raise fail("none")
-    t_max = max(t0, table.horizon(), goal_from) + grid.free_count + 2
+    # from step `still` on no reservation starts, ends or moves: the world is static, so
+    # (cell, t) for t >= still is the same state as (cell, still), reached later
+    still = max(t0, table.horizon()) + 1
+    nbr, _ = grid.neighbor_table(connectivity)
     limit = max_expansions if max_expansions is not None else FOREVER
-    heap = [(t0 + int(h[grid.index(start)]), -t0, 0, start, t0)]
-    parent: dict[tuple[Cell, int], tuple[Cell, int] | None] = {(start, t0): None}
-    closed: set[tuple[Cell, int]] = set()
+    s = grid.index(start)
+    heap = [(t0 + int(h[s]), -t0, 0, s, t0)]
+    key = (s, min(t0, still))
+    best = {key: t0}
+    parent: dict[tuple[int, int], tuple[int, int] | None] = {key: None}
+    closed: set[tuple[int, int]] = set()
     counter = 0
     expansions = 0
     while heap:
-        _, _, _, cell, t = heapq.heappop(heap)
-        if (cell, t) in closed:
+        _, _, _, u, t = heapq.heappop(heap)
+        key = (u, min(t, still))
+        if key in closed or best[key] != t:
             continue
-        closed.add((cell, t))
-        if cell == goal and t >= goal_from:
+        closed.add(key)
+        if u == g and t >= goal_from:
             break
         expansions += 1
         if expansions > limit:
             raise fail("limit")
-        if t >= t_max:
-            continue
-        for dx, dy in ((0, 0),) + offsets:
-            nxt = (cell[0] + dx, cell[1] + dy)
-            if (dx or dy) and not grid.can_move(cell, nxt, connectivity=connectivity):
+        cu = (u % w, u // w)
+        for v in (u, *nbr[u].tolist()):
+            if v < 0:
                 continue
-            i = nxt[1] * w + nxt[0]
-            if mask[i] or h[i] < 0 or (nxt, t + 1) in closed or not free(nxt, t + 1):
+            nxt = (v, min(t + 1, still))
+            if mask[v] or h[v] < 0 or nxt in closed or best.get(nxt, FOREVER) <= t + 1:
                 continue
-            if (dx or dy) and table.move_blocked(cell, nxt, t, agent=agent):
+            cv = (v % w, v // w)
+            if not free(cv, t + 1) or (v != u and table.move_blocked(cu, cv, t, agent=agent)):
                 continue
-            if (nxt, t + 1) not in parent:
-                parent[(nxt, t + 1)] = (cell, t)
-                counter += 1
-                heapq.heappush(heap, (t + 1 + int(h[i]), -(t + 1), counter, nxt, t + 1))
+            best[nxt] = t + 1
+            parent[nxt] = key
+            counter += 1
+            heapq.heappush(heap, (t + 1 + int(h[v]), -(t + 1), counter, v, t + 1))
     else:
         raise fail("none")
-    cells = []
-    node: tuple[Cell, int] | None = (cell, t)
+    chain = []
+    node: tuple[int, int] | None = key
     while node is not None:
-        cells.append(node[0])
+        chain.append(node[0])
         node = parent[node]
-    cells.reverse()
+    chain.reverse()
+    cells = [(c % w, c // w) for c in chain]
     return Plan(agent_id=agent, start_time=t0, cells=tuple(cells))
