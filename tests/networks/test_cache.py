@@ -1,0 +1,85 @@
+"""The build cache: unchanged inputs skip netconvert, any changed input rebuilds."""
+
+import numpy as np
+import pytest
+
+from networks import AgvType, Sites, build, build_network
+from planner import Grid
+
+ROWS = ["....", ".@..", "...."]
+
+
+@pytest.fixture
+def count_netconvert(monkeypatch):
+    calls = []
+    real = build.run_netconvert
+
+    def counting(args, **kw):
+        calls.append(args)
+        return real(args, **kw)
+
+    monkeypatch.setattr(build, "run_netconvert", counting)
+    return calls
+
+
+def test_unchanged_inputs_do_not_rebuild(tmp_path, count_netconvert):
+    grid = Grid.from_strings(ROWS, name="shop")
+    first = build_network(grid, out_dir=tmp_path)
+    stamp = first.net_file.stat().st_mtime_ns
+    again = build_network(Grid.from_strings(ROWS, name="shop"), out_dir=tmp_path)
+    assert len(count_netconvert) == 1
+    assert (first.from_cache, again.from_cache) == (False, True)
+    assert again.net_file.stat().st_mtime_ns == stamp
+    assert (again.nodes, again.edges, again.lane_length_m, again.key) == (
+        first.nodes, first.edges, first.lane_length_m, first.key)
+
+
+def test_a_changed_map_rebuilds(tmp_path, count_netconvert):
+    build_network(Grid.from_strings(ROWS, name="shop"), out_dir=tmp_path)
+    blocked = Grid.from_strings(["....", ".@@.", "...."], name="shop")
+    changed = build_network(blocked, out_dir=tmp_path)
+    assert len(count_netconvert) == 2 and not changed.from_cache
+    assert changed.nodes == 10
+    for other in (Grid.from_strings(ROWS, name="shop", pitch=2.0),):
+        assert not build_network(other, out_dir=tmp_path).from_cache
+    assert not build_network(blocked, out_dir=tmp_path, connectivity=8).from_cache
+    assert len(count_netconvert) == 4
+
+
+def test_changed_vtype_or_sites_rewrite_only_the_additional_file(tmp_path, count_netconvert):
+    grid = Grid.from_strings(ROWS, name="shop")
+    first = build_network(grid, out_dir=tmp_path)
+    longer = build_network(grid, out_dir=tmp_path, vtype=AgvType(length_m=0.8))
+    assert len(count_netconvert) == 1 and longer.from_cache and longer.key != first.key
+    assert 'length="0.8"' in longer.add_file.read_text()
+    with_site = build_network(grid, out_dir=tmp_path, sites=Sites(stations={"S1": (0, 0)}))
+    assert len(count_netconvert) == 1 and 'id="S1@' in with_site.add_file.read_text()
+
+
+def test_damaged_outputs_or_cache_false_rebuild(tmp_path, count_netconvert):
+    grid = Grid.from_strings(ROWS, name="shop")
+    net = build_network(grid, out_dir=tmp_path)
+    net.net_file.write_text(net.net_file.read_text().replace('length="1.000000"', 'length="9"', 1))
+    assert not build_network(grid, out_dir=tmp_path).from_cache
+    net.add_file.unlink()
+    again = build_network(grid, out_dir=tmp_path)
+    assert again.from_cache and again.add_file.exists()
+    assert not build_network(grid, out_dir=tmp_path, cache=False).from_cache
+    assert len(count_netconvert) == 3
+
+
+def test_the_key_is_a_function_of_the_cells_not_the_object(tmp_path):
+    a = Grid(np.array([[0, 0], [0, 1]], dtype=bool), name="k")
+    b = Grid.from_strings(["..", ".@"], name="k")
+    assert build_network(a, out_dir=tmp_path).key == build_network(b, out_dir=tmp_path).key
+
+
+def test_a_garbled_manifest_rebuilds(tmp_path, count_netconvert):
+    grid = Grid.from_strings(ROWS, name="shop")
+    build_network(grid, out_dir=tmp_path)
+    (tmp_path / "shop.build.json").write_text("{not json")
+    assert not build_network(grid, out_dir=tmp_path).from_cache
+    (tmp_path / "shop.build.json").write_text(
+        (tmp_path / "shop.build.json").read_text().replace('"nodes"', '"knots"'))
+    assert not build_network(grid, out_dir=tmp_path).from_cache
+    assert len(count_netconvert) == 3
