@@ -2,8 +2,8 @@
 
 The brief's budget is 30 s for the three together; this test asserts correctness only (the
 read-back check of build_network, plus counts derived here from the move rule) and logs the
-time, because CI machines are shared. Measured on a shared 2-core machine: about 3.5 s for
-the three (4-connected), about 9 s 8-connected.
+time, because CI machines are shared. Measured on a 2-core machine shared with other jobs
+(load about 2): 3.6-5.0 s for the three 4-connected, 9.5-10.2 s 8-connected.
 """
 
 import logging
