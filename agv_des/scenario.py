@@ -67,6 +67,9 @@ __all__ = [
     "schema_keys",
 ]
 
+#: Margin of the pitch rule (m): see the ``layout.pitch_m`` check in :func:`_build`.
+MIN_PITCH_MARGIN_M = 0.05
+
 DISPATCH_RULES = ("nearest", "fcfs", "battery")
 PARK_RULES = ("depot",)
 PLANNERS = ("pp-iac", "pp-sipp")
@@ -709,13 +712,14 @@ class PlannerSpec(_Spec):
         """Keyword options of ``prioritized_plan`` for planner ``name`` (default ``self.name``).
 
         ``restarts`` for both planners; the colony options (ants, iterations, alpha, beta,
-        rho, max_attempts) for pp-iac only.
+        rho) and ``attempts`` (``max_attempts``: conflict-resolution rounds of
+        :func:`planner.pp_iac.pp_iac`) for pp-iac only.
         """
         name = self.name if name is None else name
         out: dict[str, object] = {"restarts": self.restarts}
         if name == "pp-iac":
             out.update(ants=self.ants, iterations=self.iterations, alpha=self.alpha,
-                       beta=self.beta, rho=self.rho, max_attempts=self.max_attempts)
+                       beta=self.beta, rho=self.rho, attempts=self.max_attempts)
         return out
 
 
@@ -1145,6 +1149,16 @@ def _build(path: str, state: _State) -> Scenario:
         raise src.error(("fleet", "width_m"), f"expected at most layout.pitch_m "
                                               f"({_fmt(layout.pitch_m)} m, one lane), got "
                                               f"{_fmt(fleet.width_m)}")
+    # A standing AGV has its front on its cell's node and its body half a length back
+    # towards a neighbour cell; an AGV passing that neighbour then keeps pitch - l/2 between
+    # centres, which must stay at least l (plus the bridge's 1 cm stop back-off and 4 cm of
+    # SUMO's stopping tolerance).
+    min_pitch = 1.5 * fleet.length_m + MIN_PITCH_MARGIN_M
+    if layout.pitch_m < min_pitch - 1e-12:
+        raise src.error(("layout", "pitch_m"),
+                        f"expected at least 1.5 x fleet.length_m + {MIN_PITCH_MARGIN_M:g} = "
+                        f"{_fmt(min_pitch)} m (a standing AGV reaches half its length into "
+                        f"the next cell), got {_fmt(layout.pitch_m)}")
 
     # 2. the map and its sites
     map_path = _join(state.base_dir, layout.map)

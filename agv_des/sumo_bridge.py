@@ -51,6 +51,10 @@ log = logging.getLogger(__name__)
 Cell = tuple[int, int]
 
 _PARK_S = 1.0e7  # an open-ended stop: longer than any shift
+#: Stops sit this far before the end of the edge into their cell. SUMO passes over a stop
+#: placed exactly at the lane end of a through route (measured with libsumo 1.28: the
+#: vehicle slows down and drives on); 1 mm before it holds. 1 cm is safe against rounding.
+STOP_BACKOFF_M = 0.01
 
 
 def veh_id(agv: int) -> str:
@@ -78,6 +82,9 @@ class _Vehicle:
     route: list[str] = field(default_factory=list)
     depart_at: float | None = None
     moving: bool = False
+    route_base: int = 0          # SUMO's route index of ``route[0]`` (SUMO keeps the past)
+    stopped_step: int = 1        # SUMO step in which the vehicle's current stop began
+    pending: tuple | None = None  # (route, [(edge, until)], depart_at) not yet given to SUMO
 
 
 class SumoBridge:
@@ -110,6 +117,8 @@ class SumoBridge:
         self.collisions = 0
         self.teleports = 0
         self.min_separation_m = math.inf
+        self.min_separation_at: tuple[float, int, int] | None = None  # (t, agv, agv)
+        self.collision_log: list[tuple[float, int, int]] = []
         self.steps_run = 0
         self._colliding: set[tuple[str, str]] = set()
         self._traci = None
@@ -172,11 +181,11 @@ class SumoBridge:
         if edge is None:
             raise SimulationError(f"cell {cell} has no edge leading into it in the SUMO network")
         vid = veh_id(agv)
-        length = self._geom[edge][4]
+        pos = self._stop_pos(edge)
         self._call(t.route.add, f"r_{vid}", [edge])
         self._call(t.vehicle.add, vid, f"r_{vid}", typeID=self.vtype_id, depart="now",
-                   departPos=f"{length:.3f}", departSpeed="0")
-        self._call(t.vehicle.setStop, vid, edge, pos=length, laneIndex=0, duration=_PARK_S)
+                   departPos=f"{pos:.3f}", departSpeed="0")
+        self._call(t.vehicle.setStop, vid, edge, pos=pos, laneIndex=0, duration=_PARK_S)
         v = _Vehicle(agv=agv, vid=vid, cell=tuple(cell), edge_in=edge, route=[edge])
         self._vehicles[agv] = v
         self._by_vid[vid] = v
@@ -206,27 +215,46 @@ class SumoBridge:
                 route.append(self._edges[(a, b)])
             except KeyError:
                 raise SimulationError(f"AGV {agv}: no SUMO edge for the move {a} -> {b}") from None
-        t = self._traci
-        vid = v.vid
-        self._call(t.vehicle.setRoute, vid, route)
-        for k in range(1, len(legs) - 1):
-            _, arrive, leave = legs[k]
-            if leave > arrive + 1e-9:  # a stop only where the plan waits
-                e = route[k]
-                self._call(t.vehicle.setStop, vid, e, pos=self._geom[e][4], laneIndex=0,
-                           duration=0.0, until=leave)
-        last = route[-1]
-        self._call(t.vehicle.setStop, vid, last, pos=self._geom[last][4], laneIndex=0,
-                   duration=_PARK_S)
-        v.route = route
-        v.depart_at = legs[0][2]
+        waits = [(route[k], legs[k][2]) for k in range(1, len(legs) - 1)
+                 if legs[k][2] > legs[k][1] + 1e-9]  # a stop only where the plan waits
+        v.pending = (route, waits, legs[0][2])
         v.cell = legs[-1][0]
-        v.edge_in = last
+        v.edge_in = route[-1]
         v.moving = True
 
+    def _apply(self, v: _Vehicle) -> None:
+        """Give a pending route to SUMO.
+
+        Called only once the vehicle is at a standstill, at least one step after its stop
+        began: SUMO reports a stop as started while the vehicle still creeps towards it, and
+        a route replaced before the vehicle halts drops that stop, so the vehicle would leave
+        early (measured with libsumo 1.28; tests/agv_des/test_sumo_bridge.py).
+        """
+        route, waits, depart_at = v.pending
+        t = self._traci
+        vid = v.vid
+        base = int(self._call(t.vehicle.getRouteIndex, vid))
+        self._call(t.vehicle.setRoute, vid, route)
+        for e, until in waits:
+            # duration 0 and until: leave at ``until`` (without duration SUMO waits forever)
+            self._call(t.vehicle.setStop, vid, e, pos=self._stop_pos(e), laneIndex=0,
+                       duration=0.0, until=until)
+        last = route[-1]
+        self._call(t.vehicle.setStop, vid, last, pos=self._stop_pos(last), laneIndex=0,
+                   duration=_PARK_S)
+        v.route = route
+        v.route_base = max(base, 0)
+        v.depart_at = depart_at
+        v.pending = None
+
+    def _stop_pos(self, edge: str) -> float:
+        return self._geom[edge][4] - STOP_BACKOFF_M
+
     def distance_m(self, agv: int) -> float:
-        """SUMO's odometer of the AGV (m driven since insertion)."""
-        return float(self._call(self._traci.vehicle.getDistance, self._vehicles[agv].vid))
+        """SUMO's odometer of the AGV (m driven since insertion; 0 before it is inserted,
+        where SUMO answers with its invalid-value sentinel)."""
+        d = float(self._call(self._traci.vehicle.getDistance, self._vehicles[agv].vid))
+        return d if d >= 0.0 else 0.0
 
     def moving_count(self) -> int:
         return sum(1 for v in self._vehicles.values() if v.moving)
@@ -250,6 +278,9 @@ class SumoBridge:
         while self._step < target:
             now = self._step * self.step_s
             for v in self._vehicles.values():
+                if (v.pending is not None and self._step > v.stopped_step
+                        and tr.vehicle.getSpeed(v.vid) == 0.0):
+                    self._apply(v)
                 if v.depart_at is not None and v.depart_at <= now + 1e-9:
                     self._call(tr.vehicle.resume, v.vid)
                     v.depart_at = None
@@ -263,8 +294,12 @@ class SumoBridge:
             self.steps_run += 1
             for vid in tr.simulation.getStopStartingVehiclesIDList():
                 v = self._by_vid.get(vid)
-                if v is not None and v.moving and tr.vehicle.getRouteIndex(vid) == len(v.route) - 1:
+                # the goal stop: on the last edge, with no planned wait left after it
+                if (v is not None and v.moving and v.pending is None
+                        and tr.vehicle.getRoadID(vid) == v.route[-1]
+                        and len(tr.vehicle.getStops(vid, 2)) == 1):
                     v.moving = False
+                    v.stopped_step = self._step
                     arrived.append(v.agv)
             self._check_safety(tr)
         return arrived
@@ -275,6 +310,8 @@ class SumoBridge:
             self.teleports += n_tel
         if tr.simulation.getCollidingVehiclesNumber():
             pairs = {tuple(sorted((c.collider, c.victim))) for c in tr.simulation.getCollisions()}
+            for a, b in sorted(pairs - self._colliding):
+                self.collision_log.append((self.time, self._by_vid[a].agv, self._by_vid[b].agv))
             self.collisions += len(pairs - self._colliding)
             self._colliding = pairs
         elif self._colliding:
@@ -282,21 +319,25 @@ class SumoBridge:
         if len(self._vehicles) < 2:
             return
         results = tr.vehicle.getAllSubscriptionResults()
-        pts = np.array([self._centre(self._by_vid[vid], res) for vid, res in results.items()
-                        if vid in self._by_vid])
-        if len(pts) >= 2:
+        ids = [vid for vid in results if vid in self._by_vid]
+        if len(ids) >= 2:
+            pts = np.array([self._centre(self._by_vid[vid], results[vid]) for vid in ids])
             d = pts[:, None, :] - pts[None, :, :]
             dist = np.sqrt((d * d).sum(axis=2))
             np.fill_diagonal(dist, np.inf)
-            m = float(dist.min())
+            k = int(dist.argmin())
+            m = float(dist.flat[k])
             if m < self.min_separation_m:
                 self.min_separation_m = m
+                i, j = divmod(k, len(ids))
+                self.min_separation_at = (self.time, self._by_vid[ids[i]].agv,
+                                          self._by_vid[ids[j]].agv)
 
     def _centre(self, v: _Vehicle, res: dict) -> tuple[float, float]:
         tc = self._tc
         edge = res.get(tc.VAR_ROAD_ID, "")
         pos = float(res.get(tc.VAR_LANEPOSITION, 0.0)) - self.half_length
-        idx = int(res.get(tc.VAR_ROUTE_INDEX, 0))
+        idx = int(res.get(tc.VAR_ROUTE_INDEX, 0)) - v.route_base
         geom = self._geom.get(edge)
         if geom is None:  # on no known edge (cannot happen without internal lanes)
             geom = self._geom[v.edge_in]
