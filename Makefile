@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(VENV)/bin/agv-des plan scenarios/maps/factory1.map --start 4,28 --goal 19,14
+	$(PY) benchmarks/table1.py --maps factory1 --sections table1
 
 test: $(STAMP)
 	$(PY) -m pytest -q
