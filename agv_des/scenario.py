@@ -463,7 +463,7 @@ class LayoutSpec(_Spec):
 
     map: str = _f(_Path("a MovingAI .map file"))
     sites: str | None = _f(_Optional(_Path("a sites .toml file")), None)
-    pitch_m: float = _f(_Num(0, 100, lo_open=True, unit="m"), 1.5)
+    pitch_m: float = _f(_Num(0, 100, lo_open=True, unit="m"), 1.6)
     connectivity: int = _f(_Connectivity(), 4)
 
 
@@ -1157,7 +1157,7 @@ def _build(path: str, state: _State) -> Scenario:
     if layout.pitch_m < min_pitch - 1e-12:
         raise src.error(("layout", "pitch_m"),
                         f"expected at least 1.5 x fleet.length_m + {MIN_PITCH_MARGIN_M:g} = "
-                        f"{_fmt(min_pitch)} m (a standing AGV reaches half its length into "
+                        f"{_fmt(round(min_pitch, 9))} m (a standing AGV reaches half its length into "
                         f"the next cell), got {_fmt(layout.pitch_m)}")
 
     # 2. the map and its sites

@@ -4,9 +4,12 @@ Time: the planner counts integer steps of ``step_s = pitch / v`` seconds (one ce
 v); step ``k`` is simulated time ``k * step_s``. A request made at time ``t`` is planned to
 start at step ``ceil(t / step_s)``, the first step boundary not in the past.
 
-Batching: all AGVs that ask for a route at the same simulated instant are planned together,
-in battery order (lowest SoC first; urgent AGVs before all others), against the reservations
-of AGVs already under way (Algorithm 1 with the start cells of lower-priority AGVs avoided).
+Batching: all AGVs whose requests share a start step are planned together, at that step's
+boundary, in battery order (lowest SoC first; urgent AGVs before all others), against the
+reservations of AGVs already under way (Algorithm 1 with the start cells of lower-priority
+AGVs avoided). Waiting for the boundary costs nothing, since no AGV could leave earlier,
+and it makes the priority order mean what the paper says: two AGVs that finish loading a
+few tenths of a second apart are still ranked by battery, not by who asked first.
 Idle AGVs are obstacles at their cells (``ReservationTable.park``); an AGV that arrives parks
 at its goal until its next plan.
 
@@ -20,6 +23,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections import deque
 from dataclasses import dataclass
 from typing import Callable
 
@@ -76,7 +80,9 @@ class Traffic:
         self.table = ReservationTable(grid, dt_steps=dt_steps)
         self.cells: dict[int, Cell] = {}
         self._pending: list[_Request] = []
-        self._batch_scheduled = False
+        self._batch_step: int | None = None   # start step of the batch being gathered
+        #: (time, start step, priority order) of recent batches, for reports and tests
+        self.batches: deque[tuple[float, int, tuple[int, ...]]] = deque(maxlen=10_000)
         self._on_plan = on_plan
         self.calls = 0
         self.failures = 0
@@ -97,18 +103,18 @@ class Traffic:
         :class:`Route`, or ``None`` when no conflict-free route was found this time."""
         ev = self.env.event()
         self._pending.append(_Request(agv, tuple(goal), float(battery), bool(urgent), ev))
-        if not self._batch_scheduled:
-            self._batch_scheduled = True
-            self.env.process(self._plan_batch())
+        if self._batch_step is None:
+            self._batch_step = self.step_at(self.env.now)
+            self.env.process(self._plan_batch(self._batch_step))
         return ev
 
-    def _plan_batch(self):
-        # yield once so that every request made at this instant joins the batch
-        yield self.env.timeout(0)
+    def _plan_batch(self, k0: int):
+        # gather every request made before the start step's boundary (timeout(0) at least,
+        # so that all requests of this instant join)
+        yield self.env.timeout(max(k0 * self.step_s - self.env.now, 0.0))
         batch, self._pending = self._pending, []
-        self._batch_scheduled = False
+        self._batch_step = None
         now = self.env.now
-        k0 = self.step_at(now)
         self.table.prune(before=k0 - 2 * self.table.dt_steps - 2)
         todo = sorted(batch, key=lambda r: r.agv)
         results: dict[int, Route | None] = {}
@@ -131,6 +137,7 @@ class Traffic:
                 self._on_plan(now, len(todo), elapsed)
             if res.solved:
                 order = list(res.order)
+                self.batches.append((now, k0, tuple(order)))
                 for r in todo:
                     plan = res.plans[r.agv]
                     cells = tuple(tuple(c) for c in plan.cells)

@@ -105,7 +105,7 @@ def edit(old: str, new: str, text: str = TINY) -> str:
 def test_tiny_scenario_loads_with_defaults(tiny):
     s = load_scenario(tiny / "s.toml")
     assert (s.name, s.seed, s.description) == ("tiny", 3, "")
-    assert (s.grid.width, s.grid.height, s.grid.pitch) == (8, 5, 1.5)
+    assert (s.grid.width, s.grid.height, s.grid.pitch) == (8, 5, 1.6)
     assert list(s.stations.items()) == [("A", (0, 0)), ("B", (7, 0)), ("C", (3, 2))]
     assert list(s.depots) == ["D1", "D2", "D3"] and s.start_depots == ("D1", "D2")
     assert s.fleet.depots == ("D1", "D2")  # resolved: the depot of each AGV
@@ -119,10 +119,10 @@ def test_tiny_scenario_loads_with_defaults(tiny):
     assert s.tasks.kind == "poisson" and s.tasks.due_s is None and s.breakdowns is None
     assert (s.policy.dispatch, s.planner.name, s.shift.hours, s.sumo.step_s) == \
         ("nearest", "pp-iac", 8.0, 0.1)
-    assert s.step_s == s.plan_step_s == 1.5 and s.dt_s == 1.5 and s.dt_steps == 1
+    assert s.step_s == s.plan_step_s == 1.6 and s.dt_s == 1.5 and s.dt_steps == 1
     assert s.hash == s.content_hash and s.policy.urgent_agvs == ()
     assert s.planner.options() == {"restarts": 2, "ants": 20, "iterations": 30, "alpha": 1.0,
-                                   "beta": 7.0, "rho": 0.3, "max_attempts": 5}
+                                   "beta": 7.0, "rho": 0.3, "attempts": 5}
     assert s.planner.options("pp-sipp") == {"restarts": 2}
     assert (s.tasks.flows[0].origin, s.tasks.flows[0].destination) == ("A", "B")
     assert s.tasks.schedule == () and s.tasks.schedule_file is None
@@ -131,11 +131,11 @@ def test_tiny_scenario_loads_with_defaults(tiny):
 
 
 def test_eq2_dt_steps_rounds_up(tiny):
-    text = edit("initial_soc_pct = [50, 60]", "initial_soc_pct = 80\nlength_m = 1.2\n"
-                "buffer_m = 0.9\nspeed_mps = 0.8")
+    text = edit("initial_soc_pct = [50, 60]", "initial_soc_pct = 80\nlength_m = 1.0\n"
+                "buffer_m = 1.1\nspeed_mps = 0.8")
     s = parse_scenario(text, path=tiny / "s.toml")
-    assert math.isclose(s.dt_s, 2.1 / 0.8) and math.isclose(s.step_s, 1.5 / 0.8)
-    assert s.dt_steps == 2  # ceil(2.1 / 1.5)
+    assert math.isclose(s.dt_s, 2.1 / 0.8) and math.isclose(s.step_s, 1.6 / 0.8)
+    assert s.dt_steps == 2  # ceil(2.1 / 1.6)
     assert s.fleet.initial_socs() == (80.0, 80.0)
 
 
@@ -243,9 +243,12 @@ def test_types_ranges_and_units(tiny, old, new, where):
      "10: fleet.wh_per_m_loaded: expected at least wh_per_m_empty (0.025 Wh/m), got 0.01"),
     ("[tasks]", "[sumo]\nstep_s = 1.0\n[tasks]\n",
      "14: sumo.step_s: expected at most the planner step layout.pitch_m / fleet.speed_mps = "
-     "0.75 s, got 1"),
+     "0.8 s, got 1"),
+    ("count = 2", "count = 2\nlength_m = 1.2",
+     "5: layout.pitch_m: expected at least 1.5 x fleet.length_m + 0.05 = 1.85 m (a standing "
+     "AGV reaches half its length into the next cell), got 1.6"),
     ("count = 2", "count = 2\nwidth_m = 2",
-     "10: fleet.width_m: expected at most layout.pitch_m (1.5 m, one lane), got 2"),
+     "10: fleet.width_m: expected at most layout.pitch_m (1.6 m, one lane), got 2"),
     ("count = 2", "count = 3", "10: fleet.initial_soc_pct: expected 3 numbers (one per AGV, "
                                "fleet.count = 3), got 2"),
     ('to = "C"', 'to = "B"', '20: tasks.flow[1].to: expected a station other than from (B), '

@@ -1,0 +1,166 @@
+"""The shift simulation with the real SUMO (libsumo): invariants, the paper's cases, queues,
+determinism. Every test here starts and closes one SUMO simulation."""
+
+from __future__ import annotations
+
+import csv
+import pathlib
+import subprocess
+import sys
+
+import pytest
+
+from agv_des.cli import main
+from agv_des.scenario import load_scenario
+from agv_des.simulation import World, run_shift, task_stream
+from reports import write_report
+from reports.shift import WALL_COLUMNS
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+SCEN = ROOT / "scenarios"
+SHIPPED = ["paper_map1", "paper_map2", "paper_avoidance", "factory_20"]
+
+
+def check_invariants(log, scenario) -> None:
+    done = sum(1 for t in log.tasks if t.delivered_s is not None)
+    failed = sum(1 for t in log.tasks if t.failed)
+    open_ = sum(1 for t in log.tasks if t.delivered_s is None and not t.failed)
+    assert len(log.tasks) == done + open_ + failed
+    assert log.collisions == 0
+    assert log.teleports == 0
+    assert log.min_separation_m >= scenario.fleet.length_m
+    cap = scenario.fleet.capacity_wh
+    for v in log.vehicles:
+        start = v.soc_start_pct / 100 * cap
+        end = v.soc_end_pct / 100 * cap
+        assert start + v.energy_charged_wh - v.energy_consumed_wh == pytest.approx(end, rel=1e-3, abs=0.1)
+        assert 0.0 <= v.soc_end_pct <= 100.0
+    assert all(0.0 <= s.soc_pct <= 100.0 for s in log.soc_samples)
+    for a in log.vehicles:  # the state spans of every AGV tile the shift
+        spans = sorted((s for s in log.spans if s.agv == a.agv), key=lambda s: s.start_s)
+        assert spans[0].start_s == 0.0 and spans[-1].end_s == pytest.approx(log.shift_hours * 3600)
+        for s0, s1 in zip(spans, spans[1:]):
+            assert s1.start_s == pytest.approx(s0.end_s)
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_scenarios_keep_the_invariants(name, tmp_path):
+    scenario = load_scenario(SCEN / f"{name}.toml")
+    hours = min(scenario.shift.hours, 0.5)
+    log = run_shift(scenario, hours=hours, out_dir=str(tmp_path))
+    check_invariants(log, scenario)
+    assert sum(1 for t in log.tasks if t.delivered_s is not None) > 0
+
+
+def _schedule_scenario(tmp_path, rows, *, extra="", fleet=None) -> pathlib.Path:
+    """paper_map1 with a fixed schedule instead of its Poisson flows."""
+    text = (SCEN / "paper_map1.toml").read_text()
+    head = text.split("[[tasks.flow]]")[0]
+    tail = text[text.index("[policy]"):]
+    head = head.replace('map = "maps/factory1.map"', f'map = "{SCEN / "maps" / "factory1.map"}"')
+    if fleet:
+        head = head.replace("initial_soc_pct = [41, 45, 25, 30]", fleet)
+    (tmp_path / "tasks.csv").write_text("time_s,from,to\n" + "".join(f"{r}\n" for r in rows))
+    path = tmp_path / "s.toml"
+    path.write_text(head + 'schedule = "tasks.csv"\n\n' + extra + tail)
+    return path
+
+
+def test_first_dispatch_follows_the_papers_battery_order(tmp_path):
+    # Section 4.1: 41/45/25/30 % -> 3 > 4 > 1 > 2 when all four are dispatched together
+    path = _schedule_scenario(tmp_path, ["0,S1,S4", "0,S2,S5", "0,S3,S6", "0,S6,S1"])
+    scenario = load_scenario(path)
+    world = World(scenario, seed=1, hours=0.05, out_dir=str(tmp_path))
+    try:
+        world.run()
+        first = world.traffic.batches[0]
+    finally:
+        world.close()
+    assert first[0] == 0.0 and first[2] == (3, 4, 1, 2)
+
+
+def test_avoidance_scenario_agv2_yields_at_the_centre(tmp_path):
+    scenario = load_scenario(SCEN / "paper_avoidance.toml")
+    world = World(scenario, seed=1, hours=0.05, out_dir=str(tmp_path))
+    try:
+        log = world.run()
+    finally:
+        world.close()
+    # the loaded legs were planned together, urgent AGV 1 first
+    loaded = [b for b in world.traffic.batches if len(b[2]) == 2 and b[0] > 0]
+    assert loaded and loaded[0][2] == (1, 2)
+    waits = [c for c in log.conflicts if c.kind == "wait"]
+    assert waits and {c.agv for c in waits} == {2}   # AGV 1 never waits, AGV 2 yields
+    assert all(c.seconds > 0 for c in waits)
+    centre = (7, 7)
+    r1, r2 = log.routes[1][1], log.routes[2][1]   # second leg of each: to the workstation
+    assert centre in r1 and centre in r2
+    check_invariants(log, scenario)
+
+
+def test_one_charging_point_makes_a_queue(tmp_path):
+    path = _schedule_scenario(tmp_path, ["3000,S1,S4"], fleet="initial_soc_pct = [15, 16, 17, 90]",
+                              extra="")
+    text = path.read_text().replace("[chargers.C1]", "[chargers.C1]\ncells = [[23, 1]]")
+    path.write_text(text.replace("power_kw = 0.6", "power_kw = 3.0"))
+    scenario = load_scenario(path)
+    log = run_shift(scenario, hours=1.5, out_dir=str(tmp_path))
+    charges = sorted(log.charges, key=lambda c: c.start_s)
+    assert [c.agv for c in charges][:3] == [1, 2, 3]
+    assert all(c.queued_s == 0.0 for c in charges[:3])
+    # one point: each session starts after the previous one ended
+    for a, b in zip(charges, charges[1:]):
+        assert b.start_s >= a.end_s
+    waited = {s.agv for s in log.spans if s.state == "waiting_charger" and s.end_s > s.start_s}
+    assert {2, 3} <= waited
+    assert all(c.soc_out_pct >= scenario.policy.resume_above_pct - 1e-6 for c in charges[:2])
+    check_invariants(log, scenario)
+
+
+def test_task_stream_depends_on_seed_only(tmp_path):
+    sc = load_scenario(SCEN / "factory_20.toml")
+    a = task_stream(sc, 3, 3600.0)
+    assert a == task_stream(sc.with_overrides(fleet_count=8), 3, 3600.0)  # common random numbers
+    assert a != task_stream(sc, 4, 3600.0)
+
+
+def _rows(path):
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_same_seed_same_report_in_separate_processes(tmp_path):
+    outs = []
+    for k in range(2):
+        out = tmp_path / f"run{k}"
+        subprocess.run([sys.executable, "-m", "agv_des", "run", str(SCEN / "paper_map1.toml"),
+                        "--hours", "0.3", "--out", str(out)], check=True, cwd=ROOT,
+                       capture_output=True, text=True)
+        outs.append(out)
+    a, b = (_rows(o / "shift_summary.csv")[0] for o in outs)
+    for col in WALL_COLUMNS:
+        a.pop(col), b.pop(col)
+    assert a == b
+    for name in ("tasks.csv", "vehicles.csv"):
+        assert (outs[0] / name).read_bytes() == (outs[1] / name).read_bytes()
+
+
+def test_cli_run_writes_the_report(tmp_path, capsys):
+    out = tmp_path / "r"
+    assert main(["run", str(SCEN / "paper_avoidance.toml"), "--hours", "0.05", "--seed", "4",
+                 "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "reports:" in text and str(out) in text
+    row = _rows(out / "shift_summary.csv")[0]
+    assert row["seed"] == "4" and row["complete"] == "true" and row["collisions"] == "0"
+    assert float(row["shift_hours"]) == 0.05
+
+
+def test_cli_run_errors(tmp_path, capsys, monkeypatch):
+    assert main(["run", str(tmp_path / "none.toml")]) == 2
+    assert "none.toml" in capsys.readouterr().err
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    assert main(["run", str(SCEN / "paper_avoidance.toml"), "--gui"]) == 2
+    assert "no display" in capsys.readouterr().err
+    assert main(["run", str(SCEN / "paper_avoidance.toml"), "--hours", "-1"]) == 2
