@@ -283,3 +283,4 @@ def sipp(grid: Grid, start: Cell, goal: Cell, *, reservations: ReservationTable 
     w = grid.width
     cells = tuple((int(i % w), int(i // w)) for i in path)
     return Plan(agent_id=agent, start_time=t0, cells=cells)
+
