@@ -324,8 +324,8 @@ def _initial_tau(size: int, rules: Rules, state: np.ndarray) -> np.ndarray:
 def warm_up() -> None:
     """Compile (or load from the on-disk cache) the kernel now, on a 2x2 grid.
 
-    The first colony call otherwise pays this (about a second from cache, longer when the
-    cache is cold); benchmarks and the CLI call it before timing.
+    The first colony call otherwise pays this: about 0.2 s from the cache, several seconds
+    when the cache is cold. Benchmarks and the CLI call it before timing.
     """
     grid = Grid.from_array(np.zeros((2, 2), dtype=bool))
     rules = Rules(on_moves=True, init="uniform", c=1.0, update=UPDATE_IAC)

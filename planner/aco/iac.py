@@ -28,9 +28,12 @@ Each deviation is an option; ``benchmarks/table1.py`` measures each by turning i
 2. ``deposit="best"``: only the iteration-best ant deposits ``m (L_max - l) / l`` (as MMAS
    deposits Q / L), not every arrived ant, which reinforces mediocre routes too.
 3. ``lmax_floor=0.5``: L_max is raised to at least ``(1 + lmax_floor) l``, so the best
-   route's deposit never falls below ``m * lmax_floor`` once the colony agrees.
+   route's deposit never falls below ``m * lmax_floor`` when the colony agrees or a single
+   ant arrives (with ``dead_end="discard"``). With backtracking ants the iteration's worst
+   route is long enough that the floor rarely binds: no measurable effect on the benchmark
+   maps, kept as insurance.
 4. ``reclamp=True``: a mutated value is clamped into the bounds again, so Eq. 10 cannot lift
-   an entry far above tau_max and freeze a route.
+   an entry far above tau_max and freeze a route (a small effect, within the noise).
 5. ``restart=50``: after 50 iterations without a shorter route the pheromone is drawn afresh
    by Eq. 7 (the best-so-far route is kept). A random initial pheromone commits the colony
    early to whatever region it favours; a redraw gives it another independent start, as
