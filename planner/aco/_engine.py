@@ -32,8 +32,9 @@ code runs per ant or per step; a variant module only resolves its constants into
   and deposits nothing.
 * **Route shortening** (a daemon action in Dorigo & Stützle's terms; ``shorten``, default 4):
   after the walks, the ``shorten`` shortest distinct routes of the iteration are shortened by
-  greedy string pulling (:func:`_shorten`): a sub-route longer than the octile distance
-  between its ends is replaced by at most two straight runs of legal moves, loops are cut.
+  greedy string pulling (:func:`_shorten`): a sub-route (of at most ``_WINDOW`` = 24 moves)
+  longer than the octile distance between its ends is replaced by at most two straight runs
+  of legal moves, and loops are cut.
   The iteration-best route (history, best-so-far, deposits) is taken after shortening;
   ``history_mean`` is the mean of the raw walks. ``shorten=0`` turns it off.
 * **Fallback.** With ``discard``, if no ant of the ``iterations`` reached the goal, the engine
@@ -344,6 +345,10 @@ _U7 = np.uint64(7)
 _U11 = np.uint64(11)
 _U64 = np.uint64(64)
 _INV53 = 1.0 / 9007199254740992.0  # 2**-53
+#: Route shortening looks at most this many moves ahead. Shortcuts in mazes are local and
+#: routes across open floors are short, so the bound costs no quality on the benchmark maps
+#: and cuts the cost per route from O(n**2) to O(n * _WINDOW) for long maze routes.
+_WINDOW = 24
 
 
 @njit(cache=True, inline="always")
@@ -575,7 +580,7 @@ def _shorten(route, mv, n, nbr, cost, width, conn8, move_of, offsets, run, pos, 
     while i < n - 1:
         moved = False
         xi, yi, li = xs[i], ys[i], plen[i] + 1e-9
-        for j in range(n - 1, i + 1, -1):
+        for j in range(min(n - 1, i + _WINDOW), i + 1, -1):
             dx = abs(xs[j] - xi)
             dy = abs(ys[j] - yi)
             if plen[j] - li <= dx + dy + diag * min(dx, dy):
