@@ -42,7 +42,7 @@ from planner.distance import distance_field
 from planner.grid import Cell
 from reports.log import RunLog, SocSample, TaskRecord, VehicleRecord
 
-__all__ = ["World", "run_shift", "task_stream"]
+__all__ = ["World", "run_shift", "start_sumo", "task_stream"]
 
 log = logging.getLogger(__name__)
 
@@ -77,6 +77,33 @@ def task_stream(scenario, seed: int, horizon_s: float) -> list[tuple[float, str,
     return [(t, a, b) for t, _, a, b in out]
 
 
+def start_sumo(scenario, out_dir: str, *, gui: bool = False, seed: int = 0,
+               measure: bool = True) -> SumoBridge:
+    """Build (or reuse) the scenario's SUMO network in ``out_dir/net`` and start SUMO on it."""
+    f = scenario.fleet
+    grid = scenario.grid
+    vtype = AgvType(length_m=f.length_m, width_m=f.width_m, max_speed_mps=f.speed_mps,
+                    accel_mps2=f.accel_mps2, decel_mps2=f.decel_mps2)
+    sites = Sites(stations=dict(scenario.stations), depots=dict(scenario.depots),
+                  chargers={n: ChargerSite(cells=tuple(map(tuple, c.cells)), power_kw=c.power_kw,
+                                           efficiency=c.efficiency)
+                            for n, c in scenario.chargers.items()})
+    net = build_network(grid, connectivity=scenario.connectivity,
+                        out_dir=os.path.join(out_dir, "net"), sites=sites, vtype=vtype, cache=True)
+    nbr, _ = grid.neighbor_table(scenario.connectivity)
+    edges: dict[tuple[Cell, Cell], str] = {}
+    for i in range(nbr.shape[0]):
+        a = grid.cell(i)
+        for j in nbr[i]:
+            if j >= 0:
+                b = grid.cell(int(j))
+                edges[(a, b)] = edge_id(a, b)
+    return SumoBridge(net_file=str(net.net_file), add_file=str(net.add_file), edges=edges,
+                      pitch_m=grid.pitch, length_m=f.length_m, vtype_id=net.vtype_id,
+                      step_s=scenario.sumo.step_s, gui=gui, seed=seed, measure=measure,
+                      max_speed_mps=f.speed_mps)
+
+
 @dataclass(frozen=True)
 class _Charger:
     cells: tuple[Cell, ...]
@@ -90,7 +117,14 @@ class World:
 
     def __init__(self, scenario, *, seed: int, hours: float, out_dir: str,
                  planner: str | None = None, gui: bool = False,
-                 progress: Callable[[float, int], None] | None = None) -> None:
+                 progress: Callable[[float, int], None] | None = None,
+                 trace: list | None = None) -> None:
+        if scenario.connectivity != 4:
+            # the planner gives every move one step; in SUMO a diagonal is sqrt(2) longer, so
+            # execution would fall behind the plan on every diagonal
+            raise SimulationError(f"{scenario.path}: layout.connectivity: the simulation moves "
+                                  f"AGVs 4-connected, got {scenario.connectivity} (8 is for "
+                                  "'agv-des plan' and 'agv-des mapf')")
         self.scenario = scenario
         self.seed = int(seed)
         self.hours = float(hours)
@@ -112,6 +146,8 @@ class World:
         self.retry_s = max(5.0, 2 * scenario.plan_step_s)
         self.max_charge_s = 24 * 3600.0
         self._progress = progress
+        #: when a list: every route handed to SUMO, as (t, agv, cells, times) (benchmarks)
+        self.trace = trace
         self._distance_cache: dict[Cell, np.ndarray] = {}
 
         self.env = simpy.Environment()
@@ -133,7 +169,7 @@ class World:
                                seed=int(plan_seq.generate_state(1)[0] % (2**31)),
                                on_plan=self._on_plan)
         self.dispatcher = Dispatcher(self, self.policy.dispatch)
-        self.mover = self._start_sumo(out_dir, gui)
+        self.mover = start_sumo(scenario, out_dir, gui=gui, seed=self.seed)
         socs = _initial_socs(self.fleet, np.random.default_rng(soc_seq))
         self.agvs: list[Agv] = []
         depot_names = list(self.fleet.depots)
@@ -152,30 +188,6 @@ class World:
         self.env.process(self._sampler())
 
     # -- set-up ---------------------------------------------------------------------------
-    def _start_sumo(self, out_dir: str, gui: bool) -> SumoBridge:
-        sc = self.scenario
-        f = self.fleet
-        vtype = AgvType(length_m=f.length_m, width_m=f.width_m, max_speed_mps=f.speed_mps,
-                        accel_mps2=f.accel_mps2, decel_mps2=f.decel_mps2)
-        sites = Sites(stations=dict(self.stations), depots=dict(self.depots),
-                      chargers={n: ChargerSite(cells=c.cells, power_kw=c.power_kw,
-                                               efficiency=c.efficiency)
-                                for n, c in self.chargers.items()})
-        net = build_network(self.grid, connectivity=sc.connectivity,
-                            out_dir=os.path.join(out_dir, "net"), sites=sites, vtype=vtype,
-                            cache=True)
-        nbr, _ = self.grid.neighbor_table(sc.connectivity)
-        edges: dict[tuple[Cell, Cell], str] = {}
-        for i in range(nbr.shape[0]):
-            a = self.grid.cell(i)
-            for j in nbr[i]:
-                if j >= 0:
-                    b = self.grid.cell(int(j))
-                    edges[(a, b)] = edge_id(a, b)
-        return SumoBridge(net_file=str(net.net_file), add_file=str(net.add_file), edges=edges,
-                          pitch_m=self.grid.pitch, length_m=f.length_m, vtype_id=net.vtype_id,
-                          step_s=sc.sumo.step_s, gui=gui, seed=self.seed)
-
     # -- services for the AGVs --------------------------------------------------------------
     def distance_m(self, a: Cell, b: Cell) -> float:
         """Exact grid path length from ``a`` to ``b`` in metres (fields cached per target)."""
@@ -220,6 +232,8 @@ class World:
         for done in self.mover.advance(self.env.now):  # catch SUMO up before the new route
             self._arrived(done)
         self.mover.drive(agv, route.cells, route.times)
+        if self.trace is not None:
+            self.trace.append((self.env.now, agv, route.cells, route.times))
         if not self._motion.triggered:
             self._motion.succeed()
 
@@ -243,14 +257,31 @@ class World:
             self.dispatcher.add_task(task)
 
     def _stepper(self):
-        step = self.mover.step_s
+        """Advance SUMO in lock-step with SimPy.
+
+        SUMO runs ahead, step by step, up to the next SimPy event (nothing can change a route
+        before it) or the first arrival, whichever comes first; then SimPy is brought to
+        SUMO's time and the arrivals become SimPy events. While no AGV moves, the stepper
+        sleeps and SUMO catches up in one call when the next route is handed over.
+        """
+        mover = self.mover
+        step = mover.step_s
         while True:
-            if self.mover.moving_count() == 0:
+            if mover.moving_count() == 0:
                 self._motion = self.env.event()
                 yield self._motion
-            k = math.floor(self.env.now / step + 1e-9) + 1
-            yield self.env.timeout(max(k * step - self.env.now, 0.0))
-            for agv in self.mover.advance(self.env.now):
+            limit = min(self.env.peek(), self.horizon_s)
+            if math.floor(limit / step + 1e-9) <= mover.step_index:
+                # the next SimPy event comes before the next SUMO step: let it happen first
+                nxt = (mover.step_index + 1) * step
+                yield self.env.timeout(max(min(limit, nxt) - self.env.now, 0.0))
+                if self.env.now >= nxt - 1e-9:
+                    for agv in mover.advance(self.env.now):
+                        self._arrived(agv)
+                continue
+            arrived = mover.advance(limit, until_arrival=True)
+            yield self.env.timeout(max(mover.time - self.env.now, 0.0))
+            for agv in arrived:
                 self._arrived(agv)
 
     def _sampler(self):

@@ -33,6 +33,7 @@ text, so they can cross process boundaries (sweeps) and print as one line.
 
 from __future__ import annotations
 
+import heapq
 import logging
 import math
 import os
@@ -85,6 +86,7 @@ class _Vehicle:
     route_base: int = 0          # SUMO's route index of ``route[0]`` (SUMO keeps the past)
     stopped_step: int = 1        # SUMO step in which the vehicle's current stop began
     pending: tuple | None = None  # (route, [(edge, until)], depart_at) not yet given to SUMO
+    still_pt: tuple[float, float] | None = None  # centre while standing (cached)
 
 
 class SumoBridge:
@@ -96,8 +98,14 @@ class SumoBridge:
 
     def __init__(self, *, net_file: str, add_file: str | None, edges: dict[tuple[Cell, Cell], str],
                  pitch_m: float, length_m: float, vtype_id: str, step_s: float = 0.1,
-                 gui: bool = False, seed: int = 0, extra_args: Sequence[str] = ()) -> None:
+                 gui: bool = False, seed: int = 0, extra_args: Sequence[str] = (),
+                 measure: bool = True, max_speed_mps: float = 1.0) -> None:
         self.step_s = float(step_s)
+        self.measure = bool(measure)  # False: no per-step safety queries (benchmark replays)
+        # two centres approach each other by at most this much per step
+        self._closing_per_step = 2.0 * float(max_speed_mps) * self.step_s
+        self._next_check = 0
+        self.separation_checks = 0
         self.pitch = float(pitch_m)
         self.half_length = 0.5 * float(length_m)
         self.vtype_id = vtype_id
@@ -121,6 +129,13 @@ class SumoBridge:
         self.collision_log: list[tuple[float, int, int]] = []
         self.steps_run = 0
         self._colliding: set[tuple[str, str]] = set()
+        self._moving: dict[int, _Vehicle] = {}       # agv -> vehicle, in drive order
+        self._to_apply: list[_Vehicle] = []
+        self._departures: list[tuple[float, int]] = []  # heap of (depart_at, agv)
+        self._still: np.ndarray | None = None          # cached centres of standing vehicles
+        self._still_ids: list[int] = []
+        self._still_pts: list[tuple[float, float]] = []
+        self._still_min = math.inf                       # closest pair of standing vehicles
         self._traci = None
         self._start(net_file, add_file, gui, seed, extra_args)
 
@@ -146,6 +161,9 @@ class SumoBridge:
 
             libsumo.start([_sumo_binary("sumo")] + args)
             self._traci = libsumo
+        # libsumo's raw step skips traci's step-listener bookkeeping (none are used here)
+        self._sim_step = (self._traci.simulation.step if self._traci.__name__ == "libsumo"
+                          else self._traci.simulationStep)
         from traci import constants as tc
 
         self._vars = (tc.VAR_ROAD_ID, tc.VAR_LANEPOSITION, tc.VAR_ROUTE_INDEX)
@@ -221,6 +239,10 @@ class SumoBridge:
         v.cell = legs[-1][0]
         v.edge_in = route[-1]
         v.moving = True
+        v.still_pt = None
+        self._moving[agv] = v
+        self._to_apply.append(v)
+        self._still = None
 
     def _apply(self, v: _Vehicle) -> None:
         """Give a pending route to SUMO.
@@ -245,6 +267,7 @@ class SumoBridge:
         v.route = route
         v.route_base = max(base, 0)
         v.depart_at = depart_at
+        heapq.heappush(self._departures, (depart_at, v.agv))
         v.pending = None
 
     def _stop_pos(self, edge: str) -> float:
@@ -257,7 +280,12 @@ class SumoBridge:
         return d if d >= 0.0 else 0.0
 
     def moving_count(self) -> int:
-        return sum(1 for v in self._vehicles.values() if v.moving)
+        return len(self._moving)
+
+    @property
+    def step_index(self) -> int:
+        """SUMO's current step (time = ``step_index * step_s``)."""
+        return self._step
 
     def position_m(self, agv: int) -> tuple[float, float]:
         """Centre of the AGV in workshop metres (x right, y down), from SUMO's state."""
@@ -270,27 +298,43 @@ class SumoBridge:
     def time(self) -> float:
         return self._step * self.step_s
 
-    def advance(self, t: float) -> list[int]:
-        """Step SUMO up to simulated time ``t``; returns AGVs that reached their goal cell."""
+    def advance(self, t: float, *, until_arrival: bool = False) -> list[int]:
+        """Step SUMO up to simulated time ``t``; returns the AGVs that reached their goal.
+
+        With ``until_arrival`` it returns right after the first step in which an AGV arrived
+        (the caller then brings SimPy to :attr:`time`).
+        """
+        try:
+            return self._advance(t, until_arrival)
+        except SimulationError:
+            raise
+        except Exception as exc:  # libsumo.TraCIException and friends: text only
+            raise SimulationError(f"SUMO: {exc}") from None
+
+    def _advance(self, t: float, until_arrival: bool) -> list[int]:
         arrived: list[int] = []
         target = int(math.floor(t / self.step_s + 1e-9))
         tr = self._traci
+        sim_step = self._sim_step
         while self._step < target:
             now = self._step * self.step_s
-            for v in self._vehicles.values():
-                if (v.pending is not None and self._step > v.stopped_step
-                        and tr.vehicle.getSpeed(v.vid) == 0.0):
-                    self._apply(v)
-                if v.depart_at is not None and v.depart_at <= now + 1e-9:
-                    self._call(tr.vehicle.resume, v.vid)
-                    v.depart_at = None
-            if not any(v.moving for v in self._vehicles.values()):
+            if self._to_apply:
+                for v in list(self._to_apply):
+                    if self._step > v.stopped_step and tr.vehicle.getSpeed(v.vid) == 0.0:
+                        self._to_apply.remove(v)
+                        self._apply(v)
+            while self._departures and self._departures[0][0] <= now + 1e-9:
+                _, agv = heapq.heappop(self._departures)
+                v = self._vehicles[agv]
+                tr.vehicle.resume(v.vid)
+                v.depart_at = None
+            if not self._moving:
                 # nobody moves until the next departure: let SUMO run that stretch in one call
                 self._step = target
-                self._call(tr.simulationStep, self._step * self.step_s)
+                sim_step(self._step * self.step_s)
                 break
             self._step += 1
-            self._call(tr.simulationStep, self._step * self.step_s)
+            sim_step(self._step * self.step_s)
             self.steps_run += 1
             for vid in tr.simulation.getStopStartingVehiclesIDList():
                 v = self._by_vid.get(vid)
@@ -300,11 +344,19 @@ class SumoBridge:
                         and len(tr.vehicle.getStops(vid, 2)) == 1):
                     v.moving = False
                     v.stopped_step = self._step
+                    del self._moving[v.agv]
+                    self._still = None
                     arrived.append(v.agv)
-            self._check_safety(tr)
+            if self.measure:
+                self._check_events(tr)
+                if self._step >= self._next_check:
+                    self._check_separation(tr)
+            if arrived and until_arrival:
+                break
         return arrived
 
-    def _check_safety(self, tr) -> None:
+    def _check_events(self, tr) -> None:
+        """Teleports and collisions, as SUMO registers them (every step)."""
         n_tel = tr.simulation.getStartingTeleportNumber()
         if n_tel:
             self.teleports += n_tel
@@ -316,22 +368,80 @@ class SumoBridge:
             self._colliding = pairs
         elif self._colliding:
             self._colliding = set()
+
+    def _check_separation(self, tr) -> None:
+        """The smallest distance between AGV centres, exact over every step.
+
+        A check finds the current closest pair ``d_now``; since two centres approach each
+        other by at most ``2 v_max`` per second, none can fall below the record ``r`` within
+        the next ``(d_now - r) / (2 v_max step)`` steps, and those are skipped. The record is
+        therefore the same as with a check at every step, at a fraction of the cost.
+        """
         if len(self._vehicles) < 2:
+            self._next_check = self._step + 10**9
             return
+        self.separation_checks += 1
         results = tr.vehicle.getAllSubscriptionResults()
-        ids = [vid for vid in results if vid in self._by_vid]
-        if len(ids) >= 2:
-            pts = np.array([self._centre(self._by_vid[vid], results[vid]) for vid in ids])
-            d = pts[:, None, :] - pts[None, :, :]
-            dist = np.sqrt((d * d).sum(axis=2))
-            np.fill_diagonal(dist, np.inf)
-            k = int(dist.argmin())
-            m = float(dist.flat[k])
-            if m < self.min_separation_m:
-                self.min_separation_m = m
-                i, j = divmod(k, len(ids))
-                self.min_separation_at = (self.time, self._by_vid[ids[i]].agv,
-                                          self._by_vid[ids[j]].agv)
+        if self._still is None:
+            # standing vehicles do not move: their centres are computed once per standstill
+            ids, pts = [], []
+            for v in self._vehicles.values():
+                if not v.moving and v.vid in results:
+                    if v.still_pt is None:
+                        v.still_pt = self._centre(v, results[v.vid])
+                    ids.append(v.agv)
+                    pts.append(v.still_pt)
+            self._still_ids = ids
+            self._still_pts = pts
+            self._still = np.array(pts, dtype=float).reshape(-1, 2)
+            self._still_min = math.inf
+            if len(pts) > 1:
+                st = self._still
+                dd = np.hypot(st[:, None, 0] - st[None, :, 0], st[:, None, 1] - st[None, :, 1])
+                dd[np.tril_indices(len(st))] = np.inf
+                k = int(dd.argmin())
+                self._still_min = float(dd.flat[k])
+                i, j = divmod(k, len(st))
+                if self._still_min < self.min_separation_m:  # two standing AGVs too close
+                    self.min_separation_m = self._still_min
+                    self.min_separation_at = (self.time, *sorted((ids[i], ids[j])))
+        movers = [v for v in self._moving.values() if v.vid in results]
+        mpts = [self._centre(v, results[v.vid]) for v in movers]
+        now_min, pair = self._still_min, None
+        if len(mpts) + len(self._still_ids) <= 8:  # small fleets: plain Python is faster
+            still = list(zip(self._still_ids, self._still_pts))
+            for i, (x, y) in enumerate(mpts):
+                for j in range(i + 1, len(mpts)):
+                    d = math.hypot(x - mpts[j][0], y - mpts[j][1])
+                    if d < now_min:
+                        now_min, pair = d, (movers[i].agv, movers[j].agv)
+                for agv, (sx, sy) in still:
+                    d = math.hypot(x - sx, y - sy)
+                    if d < now_min:
+                        now_min, pair = d, (movers[i].agv, agv)
+        elif mpts:
+            m = np.array(mpts)
+            if len(m) > 1:
+                dm = np.hypot(m[:, None, 0] - m[None, :, 0], m[:, None, 1] - m[None, :, 1])
+                dm[np.tril_indices(len(m))] = np.inf
+                k = int(dm.argmin())
+                if dm.flat[k] < now_min:
+                    i, j = divmod(k, len(m))
+                    now_min, pair = float(dm.flat[k]), (movers[i].agv, movers[j].agv)
+            if len(self._still):
+                st = self._still
+                ds = np.hypot(m[:, None, 0] - st[None, :, 0], m[:, None, 1] - st[None, :, 1])
+                k = int(ds.argmin())
+                if ds.flat[k] < now_min:
+                    i, j = divmod(k, len(st))
+                    now_min, pair = float(ds.flat[k]), (movers[i].agv, self._still_ids[j])
+        if now_min < self.min_separation_m:
+            self.min_separation_m = now_min
+            if pair is not None:
+                self.min_separation_at = (self.time, *sorted(pair))
+        slack = now_min - self.min_separation_m
+        skip = int(slack / self._closing_per_step) if math.isfinite(slack) else 0
+        self._next_check = self._step + max(1, skip)
 
     def _centre(self, v: _Vehicle, res: dict) -> tuple[float, float]:
         tc = self._tc

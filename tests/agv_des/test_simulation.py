@@ -81,7 +81,8 @@ def test_first_dispatch_follows_the_papers_battery_order(tmp_path):
 
 def test_avoidance_scenario_agv2_yields_at_the_centre(tmp_path):
     scenario = load_scenario(SCEN / "paper_avoidance.toml")
-    world = World(scenario, seed=1, hours=0.05, out_dir=str(tmp_path))
+    trace: list = []
+    world = World(scenario, seed=1, hours=0.05, out_dir=str(tmp_path), trace=trace)
     try:
         log = world.run()
     finally:
@@ -89,12 +90,15 @@ def test_avoidance_scenario_agv2_yields_at_the_centre(tmp_path):
     # the loaded legs were planned together, urgent AGV 1 first
     loaded = [b for b in world.traffic.batches if len(b[2]) == 2 and b[0] > 0]
     assert loaded and loaded[0][2] == (1, 2)
-    waits = [c for c in log.conflicts if c.kind == "wait"]
-    assert waits and {c.agv for c in waits} == {2}   # AGV 1 never waits, AGV 2 yields
-    assert all(c.seconds > 0 for c in waits)
+    legs = {agv: (cells, times) for t, agv, cells, times in trace if t == loaded[0][0]}
     centre = (7, 7)
-    r1, r2 = log.routes[1][1], log.routes[2][1]   # second leg of each: to the workstation
-    assert centre in r1 and centre in r2
+    shortest = {a: world.distance_m(legs[a][0][0], legs[a][0][-1]) / scenario.pitch_m for a in (1, 2)}
+    assert centre in legs[1][0] and len(legs[1][0]) - 1 == shortest[1]  # AGV 1: straight through
+    assert len(legs[2][0]) - 1 > shortest[2]           # AGV 2 yields: it waits or detours
+    if centre in legs[2][0]:                           # if it crosses, then after AGV 1 has passed
+        t1 = min(t for c, t in zip(*legs[1]) if c == centre)
+        t2 = min(t for c, t in zip(*legs[2]) if c == centre)
+        assert t2 - t1 > scenario.dt_steps * scenario.plan_step_s
     check_invariants(log, scenario)
 
 

@@ -1,0 +1,182 @@
+"""Shift simulation benchmark: wall time of whole shifts, the cost of SimPy + planning over
+SUMO alone, and memory over long runs (the goals of the simulation issue).
+
+Run from the repository root while nothing else runs on the machine::
+
+    .venv/bin/python benchmarks/shift.py                 # all cases
+    .venv/bin/python benchmarks/shift.py --cases paper_map1 --json benchmarks/results/shift.json
+
+Cases (each in a fresh process, because libsumo holds one simulation per process and so that
+peak RSS is the run's own):
+
+* ``paper_map1``: ``scenarios/paper_map1.toml``, 8 h, its planner (pp-iac). Goal <= 15 s.
+* ``factory_20-sipp`` / ``factory_20-iac``: ``scenarios/factory_20.toml``, 8 h, pp-sipp
+  (goal <= 60 s) and pp-iac (goal <= 300 s).
+* ``replay``: the SUMO-alone reference. The full simulation records every route it hands to
+  SUMO (time, AGV, cells, times); a second process replays exactly those routes through the
+  same bridge with no SimPy, no dispatching and no planning, once with the per-step safety
+  measurement (separation, collisions) and once without. Ratio = full wall / replay wall;
+  goal <= 2 against the bare replay.
+* ``memory``: peak RSS (``ru_maxrss``) of the same scenario over 8 h and 24 h; flat memory
+  means the 24 h peak is close to the 8 h peak.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pathlib
+import pickle
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+CASES = ("paper_map1", "factory_20-sipp", "factory_20-iac", "replay", "memory")
+
+
+def _child(argv: list[str]) -> dict:
+    """Run this script in child mode; returns its JSON answer plus the child's peak RSS."""
+    proc = subprocess.run([sys.executable, __file__, "--child", *argv], cwd=ROOT,
+                          capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise SystemExit(f"child {argv} failed:\n{proc.stderr[-2000:]}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def child_run(scenario: str, hours: float, planner: str | None, trace_file: str | None) -> dict:
+    from agv_des.scenario import load_scenario
+    from agv_des.simulation import World
+    from reports import write_report
+
+    sc = load_scenario(ROOT / "scenarios" / f"{scenario}.toml")
+    trace = [] if trace_file else None
+    with tempfile.TemporaryDirectory() as out:
+        t0 = time.perf_counter()
+        world = World(sc, seed=sc.seed, hours=hours, out_dir=out, planner=planner, trace=trace)
+        try:
+            log = world.run()
+        finally:
+            world.close()
+        t_sim = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        write_report(log, out)
+        t_report = time.perf_counter() - t1
+    if trace_file:
+        with open(trace_file, "wb") as fh:
+            pickle.dump({"trace": trace, "hours": hours}, fh)
+    done = sum(1 for t in log.tasks if t.delivered_s is not None)
+    return {"wall_s": t_sim, "report_s": t_report, "tasks_arrived": len(log.tasks),
+            "tasks_delivered": done, "collisions": log.collisions, "teleports": log.teleports,
+            "min_separation_m": log.min_separation_m, "planner_s": log.planner_seconds,
+            "planner_calls": log.planner_calls, "rss_mb": _rss_mb()}
+
+
+def child_replay(scenario: str, trace_file: str, measure: bool) -> dict:
+    from agv_des.scenario import load_scenario
+    from agv_des.simulation import start_sumo
+
+    sc = load_scenario(ROOT / "scenarios" / f"{scenario}.toml")
+    with open(trace_file, "rb") as fh:
+        data = pickle.load(fh)
+    with tempfile.TemporaryDirectory() as out:
+        # the network is built before the clock starts, as in the full run's cache hit
+        bridge = start_sumo(sc, out, seed=sc.seed, measure=measure)
+        try:
+            t0 = time.perf_counter()
+            for i, name in enumerate(sc.start_depots):
+                bridge.add_agv(i + 1, sc.depots[name])
+            for t, agv, cells, times in data["trace"]:
+                bridge.advance(t)
+                bridge.drive(agv, cells, times)
+            bridge.advance(data["hours"] * 3600.0)
+            wall = time.perf_counter() - t0
+        finally:
+            bridge.close()
+    return {"wall_s": wall, "rss_mb": _rss_mb()}
+
+
+def _rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--cases", nargs="+", choices=CASES, default=list(CASES))
+    p.add_argument("--json", metavar="PATH")
+    p.add_argument("--child", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+    args = p.parse_args(argv)
+    if args.child is not None:
+        kind, *rest = args.child
+        if kind == "run":
+            scenario, hours, planner, trace = rest
+            out = child_run(scenario, float(hours), None if planner == "-" else planner,
+                            None if trace == "-" else trace)
+        else:
+            scenario, trace, measure = rest
+            out = child_replay(scenario, trace, measure == "1")
+        print(json.dumps(out))
+        return 0
+
+    rows = []
+    results: dict[str, object] = {"load_avg": os.getloadavg()}
+
+    def run(name, scenario, hours, planner, goal):
+        r = _child(["run", scenario, str(hours), planner or "-", "-"])
+        rows.append((name, f"{hours:g} h", f"{r['wall_s']:.1f} s", goal,
+                     f"{r['tasks_delivered']}/{r['tasks_arrived']}", r["collisions"],
+                     f"{r['min_separation_m']:.2f}", f"{r['planner_s']:.1f} s",
+                     f"{r['rss_mb']:.0f} MB"))
+        results[name] = r
+        return r
+
+    if "paper_map1" in args.cases:
+        run("paper_map1 (pp-iac)", "paper_map1", 8, None, "<= 15 s")
+    if "factory_20-sipp" in args.cases:
+        run("factory_20 (pp-sipp)", "factory_20", 8, "pp-sipp", "<= 60 s")
+    if "factory_20-iac" in args.cases:
+        run("factory_20 (pp-iac)", "factory_20", 8, "pp-iac", "<= 300 s")
+    if "replay" in args.cases:
+        with tempfile.TemporaryDirectory() as tmp:
+            trace = os.path.join(tmp, "trace.pkl")
+            full = _child(["run", "factory_20", "8", "pp-sipp", trace])
+            bare = _child(["replay", "factory_20", trace, "0"])
+            meas = _child(["replay", "factory_20", trace, "1"])
+        ratio = full["wall_s"] / bare["wall_s"]
+        results["replay"] = {"full": full, "sumo_alone": bare, "sumo_alone_measured": meas,
+                             "ratio": ratio, "ratio_vs_measured": full["wall_s"] / meas["wall_s"],
+                             "report_share": full["report_s"] / full["wall_s"]}
+        rows.append(("factory_20 SUMO alone (bare replay)", "8 h", f"{bare['wall_s']:.1f} s",
+                     "", "", "", "", "", f"{bare['rss_mb']:.0f} MB"))
+        rows.append(("factory_20 SUMO alone (+ measurement)", "8 h", f"{meas['wall_s']:.1f} s",
+                     "", "", "", "", "", f"{meas['rss_mb']:.0f} MB"))
+        rows.append(("  ratio full / SUMO alone", "", f"{ratio:.2f}", "<= 2", "", "", "", "", ""))
+    if "memory" in args.cases:
+        m8 = _child(["run", "factory_20", "8", "pp-sipp", "-"])
+        m24 = _child(["run", "factory_20", "24", "pp-sipp", "-"])
+        results["memory"] = {"8h_rss_mb": m8["rss_mb"], "24h_rss_mb": m24["rss_mb"],
+                             "8h": m8, "24h": m24}
+        rows.append(("factory_20 peak RSS 8 h / 24 h", "", f"{m8['rss_mb']:.0f} / "
+                     f"{m24['rss_mb']:.0f} MB", "flat", f"{m24['tasks_delivered']} (24 h)",
+                     m24["collisions"], f"{m24['min_separation_m']:.2f}", "", ""))
+
+    head = ("case", "shift", "wall", "goal", "delivered", "collisions", "min sep m",
+            "planner", "peak RSS")
+    widths = [max(len(str(r[i])) for r in rows + [head]) for i in range(len(head))]
+    for r in [head] + rows:
+        print("  ".join(str(c).ljust(w) for c, w in zip(r, widths)))
+    print(f"load average at start: {results['load_avg']}")
+    if args.json:
+        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
+        with open(args.json, "w") as fh:
+            json.dump(results, fh, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
