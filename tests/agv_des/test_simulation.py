@@ -93,8 +93,8 @@ def test_avoidance_scenario_agv2_yields_at_the_centre(tmp_path):
     legs = {agv: (cells, times) for t, agv, cells, times in trace if t == loaded[0][0]}
     centre = (7, 7)
     shortest = {a: world.distance_m(legs[a][0][0], legs[a][0][-1]) / scenario.pitch_m for a in (1, 2)}
-    assert centre in legs[1][0] and len(legs[1][0]) - 1 == shortest[1]  # AGV 1: straight through
-    assert len(legs[2][0]) - 1 > shortest[2]           # AGV 2 yields: it waits or detours
+    assert centre in legs[1][0] and len(legs[1][0]) - 1 == pytest.approx(shortest[1])  # AGV 1 straight
+    assert len(legs[2][0]) - 1 > shortest[2] + 0.5     # AGV 2 yields: it waits or detours
     if centre in legs[2][0]:                           # if it crosses, then after AGV 1 has passed
         t1 = min(t for c, t in zip(*legs[1]) if c == centre)
         t2 = min(t for c, t in zip(*legs[2]) if c == centre)
