@@ -12,8 +12,9 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q -e '.[test]'
 	touch $(STAMP)
 
+# the default scenario: Section 4.1 of the paper on factory map 1, a full 8 h shift
 run: $(STAMP)
-	$(PY) benchmarks/table1.py --maps factory1 --sections table1
+	$(VENV)/bin/agv-des run scenarios/paper_map1.toml
 
 test: $(STAMP)
 	$(PY) -m pytest -q
@@ -21,9 +22,12 @@ test: $(STAMP)
 test-fast: $(STAMP)
 	$(PY) -m pytest -q -m "not slow"
 
+# time benchmarks while nothing else runs on the machine
 bench: $(STAMP)
 	$(PY) -m pip install -q -e '.[bench]'
 	$(PY) benchmarks/table1.py --json benchmarks/results/table1.json
+	$(PY) benchmarks/mapf.py --json benchmarks/results/mapf.json
+	$(PY) benchmarks/shift.py --json benchmarks/results/shift.json
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache
