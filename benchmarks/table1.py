@@ -21,7 +21,8 @@ Sections (``--sections``, default all):
   region). Mean gap to A* over ``--runs`` runs per algorithm, and IAC's worst run.
 * ``ablation``: IAC with one of its deviations from the paper undone at a time
   (``planner.aco.iac`` docstring), ``--ablation-runs`` runs each on the Table 1 legs and the
-  crops: what each deviation is worth.
+  crops: what each deviation is worth. Twice: with the default engine, and with the classic
+  engine (eta = 1/d, no route shortening), where the pheromone rules carry the whole search.
 * ``figure``: Figure 5, best-so-far route length per iteration, MMAS vs IAC, N = 100
   iterations, mean and range over ``--runs`` runs, one panel per map, written as PNG.
 
@@ -73,7 +74,7 @@ SECTIONS = ("table1", "crops", "ablation", "figure")
 
 #: IAC with one deviation from the paper undone (planner/aco/iac.py lists them).
 ABLATIONS: dict[str, dict] = {
-    "iac (all deviations)": {},
+    "iac": {},
     "pheromone on cells": dict(placement="cells"),
     "every ant deposits": dict(deposit="all"),
     "no L_max floor": dict(lmax_floor=0.0),
@@ -215,10 +216,14 @@ def crops_table(problems, runs: int, seed: int) -> dict:
     return out
 
 
-def ablation(names: Sequence[str], problems, runs: int, seed: int, pitch: float) -> dict:
+def ablation(names: Sequence[str], problems, runs: int, seed: int, pitch: float,
+             engine: dict) -> dict:
     sets = {name: legs_of(name, pitch) for name in names}
     out = {}
-    for label, opts in ABLATIONS.items():
+    for label, undo in ABLATIONS.items():
+        if engine and set(undo) & set(engine) and undo != PAPER:
+            continue  # an engine option the classic engine has undone already
+        opts = dict(engine, **undo)
         row = {"options": opts}
         times = []
         for name, legs in sets.items():
@@ -345,8 +350,8 @@ def print_crops(ct: dict, runs: int) -> None:
           f"{_f(means['iac-paper'])} | |")
 
 
-def print_ablation(ab: dict, names: Sequence[str], runs: int) -> None:
-    print(f"\n### IAC deviations from the paper, one undone at a time, {runs} runs: "
+def print_ablation(ab: dict, names: Sequence[str], runs: int, title: str) -> None:
+    print(f"\n### IAC deviations from the paper, one undone at a time, {title}, {runs} runs: "
           "gap of the mean to A* (%)\n")
     cols = list(names) + (["crops (mean)", "crops (worst run)"] if "crops" in
                           next(iter(ab.values())) else [])
@@ -428,9 +433,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     if "ablation" in sections:
         t = time.perf_counter()
         report["ablation"] = ablation(names, problems, args.ablation_runs, args.seed,
-                                      args.pitch)
+                                      args.pitch, engine={})
+        print_ablation(report["ablation"], names, args.ablation_runs, "defaults")
+        report["ablation_classic"] = ablation(names, problems, args.ablation_runs, args.seed,
+                                              args.pitch, engine=CLASSIC)
+        print_ablation(report["ablation_classic"], names, args.ablation_runs,
+                       "classic engine (eta = 1/d, no route shortening)")
         report["seconds"]["ablation"] = time.perf_counter() - t
-        print_ablation(report["ablation"], names, args.ablation_runs)
     if "figure" in sections and names:
         t = time.perf_counter()
         report["figure5"] = figure5(names, args.runs, args.seed, args.pitch, args.figure)
