@@ -154,7 +154,7 @@ class World:
         self.log = RunLog(scenario=scenario.name, seed=self.seed, fleet_size=self.fleet.count,
                           shift_hours=self.hours, warmup_hours=scenario.shift.warmup_h,
                           scenario_hash=scenario.hash, version=_version(),
-                          planner=self.planner_name)
+                          planner=self.planner_name, soc_sample_s=SOC_SAMPLE_S)
         ss = np.random.SeedSequence([self.seed, 0])
         soc_seq, plan_seq = ss.spawn(2)
         self.station_res = {name: simpy.Resource(self.env, capacity=1) for name in self.stations}
@@ -289,7 +289,11 @@ class World:
             for a in self.agvs:
                 if a.charging is None:
                     a.book_energy()
-                self.log.soc_samples.append(SocSample(self.env.now, a.idx, round(a.soc, 6)))
+                if a.charging is not None:
+                    a.charge_until(self.env.now)
+                b = a.battery
+                self.log.soc_samples.append(SocSample(self.env.now, a.idx, round(a.soc, 6),
+                                                      round(b.consumed_wh, 6), round(b.charged_wh, 6)))
             if self._progress is not None:
                 self._progress(self.env.now, sum(1 for t in self.log.tasks if t.delivered_s))
             yield self.env.timeout(SOC_SAMPLE_S)

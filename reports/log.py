@@ -88,9 +88,13 @@ class VehicleRecord:
 
 @dataclass(frozen=True)
 class SocSample:
+    """One AGV's battery at ``t_s``; the energies are cumulative since the shift start."""
+
     t_s: float
     agv: int
     soc_pct: float
+    consumed_wh: float = 0.0
+    charged_wh: float = 0.0
 
 
 @dataclass
@@ -113,6 +117,7 @@ class RunLog:
     soc_samples: list[SocSample] = field(default_factory=list)
     routes: dict[int, list[list[tuple[int, int]]]] = field(default_factory=dict)
     cell_visits: dict[tuple[int, int], int] = field(default_factory=dict)
+    soc_sample_s: float = 60.0          # interval of ``soc_samples``
     collisions: int = 0
     teleports: int = 0
     min_separation_m: float = float("inf")
