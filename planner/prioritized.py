@@ -316,6 +316,23 @@ def _cut_cells(nbr, avoid, start, goal):
     """The avoided cells on a path from ``start`` to ``goal`` that crosses as few of them as
     possible (then as short as possible); empty when the avoided cells do not cut them apart."""
     n = nbr.shape[0]
+    # the usual case first: a plain search around the avoided cells reaches the goal
+    seen = np.zeros(n, dtype=np.uint8)
+    queue = np.empty(n, dtype=np.int64)
+    queue[0] = start
+    seen[start] = 1
+    head, tail = 0, 1
+    while head < tail:
+        u = queue[head]
+        head += 1
+        if u == goal:
+            return np.empty(0, dtype=np.int64)
+        for m in range(nbr.shape[1]):
+            v = nbr[u, m]
+            if v >= 0 and not seen[v] and not avoid[v]:
+                seen[v] = 1
+                queue[tail] = v
+                tail += 1
     big = n + 1
     cost = np.full(n, np.int64(2) ** 62, dtype=np.int64)
     parent = np.full(n, -1, dtype=np.int64)

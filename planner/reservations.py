@@ -290,13 +290,22 @@ class ReservationTable:
         agent = self._agent(plan.agent_id)
         self._check_not_pruned(plan.start_time, "plan start_time")
         runs = list(plan.runs())
-        for cell, _, _ in runs:
-            self._cell_index(cell, f"agent {agent}: plan cell")
-        for (a, _, _), (b, _, _) in zip(runs, runs[1:]):
-            if not (self.grid.can_move(a, b, connectivity=8)):
-                raise ParameterError(f"agent {agent}: plan jumps from {a} to {b}")
+        xy = np.array([c for c, _, _ in runs], dtype=np.int64)
+        grid = self.grid
+        inside = (xy[:, 0] >= 0) & (xy[:, 0] < grid.width) & (xy[:, 1] >= 0) & (xy[:, 1] < grid.height)
+        cells = xy[:, 1] * grid.width + xy[:, 0]
+        bad = ~inside
+        bad[inside] = grid.blocked.ravel()[cells[inside]]
+        if bad.any():
+            c = tuple(int(v) for v in xy[int(np.argmax(bad))])
+            grid.require_free(c, f"agent {agent}: plan cell")
+        if len(runs) > 1:
+            nbr8, _ = grid.neighbor_table(8)
+            step = (nbr8[cells[:-1]] == cells[1:, None]).any(axis=1)
+            if not step.all():
+                k = int(np.argmin(step))
+                raise ParameterError(f"agent {agent}: plan jumps from {runs[k][0]} to {runs[k + 1][0]}")
         self.release(agent, from_time=plan.start_time)
-        cells = np.array([self.grid.index(c) for c, _, _ in runs], dtype=np.int64)
         los = np.array([lo for _, lo, _ in runs], dtype=np.int64)
         his = np.array([hi for _, _, hi in runs], dtype=np.int64)
         if park:

@@ -22,7 +22,6 @@ The search kernel is compiled with numba and reads the table's raw runs directly
 from __future__ import annotations
 
 import heapq
-from typing import Iterable
 
 import numpy as np
 from numba import njit

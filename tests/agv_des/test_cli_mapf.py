@@ -4,7 +4,6 @@ import pathlib
 
 import pytest
 
-from agv_des import cli
 from agv_des.cli import main
 from agv_des.mapf_io import parse_scen
 from agv_des.errors import ScenarioError
@@ -16,12 +15,6 @@ from planner.validate import validate
 BENCH = pathlib.Path(__file__).resolve().parents[3] / "shared" / "benchmarks" / "movingai"
 MAP = str(BENCH / "maps" / "random-32-32-10.map")
 SCEN = str(BENCH / "scen" / "random-32-32-10-random-1.scen")
-
-
-@pytest.fixture(autouse=True)
-def _registered(monkeypatch):
-    if "mapf" not in cli.COMMANDS:       # until the command is listed in agv_des.cli
-        monkeypatch.setattr(cli, "COMMANDS", cli.COMMANDS + ("mapf",))
 
 
 def test_mapf_json_and_solution_csv(capsys, tmp_path):
