@@ -187,6 +187,7 @@ class Agv:
         yield self.env.timeout(w.load_s)
         self.loaded = True
         task.picked_s = self.env.now
+        w.note_progress()
         yield from self.acquire(w.station_res[task.destination], w.stations[task.destination],
                                 "to_drop")
         yield from self.go(w.stations[task.destination], "to_drop")
@@ -195,6 +196,7 @@ class Agv:
         yield self.env.timeout(w.unload_s)
         self.loaded = False
         task.delivered_s = self.env.now
+        w.note_progress()
         self.tasks_done += 1
         self.task = None
 
@@ -240,6 +242,7 @@ class Agv:
             chunk = min(left, CHARGE_CHUNK_S)
             yield self.env.timeout(chunk)
             self.charge_until(self.env.now)
+            w.note_progress()
         self.end_charging(self.env.now)
 
     def charge_until(self, t: float) -> None:

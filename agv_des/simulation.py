@@ -23,6 +23,7 @@ from __future__ import annotations
 import logging
 import math
 import os
+import signal
 import time
 from dataclasses import dataclass
 from typing import Callable
@@ -38,15 +39,31 @@ from agv_des.sumo_bridge import SumoBridge
 from agv_des.traffic import Route, Traffic
 from networks import AgvType, ChargerSite, Sites, build_network
 from networks.ids import edge_id
+from planner.astar import astar
 from planner.distance import distance_field
+from planner.errors import PlannerError
 from planner.grid import Cell
-from reports.log import RunLog, SocSample, TaskRecord, VehicleRecord
+from reports.log import ConflictRecord, RunLog, SocSample, TaskRecord, VehicleRecord
 
-__all__ = ["World", "run_shift", "start_sumo", "task_stream"]
+__all__ = ["StopRequest", "World", "WATCHDOG_S", "run_shift", "start_sumo", "task_stream"]
 
 log = logging.getLogger(__name__)
 
 SOC_SAMPLE_S = 60.0  #: interval of soc_trace samples (s)
+#: The watchdog ends a run after this many simulated seconds without progress (no arrival,
+#: no load or unload finished, no charging) while tasks are open or AGVs wait for a route.
+WATCHDOG_S = 30 * 60.0
+
+
+class StopRequest:
+    """A flag a signal handler sets (the CLI installs the handlers); the run then stops at
+    the next event and writes its partial report. Usable as the handler itself."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+
+    def __call__(self, signum: int, frame: object = None) -> None:
+        self.signum = signum
 
 
 def task_stream(scenario, seed: int, horizon_s: float) -> list[tuple[float, str, str]]:
@@ -118,7 +135,7 @@ class World:
     def __init__(self, scenario, *, seed: int, hours: float, out_dir: str,
                  planner: str | None = None, gui: bool = False,
                  progress: Callable[[float, int], None] | None = None,
-                 trace: list | None = None) -> None:
+                 trace: list | None = None, stop: StopRequest | None = None) -> None:
         if scenario.connectivity != 4:
             # the planner gives every move one step; in SUMO a diagonal is sqrt(2) longer, so
             # execution would fall behind the plan on every diagonal
@@ -148,6 +165,12 @@ class World:
         self._progress = progress
         #: when a list: every route handed to SUMO, as (t, agv, cells, times) (benchmarks)
         self.trace = trace
+        self.stop = stop
+        self.signum: int | None = None
+        self.sumo_failed = False
+        self._abort_reason: str | None = None
+        self._last_progress = 0.0
+        self._aside: dict[int, Route] = {}
         self._distance_cache: dict[Cell, np.ndarray] = {}
 
         self.env = simpy.Environment()
@@ -167,7 +190,8 @@ class World:
                                planner=_planner_key(self.planner_name),
                                planner_options=scenario.planner.options(self.planner_name),
                                seed=int(plan_seq.generate_state(1)[0] % (2**31)),
-                               on_plan=self._on_plan)
+                               on_plan=self._on_plan, on_conflict=self._on_conflict,
+                               blockers=self._blockers, on_aside=self._move_aside)
         self.dispatcher = Dispatcher(self, self.policy.dispatch)
         self.mover = start_sumo(scenario, out_dir, gui=gui, seed=self.seed)
         socs = _initial_socs(self.fleet, np.random.default_rng(soc_seq))
@@ -186,6 +210,7 @@ class World:
         self.env.process(self._arrivals())
         self.env.process(self._stepper())
         self.env.process(self._sampler())
+        self.env.process(self._watchdog())
 
     # -- set-up ---------------------------------------------------------------------------
     # -- services for the AGVs --------------------------------------------------------------
@@ -238,9 +263,39 @@ class World:
             self._motion.succeed()
 
     def _arrived(self, agv_idx: int) -> None:
+        self._last_progress = self.env.now
         agv = self.agvs[agv_idx - 1]
+        if self._aside.pop(agv_idx, None) is not None:  # back from stepping aside
+            agv.book_energy()
+            agv.set_state("idle")
+            self.dispatcher.agv_idle(agv)
+            return
         if agv.arrival is not None and not agv.arrival.triggered:
             agv.arrival.succeed()
+
+    def _on_conflict(self, kind: str, agv: int, detail: str) -> None:
+        self.log.conflicts.append(ConflictRecord(self.env.now, kind, agv, 0.0, detail))
+
+    def _blockers(self, stuck: list[int], goals: list[Cell]) -> list[int]:
+        """Idle AGVs standing on the stuck AGVs' shortest paths (they may step aside)."""
+        on_paths: set[Cell] = set()
+        for agv, goal in zip(stuck, goals):
+            try:
+                on_paths.update(astar(self.grid, self.traffic.cells[agv], goal,
+                                      connectivity=self.scenario.connectivity).cells)
+            except PlannerError:
+                continue
+        return [a.idx for a in self.dispatcher.idle
+                if a.idx not in self._aside and a.cell in on_paths]
+
+    def _move_aside(self, agv_idx: int, route: Route) -> None:
+        """Drive an idle AGV out of the way and back (deadlock resolution)."""
+        agv = self.agvs[agv_idx - 1]
+        self.dispatcher.withdraw(agv)
+        self._aside[agv_idx] = route
+        agv.set_state("parking")
+        agv.routes.append(list(route.cells))
+        self.drive(agv_idx, route)
 
     def _on_plan(self, t: float, n: int, seconds: float) -> None:
         self.log.planner_calls += 1
@@ -300,21 +355,54 @@ class World:
 
     # -- run ------------------------------------------------------------------------------
     def run(self) -> RunLog:
+        """Simulate the shift; returns the log, also when the run was stopped early.
+
+        The run stops early, with ``complete = False`` and the reason in the log, when a
+        signal was received (``stop``), when SUMO failed, or when the watchdog saw no
+        progress for :data:`WATCHDOG_S` simulated seconds while work was waiting.
+        """
         t0 = time.perf_counter()
+        env = self.env
+        end = self.horizon_s
         try:
-            self.env.run(until=self.horizon_s)
+            while self._abort_reason is None:
+                if self.stop is not None and self.stop.signum is not None:
+                    self.abort(f"interrupted by {signal.Signals(self.stop.signum).name}",
+                               signum=self.stop.signum)
+                    break
+                if env.peek() >= end:
+                    env.run(until=end)
+                    break
+                env.step()
+        except SimulationError as exc:
+            self.abort(str(exc))
+            self.sumo_failed = True
         finally:
             self.log.wall_seconds = time.perf_counter() - t0
-        self._finish()
+        self._finish(env.now if self._abort_reason is not None else end)
         return self.log
 
-    def _finish(self) -> None:
-        end = self.horizon_s
-        self.mover.advance(end)
+    def abort(self, reason: str, *, signum: int | None = None) -> None:
+        """End the run at the current time with ``complete = False`` and ``reason``."""
+        if self._abort_reason is None:
+            self._abort_reason = reason
+            self.signum = signum
+            log.info("t=%.1f s: run stopped: %s", self.env.now, reason)
+
+    def _finish(self, end: float) -> None:
+        if self._abort_reason is not None:
+            self.log.complete = False
+            self.log.reason = (f"{self._abort_reason} (at {end / 3600.0:.3f} h of "
+                               f"{self.hours:g} h)")
+            self.log.shift_hours = end / 3600.0  # the KPIs cover the simulated part
+        sumo = not self.sumo_failed
+        if sumo:
+            self.mover.advance(end)
         for a in self.agvs:
             if a.charging is not None:
                 a.end_charging(end)  # the partial charge up to the end of the shift
-            a.book_energy()
+            if sumo:
+                a.book_energy()
             a.battery.idle_until(end)
             a.close_state(end)
             self.log.vehicles.append(VehicleRecord(
@@ -326,6 +414,26 @@ class World:
         self.log.collisions = self.mover.collisions
         self.log.teleports = self.mover.teleports
         self.log.min_separation_m = self.mover.min_separation_m
+
+    def note_progress(self) -> None:
+        """Something moved forward (an arrival, a load, a charge): feeds the watchdog."""
+        self._last_progress = self.env.now
+
+    def _watchdog(self):
+        """End a run that makes no progress for WATCHDOG_S while work is waiting."""
+        while True:
+            yield self.env.timeout(60.0)
+            waiting = [a.idx for a in self.agvs if a.state == "waiting_traffic"]
+            if not (waiting or self.dispatcher.open):
+                self._last_progress = self.env.now
+                continue
+            if self.env.now - self._last_progress >= WATCHDOG_S:
+                who = (f"AGVs {', '.join(map(str, waiting))} waiting for a route" if waiting
+                       else f"{len(self.dispatcher.open)} open tasks and no AGV serving them")
+                self.log.conflicts.append(ConflictRecord(self.env.now, "watchdog", None,
+                                                         self.env.now - self._last_progress, who))
+                self.abort(f"watchdog: no progress for {WATCHDOG_S / 60:g} min; {who}")
+                return
 
     def close(self) -> None:
         self.mover.close()
@@ -355,11 +463,13 @@ def _version() -> str:
 
 def run_shift(scenario, *, seed: int | None = None, hours: float | None = None,
               out_dir: str = "runs", planner: str | None = None, gui: bool = False,
-              progress: Callable[[float, int], None] | None = None) -> RunLog:
-    """Simulate one shift of ``scenario``; returns the run log (reports are written by the caller)."""
+              progress: Callable[[float, int], None] | None = None,
+              stop: StopRequest | None = None) -> RunLog:
+    """Simulate one shift of ``scenario``; returns the run log (reports are written by the
+    caller). A run stopped early has ``complete = False`` and the reason in the log."""
     world = World(scenario, seed=scenario.seed if seed is None else seed,
                   hours=scenario.shift.hours if hours is None else hours, out_dir=out_dir,
-                  planner=planner, gui=gui, progress=progress)
+                  planner=planner, gui=gui, progress=progress, stop=stop)
     try:
         return world.run()
     finally:

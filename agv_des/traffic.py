@@ -16,6 +16,17 @@ at its goal until its next plan.
 Failure: when the batch cannot be planned, the AGV the planner names is taken out, its
 parking reservation restored, and the rest re-planned; the failed AGV gets ``None`` and asks
 again after ``retry_s`` (the simulation counts it as a re-plan and records the wait).
+
+Deadlock: an AGV whose request failed :data:`DEADLOCK_AFTER` times in a row is deadlocked
+(two AGVs facing each other in a one-cell corridor, each with its goal behind the other, is
+the classic case: revised PP avoids the other's start cell, so neither can be planned). It
+is detected at its second failed request, one retry interval after the first. Resolution:
+the stuck AGVs are planned together with the idle AGVs that stand on their shortest paths
+(goal: their own cell, so they step aside and come back), by plain prioritized planning
+(start cells not avoided: a lower AGV may move out of the way) with up to
+:data:`RESOLVE_RESTARTS` random priority orders. Each attempt is reported through
+``on_conflict`` as a ``deadlock`` record saying whether it was resolved; an unresolved one is
+tried again at the next retry, and the simulation's watchdog ends a run that stays stuck.
 """
 
 from __future__ import annotations
@@ -33,9 +44,14 @@ from planner.grid import Cell, Grid
 from planner.prioritized import Agent, prioritized_plan
 from planner.reservations import ReservationTable
 
-__all__ = ["Route", "Traffic"]
+__all__ = ["DEADLOCK_AFTER", "RESOLVE_RESTARTS", "Route", "Traffic"]
 
 log = logging.getLogger(__name__)
+
+#: Consecutive failed requests after which an AGV counts as deadlocked.
+DEADLOCK_AFTER = 2
+#: Random priority orders tried when resolving a deadlock.
+RESOLVE_RESTARTS = 20
 
 
 @dataclass(frozen=True)
@@ -69,7 +85,10 @@ class Traffic:
 
     def __init__(self, env: simpy.Environment, grid: Grid, *, connectivity: int, dt_steps: int,
                  step_s: float, planner: str, planner_options: dict, seed: int,
-                 on_plan: Callable[[float, int, float], None] | None = None) -> None:
+                 on_plan: Callable[[float, int, float], None] | None = None,
+                 on_conflict: Callable[[str, int, str], None] | None = None,
+                 blockers: Callable[[list[int], list[Cell]], list[int]] | None = None,
+                 on_aside: Callable[[int, "Route"], None] | None = None) -> None:
         self.env = env
         self.grid = grid
         self.connectivity = connectivity
@@ -84,6 +103,11 @@ class Traffic:
         #: (time, start step, priority order) of recent batches, for reports and tests
         self.batches: deque[tuple[float, int, tuple[int, ...]]] = deque(maxlen=10_000)
         self._on_plan = on_plan
+        self._on_conflict = on_conflict
+        self._blockers = blockers
+        self._on_aside = on_aside
+        self.fail_streak: dict[int, int] = {}
+        self.batteries: dict[int, float] = {}
         self.calls = 0
         self.failures = 0
         self.seconds = 0.0
@@ -102,6 +126,7 @@ class Traffic:
         """Ask for a route from the AGV's cell to ``goal``; the event's value is a
         :class:`Route`, or ``None`` when no conflict-free route was found this time."""
         ev = self.env.event()
+        self.batteries[agv] = float(battery)
         self._pending.append(_Request(agv, tuple(goal), float(battery), bool(urgent), ev))
         if self._batch_step is None:
             self._batch_step = self.step_at(self.env.now)
@@ -139,15 +164,9 @@ class Traffic:
                 order = list(res.order)
                 self.batches.append((now, k0, tuple(order)))
                 for r in todo:
-                    plan = res.plans[r.agv]
-                    cells = tuple(tuple(c) for c in plan.cells)
-                    times = tuple((plan.start_time + i) * self.step_s for i in range(len(cells)))
-                    waits = sum(1 for a, b in zip(cells, cells[1:]) if a == b)
-                    results[r.agv] = Route(agv=r.agv, cells=cells, times=times,
-                                           start_step=plan.start_time, wait_steps=waits,
-                                           priority_rank=order.index(r.agv),
-                                           batch_size=len(todo))
-                    self.cells[r.agv] = cells[-1]
+                    route = self._route(res.plans[r.agv], rank=order.index(r.agv), size=len(todo))
+                    results[r.agv] = route
+                    self.cells[r.agv] = route.cells[-1]
                 break
             failed = res.failed_agent
             log.debug("t=%.1f: planning failed for AGV %s: %s", now, failed, res.reason)
@@ -160,5 +179,68 @@ class Traffic:
                 break
             results[failed] = None
             todo = [r for r in todo if r.agv != failed]
+        failed = [r for r in batch if results.get(r.agv) is None]
+        for r in batch:
+            self.fail_streak[r.agv] = 0 if results.get(r.agv) is not None else \
+                self.fail_streak.get(r.agv, 0) + 1
+        stuck = [r for r in failed if self.fail_streak[r.agv] >= DEADLOCK_AFTER]
+        if stuck:
+            results.update(self._resolve(stuck, k0, now))
         for r in batch:
             r.event.succeed(results.get(r.agv))
+
+    def _route(self, plan, *, rank: int, size: int) -> Route:
+        cells = tuple(tuple(c) for c in plan.cells)
+        times = tuple((plan.start_time + i) * self.step_s for i in range(len(cells)))
+        waits = sum(1 for a, b in zip(cells, cells[1:]) if a == b)
+        return Route(agv=plan.agent_id, cells=cells, times=times, start_step=plan.start_time,
+                     wait_steps=waits, priority_rank=rank, batch_size=size)
+
+    def _resolve(self, stuck: list[_Request], k0: int, now: float) -> dict[int, Route]:
+        """Plan deadlocked AGVs with the idle AGVs in their way (module docstring)."""
+        stuck = sorted(stuck, key=lambda r: (-self.fail_streak[r.agv], r.agv))
+        ids = [r.agv for r in stuck]
+        aside = [b for b in (self._blockers(ids, [r.goal for r in stuck]) if self._blockers else [])
+                 if b not in ids]
+        agents = [Agent(id=r.agv, start=self.cells[r.agv], goal=r.goal, battery=r.battery,
+                        start_time=k0) for r in stuck]
+        agents += [Agent(id=b, start=self.cells[b], goal=self.cells[b],
+                         battery=self.batteries.get(b, 100.0), start_time=k0) for b in aside]
+        for a in agents:
+            self.table.release(a.id, from_time=k0)
+        t0 = time.perf_counter()
+        res = prioritized_plan(self.grid, agents, reservations=self.table, planner=self.planner,
+                               connectivity=self.connectivity, priority="given",
+                               restarts=RESOLVE_RESTARTS, seed=self.seed + self._batches,
+                               commit=True, avoid_starts=False, **self._resolve_options())
+        self.seconds += time.perf_counter() - t0
+        self.calls += 1
+        self._batches += 1
+        who = ", ".join(map(str, ids)) + (f" (moving aside {', '.join(map(str, aside))})"
+                                          if aside else "")
+        if not res.solved:
+            for a in agents:
+                self.table.park(a.id, self.cells[a.id], from_time=k0)
+            if self._on_conflict is not None:
+                self._on_conflict("deadlock", ids[0], f"unresolved: AGVs {who}: {res.reason}")
+            return {}
+        order = list(res.order)
+        self.batches.append((now, k0, tuple(order)))
+        out: dict[int, Route] = {}
+        for a in agents:
+            route = self._route(res.plans[a.id], rank=order.index(a.id), size=len(agents))
+            self.cells[a.id] = route.cells[-1]
+            if a.id in ids:
+                out[a.id] = route
+                self.fail_streak[a.id] = 0
+            elif len(set(route.cells)) > 1 and self._on_aside is not None:
+                self._on_aside(a.id, route)
+        if self._on_conflict is not None:
+            self._on_conflict("deadlock", ids[0], f"resolved: AGVs {who}, "
+                                                  f"{res.restarts} restarts")
+        return out
+
+    def _resolve_options(self) -> dict:
+        opts = dict(self.options)
+        opts.pop("restarts", None)
+        return opts

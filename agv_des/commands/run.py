@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 
 from agv_des.commands._args import nonneg_int, positive_float
@@ -30,8 +31,14 @@ def default_out_dir(name: str, seed: int) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run the shift; the report is written even when the run stops early.
+
+    Exit codes: 0 complete; 130 after SIGINT (Ctrl-C), 143 after SIGTERM; 2 when SUMO failed
+    or the watchdog ended a run that made no progress (the partial report is written and
+    ``shift_summary.csv`` says ``complete=false`` and why).
+    """
     from agv_des.scenario import load_scenario
-    from agv_des.simulation import run_shift
+    from agv_des.simulation import StopRequest, run_shift
     from reports import write_report
 
     if args.gui and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
@@ -44,15 +51,27 @@ def run(args: argparse.Namespace) -> int:
     if overrides:
         scenario = scenario.with_overrides(**overrides)
     out = args.out or default_out_dir(scenario.name, scenario.seed)
-    with _Progress(scenario.shift.hours * 3600.0) as bar:
-        log = run_shift(scenario, out_dir=out, gui=args.gui, progress=bar.update)
-    paths = write_report(log, out)
-    print(f"{scenario.name} seed {scenario.seed}: {len(log.tasks)} tasks arrived, "
-          f"{sum(1 for t in log.tasks if t.delivered_s is not None)} delivered in "
-          f"{log.shift_hours:g} h; collisions {log.collisions}, teleports {log.teleports}, "
-          f"min separation {log.min_separation_m:.2f} m; wall {log.wall_seconds:.1f} s")
+    stop = StopRequest()
+    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        with _Progress(scenario.shift.hours * 3600.0) as bar:
+            log = run_shift(scenario, out_dir=out, gui=args.gui, progress=bar.update, stop=stop)
+        paths = write_report(log, out)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    done = sum(1 for t in log.tasks if t.delivered_s is not None)
+    print(f"{scenario.name} seed {scenario.seed}: {len(log.tasks)} tasks arrived, {done} "
+          f"delivered in {log.shift_hours:g} h; collisions {log.collisions}, teleports "
+          f"{log.teleports}, min separation {log.min_separation_m:.2f} m; wall "
+          f"{log.wall_seconds:.1f} s")
     print(f"reports: {os.path.abspath(out)}/ ({', '.join(os.path.basename(p) for p in paths)})")
-    return 0
+    if log.complete:
+        return 0
+    print(f"agv-des: run incomplete: {log.reason}", file=sys.stderr)
+    if stop.signum is not None:
+        return 128 + stop.signum
+    return 2
 
 
 class _Progress:

@@ -1,0 +1,92 @@
+"""Route planning inside the simulation: batching, failure and deadlock resolution
+(SimPy only; the SUMO side is covered by test_simulation.py)."""
+
+from __future__ import annotations
+
+import simpy
+
+from agv_des.traffic import DEADLOCK_AFTER, Traffic
+from planner.grid import Grid
+from planner.reservations import Plan
+from planner.validate import validate
+
+# a one-cell corridor (row 1) between two open ends
+CORRIDOR = Grid.from_strings([".@@@@@@@.", ".........", ".@@@@@@@."], pitch=1.6)
+
+
+def _traffic(env, grid, conflicts, **kw):
+    return Traffic(env, grid, connectivity=4, dt_steps=1, step_s=1.6, planner="sipp",
+                   planner_options={}, seed=0,
+                   on_conflict=lambda k, a, d: conflicts.append((env.now, k, a, d)), **kw)
+
+
+def _agv(env, tr, agv, goal, battery, results, attempts):
+    while True:
+        attempts[agv] = attempts.get(agv, 0) + 1
+        route = yield tr.request(agv, goal, battery=battery)
+        if route is not None:
+            results[agv] = route
+            return
+        yield env.timeout(5.0)
+
+
+def test_corridor_deadlock_is_detected_and_resolved():
+    env = simpy.Environment()
+    conflicts: list = []
+    tr = _traffic(env, CORRIDOR, conflicts)
+    tr.place(1, (3, 1))
+    tr.place(2, (5, 1))
+    results: dict = {}
+    attempts: dict = {}
+    # facing each other, each goal behind the other: revised PP cannot plan either
+    env.process(_agv(env, tr, 1, (8, 0), 30.0, results, attempts))
+    env.process(_agv(env, tr, 2, (0, 2), 40.0, results, attempts))
+    env.run(until=60)
+    assert set(results) == {1, 2}
+    assert attempts == {1: DEADLOCK_AFTER, 2: DEADLOCK_AFTER}   # detected at the 2nd failure
+    kinds = [(k, d.split(":")[0]) for _, k, _, d in conflicts]
+    assert kinds == [("deadlock", "resolved")]
+    plans = {a: Plan(a, r.start_step, r.cells) for a, r in results.items()}
+    validate(CORRIDOR, plans, connectivity=4, dt_steps=1)
+    assert results[1].cells[-1] == (8, 0) and results[2].cells[-1] == (0, 2)
+
+
+def test_idle_agv_in_the_way_steps_aside_and_comes_back():
+    env = simpy.Environment()
+    conflicts: list = []
+    aside: dict = {}
+    # AGV 2 idles in the corridor; AGV 1 must pass through its cell to (8, 0), so AGV 2
+    # leaves the corridor ahead of it, waits at the far end and returns
+    tr = _traffic(env, CORRIDOR, conflicts, blockers=lambda ids, goals: [2],
+                  on_aside=lambda agv, route: aside.setdefault(agv, route))
+    tr.place(1, (0, 1))
+    tr.place(2, (4, 1))
+    results: dict = {}
+    env.process(_agv(env, tr, 1, (8, 0), 30.0, results, {}))
+    env.run(until=60)
+    assert 1 in results and 2 in aside
+    assert aside[2].cells[0] == aside[2].cells[-1] == (4, 1) and len(set(aside[2].cells)) > 1
+    plans = {1: Plan(1, results[1].start_step, results[1].cells),
+             2: Plan(2, aside[2].start_step, aside[2].cells)}
+    validate(CORRIDOR, plans, connectivity=4, dt_steps=1)
+    assert [k for _, k, _, _ in conflicts] == ["deadlock"]
+
+
+def test_requests_of_one_planner_step_form_one_batch_in_battery_order():
+    env = simpy.Environment()
+    grid = Grid.from_strings(["......", "......", "......"], pitch=1.6)
+    tr = _traffic(env, grid, [])
+    for i, cell in enumerate([(0, 0), (0, 1), (0, 2)], start=1):
+        tr.place(i, cell)
+    got: dict = {}
+
+    def ask(agv, delay, goal, battery):
+        yield env.timeout(delay)
+        got[agv] = yield tr.request(agv, goal, battery=battery)
+
+    env.process(ask(1, 0.3, (5, 0), 60.0))
+    env.process(ask(2, 1.1, (5, 1), 20.0))   # same start step (ceil(t / 1.6) = 1)
+    env.process(ask(3, 1.7, (5, 2), 10.0))   # the next step
+    env.run(until=30)
+    assert [b[2] for b in tr.batches] == [(2, 1), (3,)]
+    assert got[1].start_step == got[2].start_step == 1 and got[3].start_step == 2
