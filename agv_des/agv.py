@@ -17,6 +17,16 @@ then nearest), charges to ``resume_above_pct`` without interruption, then is fre
 
 Energy: driving is booked from SUMO's odometer at every leg end and SoC sample, at the empty
 or loaded rate; the idle draw runs all the time (:mod:`agv_des.battery`).
+
+Breakdowns (optional ``[breakdowns]``): each AGV fails after an exponential time with mean
+``mtbf_h`` (its own generator) and is repaired after an exponential time with mean
+``mttr_min``. A failure takes effect at once when the AGV is idle, and otherwise when its
+current activity ends (a leg arrives, a load or unload finishes, a charging session ends):
+an AGV breaks down standing on a cell, where the reservation table already has it as an
+obstacle, never between two cells. While broken it stays put (state ``broken``). A task not
+yet loaded is re-dispatched (back to the front of the queue, its pickup station freed); a
+load already on board is delivered after the repair. The station a broken AGV stands on stays
+held until it drives away: the others wait for it, as they would in the workshop.
 """
 
 from __future__ import annotations
@@ -66,6 +76,10 @@ class _Charging:
 CHARGE_CHUNK_S = 60.0
 
 
+class _TaskAbandoned(Exception):
+    """Unwinds :meth:`Agv.do_task` after a breakdown before loading (the task is requeued)."""
+
+
 class Agv:
     """State and behaviour of AGV ``idx`` (numbered from 1, as in the paper)."""
 
@@ -92,6 +106,8 @@ class Agv:
         self.held: list[_Hold] = []
         self.arrival: simpy.Event | None = None
         self.charging: _Charging | None = None
+        self.broken_pending = False
+        self.breakdowns = 0
         self.process = self.env.process(self.run())
 
     # -- bookkeeping ----------------------------------------------------------------------
@@ -153,6 +169,9 @@ class Agv:
             if self.needs_charge():
                 yield from self.charge()
                 continue
+            if self.broken_pending:
+                yield from self._repair()
+                continue
             task = w.dispatcher.task_for(self)
             if task == "charge":
                 yield from self.charge()
@@ -167,12 +186,48 @@ class Agv:
                 w.dispatcher.agv_idle(self)
                 task = yield self.wake
                 self.wake = None
-                if task is None:
+                if task is None or task == "broken":
                     continue
                 if task == "charge":
                     yield from self.charge()
                     continue
-            yield from self.do_task(task)
+            try:
+                yield from self.do_task(task)
+            except _TaskAbandoned:
+                continue
+
+    def fail(self) -> None:
+        """A breakdown happens now (see the module docstring for when it takes effect)."""
+        self.broken_pending = True
+        if self.wake is not None and not self.wake.triggered:  # idle: at once
+            self.world.dispatcher.withdraw(self)
+            self.wake.succeed("broken")
+
+    def _repair(self) -> Generator:
+        w = self.world
+        self.broken_pending = False
+        self.breakdowns += 1
+        self.set_state("broken")
+        repair_s = w.repair_time_s(self.idx)
+        w.log.conflicts.append(ConflictRecord(self.env.now, "breakdown", self.idx, repair_s,
+                                              f"broken down at {self.cell}"))
+        yield self.env.timeout(repair_s)
+        w.note_progress()
+        w.schedule_failure(self)
+
+    def _checkpoint(self, task: TaskRecord) -> Generator:
+        """Take a pending breakdown at a safe point of a task."""
+        if not self.broken_pending:
+            return
+        if task.picked_s is None:  # not loaded yet: the task goes back to the queue
+            # the station it stands on stays held until it drives away after the repair
+            self.task = None
+            task.agv = None
+            task.assigned_s = None
+            self.world.dispatcher.requeue(task)
+            yield from self._repair()
+            raise _TaskAbandoned
+        yield from self._repair()
 
     def do_task(self, task: TaskRecord) -> Generator:
         w = self.world
@@ -183,15 +238,18 @@ class Agv:
         yield from self.acquire(w.station_res[task.origin], w.stations[task.origin], "to_pickup")
         yield from self.go(w.stations[task.origin], "to_pickup")
         task.arrived_pickup_s = self.env.now
+        yield from self._checkpoint(task)
         self.set_state("loading")
         yield self.env.timeout(w.load_s)
         self.loaded = True
         task.picked_s = self.env.now
         w.note_progress()
+        yield from self._checkpoint(task)
         yield from self.acquire(w.station_res[task.destination], w.stations[task.destination],
                                 "to_drop")
         yield from self.go(w.stations[task.destination], "to_drop")
         task.arrived_drop_s = self.env.now
+        yield from self._checkpoint(task)
         self.set_state("unloading")
         yield self.env.timeout(w.unload_s)
         self.loaded = False
@@ -199,9 +257,12 @@ class Agv:
         w.note_progress()
         self.tasks_done += 1
         self.task = None
+        yield from self._checkpoint(task)
 
     def acquire(self, res: simpy.Resource, cell: Cell, state: str) -> Generator:
         """Hold ``res`` for the site at ``cell``; if taken, wait at the depot (module docstring)."""
+        if any(h.res is res and h.cell == cell for h in self.held):
+            return  # still held from before (it stands there)
         req = res.request()
         if not req.triggered:
             yield from self._to_depot_if_on_site(state)

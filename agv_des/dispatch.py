@@ -59,6 +59,11 @@ class Dispatcher:
                 return task
         return "charge" if self.open and agv.soc < self.world.policy.resume_above_pct else None
 
+    def requeue(self, task: TaskRecord) -> None:
+        """A task given back (its AGV broke down before loading): first in line again."""
+        self.open.appendleft(task)
+        self._assign()
+
     def withdraw(self, agv: "Agv") -> None:
         if agv in self.idle:
             self.idle.remove(agv)

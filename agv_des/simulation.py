@@ -179,7 +179,10 @@ class World:
                           scenario_hash=scenario.hash, version=_version(),
                           planner=self.planner_name, soc_sample_s=SOC_SAMPLE_S)
         ss = np.random.SeedSequence([self.seed, 0])
-        soc_seq, plan_seq = ss.spawn(2)
+        soc_seq, plan_seq, fault_seq = ss.spawn(3)
+        # one failure stream per AGV: a fleet of 8 fails like the first 8 AGVs of a fleet of 20
+        self._fault_rngs = [np.random.default_rng(c) for c in fault_seq.spawn(self.fleet.count)]
+        self.breakdowns = scenario.breakdowns
         self.station_res = {name: simpy.Resource(self.env, capacity=1) for name in self.stations}
         self.charger_res = {name: simpy.Resource(self.env, capacity=len(c.cells))
                             for name, c in self.chargers.items()}
@@ -211,6 +214,9 @@ class World:
         self.env.process(self._stepper())
         self.env.process(self._sampler())
         self.env.process(self._watchdog())
+        if self.breakdowns is not None:
+            for a in self.agvs:
+                self.schedule_failure(a)
 
     # -- set-up ---------------------------------------------------------------------------
     # -- services for the AGVs --------------------------------------------------------------
@@ -272,6 +278,21 @@ class World:
             return
         if agv.arrival is not None and not agv.arrival.triggered:
             agv.arrival.succeed()
+
+    def schedule_failure(self, agv: Agv) -> None:
+        """Draw the AGV's next time to failure (exponential, mean ``mtbf_h``)."""
+        if self.breakdowns is None:
+            return
+        delay = float(self._fault_rngs[agv.idx - 1].exponential(self.breakdowns.mtbf_h * 3600.0))
+
+        def fire():
+            yield self.env.timeout(delay)
+            agv.fail()
+
+        self.env.process(fire())
+
+    def repair_time_s(self, agv_idx: int) -> float:
+        return float(self._fault_rngs[agv_idx - 1].exponential(self.breakdowns.mttr_min * 60.0))
 
     def _on_conflict(self, kind: str, agv: int, detail: str) -> None:
         self.log.conflicts.append(ConflictRecord(self.env.now, kind, agv, 0.0, detail))

@@ -85,3 +85,112 @@ def test_watchdog_ends_a_run_that_cannot_plan(tmp_path, capsys, monkeypatch):
     assert float(row["shift_hours"]) == pytest.approx((WATCHDOG_S + 60) / 3600, abs=2 / 60)
     with open(out / "tasks.csv", newline="") as fh:
         assert all(r["delivered_s"] == "" for r in csv.DictReader(fh))
+
+
+FIXTURES = pathlib.Path(__file__).resolve().parent / "fixtures"
+
+
+def test_corridor_deadlock_in_a_simulated_shift_is_detected_and_resolved(tmp_path):
+    from agv_des.scenario import load_scenario
+    from agv_des.simulation import World
+
+    from .test_simulation import check_invariants
+
+    scenario = load_scenario(FIXTURES / "corridor.toml")
+    world = World(scenario, seed=0, hours=0.1, out_dir=str(tmp_path))
+    try:
+        log = world.run()
+    finally:
+        world.close()
+    deadlocks = [c for c in log.conflicts if c.kind == "deadlock"]
+    assert deadlocks and deadlocks[0].detail.startswith("resolved")
+    assert deadlocks[0].t_s <= 10.0               # within one retry of the first failure
+    assert all(t.delivered_s is not None for t in log.tasks)
+    assert log.complete
+    check_invariants(log, scenario)
+
+
+def test_breakdowns_stop_agvs_requeue_tasks_and_keep_the_invariants(tmp_path):
+    from agv_des.scenario import load_scenario
+    from agv_des.simulation import run_shift
+
+    from .test_simulation import check_invariants
+
+    text = (SCEN / "paper_map1.toml").read_text().replace(
+        'map = "maps/factory1.map"', f'map = "{SCEN / "maps" / "factory1.map"}"')
+    path = tmp_path / "bd.toml"
+    path.write_text(text + "\n[breakdowns]\nmtbf_h = 0.5\nmttr_min = 5\n")
+    scenario = load_scenario(path)
+    log = run_shift(scenario, hours=2.0, out_dir=str(tmp_path))
+    breakdowns = [c for c in log.conflicts if c.kind == "breakdown"]
+    assert len(breakdowns) >= 4
+    broken = {}
+    for s in log.spans:
+        if s.state == "broken":
+            broken[s.agv] = broken.get(s.agv, 0.0) + s.end_s - s.start_s
+    # downtime as recorded equals the repairs drawn (the last one may run past the end)
+    assert sum(broken.values()) == pytest.approx(
+        sum(min(c.seconds, 2 * 3600 - c.t_s) for c in breakdowns), rel=1e-6)
+    assert sum(1 for t in log.tasks if t.delivered_s is not None) > 50
+    check_invariants(log, scenario)
+    # without the table, the same seed gives no breakdown at all
+    log0 = run_shift(load_scenario(SCEN / "paper_map1.toml"), hours=0.5, out_dir=str(tmp_path))
+    assert not [c for c in log0.conflicts if c.kind == "breakdown"]
+
+
+def _mutations():
+    from hypothesis import strategies as st
+
+    lines = (SCEN / "paper_avoidance.toml").read_text().splitlines()
+    keyed = [i for i, l in enumerate(lines) if "=" in l and not l.lstrip().startswith("#")]
+    values = st.sampled_from(["-1", "0", "1e9", '"x"', "true", "[]", "[1, 2, 3]", "{}", "nan",
+                              '"maps/none.map"', "0.001", "[[1, 1]]", '"S1"', "1.5"])
+    return st.lists(st.tuples(st.sampled_from(keyed), values), min_size=1, max_size=3)
+
+
+def test_fuzzed_scenarios_never_give_a_traceback(tmp_path_factory):
+    from hypothesis import HealthCheck, given, settings
+
+    lines = (SCEN / "paper_avoidance.toml").read_text().splitlines()
+    out = tmp_path_factory.mktemp("fuzz-out")
+
+    @settings(max_examples=40, deadline=None, derandomize=True,
+              suppress_health_check=[HealthCheck.function_scoped_fixture])
+    @given(_mutations())
+    def check(edits):
+        text = list(lines)
+        for i, value in edits:
+            key = text[i].split("=")[0]
+            text[i] = f"{key}= {value}"
+        d = tmp_path_factory.mktemp("fuzz")
+        for name in ("maps", ):
+            (d / name).symlink_to(SCEN / name)
+        (d / "paper_avoidance.tasks.csv").symlink_to(SCEN / "paper_avoidance.tasks.csv")
+        path = d / "s.toml"
+        path.write_text("\n".join(text) + "\n")
+        proc = subprocess.run([sys.executable, "-m", "agv_des", "run", str(path), "--hours",
+                               "0.002", "--out", str(out)], cwd=ROOT, capture_output=True,
+                              text=True, timeout=120)
+        assert proc.returncode in (0, 2), proc.stderr
+        assert "Traceback" not in proc.stderr
+        if proc.returncode == 2:
+            errors = [l for l in proc.stderr.splitlines() if l.startswith("agv-des")]
+            assert len(errors) == 1 and str(path) in errors[0] or "SUMO" in errors[0], proc.stderr
+
+    check()
+
+
+@pytest.mark.slow
+def test_soak_24h_factory_20(tmp_path):
+    """A full day of the what-if workhorse: no collision, no teleport, tasks conserved, SoC
+    within [0, 100] at every sample (memory is measured by benchmarks/shift.py)."""
+    from agv_des.scenario import load_scenario
+    from agv_des.simulation import run_shift
+
+    from .test_simulation import check_invariants
+
+    scenario = load_scenario(SCEN / "factory_20.toml")
+    log = run_shift(scenario, hours=24.0, out_dir=str(tmp_path))
+    assert log.complete, log.reason
+    check_invariants(log, scenario)
+    assert sum(1 for t in log.tasks if t.delivered_s is not None) > 1000
