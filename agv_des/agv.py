@@ -235,29 +235,32 @@ class Agv:
         task.agv = self.idx
         if task.assigned_s is None:
             task.assigned_s = self.env.now
-        yield from self.acquire(w.station_res[task.origin], w.stations[task.origin], "to_pickup")
-        yield from self.go(w.stations[task.origin], "to_pickup")
-        task.arrived_pickup_s = self.env.now
-        yield from self._checkpoint(task)
-        self.set_state("loading")
-        yield self.env.timeout(w.load_s)
+        task.arrived_pickup_s = yield from self._visit(task, task.origin, "to_pickup",
+                                                       "loading", w.load_s)
         self.loaded = True
         task.picked_s = self.env.now
-        w.note_progress()
         yield from self._checkpoint(task)
-        yield from self.acquire(w.station_res[task.destination], w.stations[task.destination],
-                                "to_drop")
-        yield from self.go(w.stations[task.destination], "to_drop")
-        task.arrived_drop_s = self.env.now
-        yield from self._checkpoint(task)
-        self.set_state("unloading")
-        yield self.env.timeout(w.unload_s)
+        task.arrived_drop_s = yield from self._visit(task, task.destination, "to_drop",
+                                                     "unloading", w.unload_s)
         self.loaded = False
         task.delivered_s = self.env.now
-        w.note_progress()
         self.tasks_done += 1
         self.task = None
         yield from self._checkpoint(task)
+
+    def _visit(self, task: TaskRecord, station: str, travel: str, work: str,
+               seconds: float) -> Generator:
+        """Hold ``station``, drive there, work ``seconds``; returns the arrival time."""
+        w = self.world
+        cell = w.stations[station]
+        yield from self.acquire(w.station_res[station], cell, travel)
+        yield from self.go(cell, travel)
+        arrived = self.env.now
+        yield from self._checkpoint(task)
+        self.set_state(work)
+        yield self.env.timeout(seconds)
+        w.note_progress()
+        return arrived
 
     def acquire(self, res: simpy.Resource, cell: Cell, state: str) -> Generator:
         """Hold ``res`` for the site at ``cell``; if taken, wait at the depot (module docstring)."""
