@@ -1,14 +1,19 @@
 """Shift reports: plain event-log records in, KPI tables, CSV files and plots out.
 
 This package imports nothing else of the project: the simulator fills a :class:`RunLog`
-and calls :func:`write_report`.
+and calls :func:`write_report`. ``reports/README.md`` describes every file and column.
 """
 
+from reports.errors import Error, ReportError
 from reports.log import (ChargeRecord, ConflictRecord, RunLog, SocSample, StateSpan,
                          TaskRecord, VehicleRecord, STATES)
-from reports.shift import summary_row, task_rows, vehicle_rows, write_report
+from reports.report import PLOT_FILES, write_report
+from reports.shift import (CSV_FILES, WALL_COLUMNS, build_tables, summary_row, task_rows,
+                           vehicle_rows)
+from reports.states import CATEGORIES
 
 __all__ = [
-    "ChargeRecord", "ConflictRecord", "RunLog", "SocSample", "StateSpan", "STATES",
-    "TaskRecord", "VehicleRecord", "summary_row", "task_rows", "vehicle_rows", "write_report",
+    "CATEGORIES", "CSV_FILES", "ChargeRecord", "ConflictRecord", "Error", "PLOT_FILES",
+    "ReportError", "RunLog", "SocSample", "StateSpan", "STATES", "TaskRecord", "VehicleRecord",
+    "WALL_COLUMNS", "build_tables", "summary_row", "task_rows", "vehicle_rows", "write_report",
 ]

@@ -10,7 +10,8 @@ from dataclasses import dataclass, field
 __all__ = ["STATES", "TaskRecord", "StateSpan", "ChargeRecord", "ConflictRecord",
            "VehicleRecord", "SocSample", "RunLog"]
 
-#: AGV states, in the column order of ``vehicles.csv``.
+#: AGV states of :class:`StateSpan`; ``vehicles.csv`` folds them into the categories of
+#: :mod:`reports.states`.
 STATES: tuple[str, ...] = (
     "idle",             # at its depot (or park cell) with nothing to do
     "to_pickup",        # travelling empty to a task's pickup station
@@ -22,6 +23,7 @@ STATES: tuple[str, ...] = (
     "charging",
     "parking",          # travelling empty to its depot
     "waiting_traffic",  # held in place: no conflict-free route yet (planning retry)
+    "waiting_station",  # at the depot until the next station (pickup or drop) is free
     "broken",           # broken down (fault model)
 )
 

@@ -1,69 +1,229 @@
-"""KPIs of one shift and the CSV files of its report.
+"""KPIs of one shift: ``shift_summary.csv``, ``tasks.csv`` and ``vehicles.csv``.
 
-Definitions (units are in the column names):
+Definitions (units are in the column names; ``reports/README.md`` lists every column):
 
 * a task *arrives* when it is created; it is *completed* when its unloading ends inside the
   shift; *open at end* are the arrived tasks neither completed nor failed;
 * ``throughput_per_hour`` = tasks completed after the warm-up / (shift hours - warm-up);
-* lead time = delivered - created, over the tasks completed after the warm-up;
-* ``utilisation_pct`` of an AGV = share of the shift spent on tasks (to pickup, loading,
-  to drop, unloading);
+* lead time = delivered - created; queue wait = assigned - created; approach = arrived at
+  pickup - assigned; transport = arrived at drop - picked; the summary's statistics of these
+  are over the tasks completed after the warm-up;
+* with a due time, a task is *on time* when delivered at or before it, *late* when delivered
+  after it, abandoned, or still open at the shift end past it; open tasks due after the shift
+  end are not judged. ``on_time_pct`` = on time / judged, over the tasks delivered (or, if
+  open, due) after the warm-up;
+* ``utilisation_pct`` of an AGV = share of the shift it has a task, from assignment to the end
+  of unloading (waits for traffic and stations on the way included); the summary's is the
+  fleet mean;
+* the state categories of ``vehicles.csv`` are those of :mod:`reports.states`; the summary's
+  ``<category>_pct`` are fleet shares (all AGVs' seconds / (fleet x shift));
 * ``min_soc_pct`` is the smallest SoC sampled on any AGV.
-
-Every file is written to a temporary name and renamed into place, so a reader never sees a
-half-written CSV. Numbers are formatted deterministically (floats to 4 decimals), so the same
-log gives byte-identical files.
 """
 
 from __future__ import annotations
 
-import csv
-import io
 import math
-import os
-import tempfile
-from typing import Iterable, Sequence
+from dataclasses import dataclass
+from typing import Mapping, Sequence
 
 import numpy as np
 
-from reports.log import STATES, RunLog
+from reports.energy import (CHARGE_COLUMNS, CHARGER_COLUMNS, SOC_COLUMNS, charger_rows,
+                            charging_event_rows, soc_rows, soc_series)
+from reports.hourly import HOURLY_COLUMNS, hourly_rows
+from reports.log import RunLog, StateSpan, TaskRecord
+from reports.states import CATEGORIES, AgvTime, agv_times, spans_by_agv
+from reports.stats import mean, percentile
+from reports.traffic import (CONFLICT_COLUMNS, CONGESTION_COLUMNS, conflict_counts,
+                             conflict_rows, congestion_rows)
 
-__all__ = ["summary_row", "task_rows", "vehicle_rows", "write_csv", "write_report",
-           "state_seconds", "percentile", "WALL_COLUMNS"]
+# compatibility: these lived here before reports.files and reports.stats existed
+from reports.files import write_csv, write_text_atomic  # noqa: F401  (re-exported)
+
+__all__ = ["summary_row", "task_rows", "vehicle_rows", "write_csv", "write_text_atomic",
+           "percentile", "Tables", "build_tables", "state_seconds", "WALL_COLUMNS",
+           "TASK_COLUMNS", "VEHICLE_COLUMNS"]
 
 #: Columns that depend on the machine, not on the simulation: excluded from determinism checks.
 WALL_COLUMNS = ("planner_seconds", "wall_seconds")
 
-TASK_WORK = ("to_pickup", "loading", "to_drop", "unloading")
+TASK_COLUMNS = ("id", "from", "to", "agv", "created_s", "assigned_s", "arrived_pickup_s",
+                "picked_s", "arrived_drop_s", "delivered_s", "due_s", "queue_wait_s",
+                "approach_s", "loading_s", "transport_s", "unloading_s", "lead_time_s",
+                "lateness_s", "on_time", "failed")
+
+VEHICLE_COLUMNS = (("agv", "depot", "tasks_done", "utilisation_pct")
+                   + tuple(f"{c}_s" for c in CATEGORIES) + tuple(f"{c}_pct" for c in CATEGORIES)
+                   + ("planned_wait_s", "plan_retry_s", "waits", "plans_failed",
+                      "distance_m", "distance_loaded_m", "distance_empty_m",
+                      "energy_consumed_wh", "energy_charged_wh", "wh_per_task",
+                      "soc_start_pct", "soc_end_pct", "soc_min_pct", "charge_sessions",
+                      "depletions"))
 
 
-def percentile(values: Sequence[float], q: float) -> float:
-    """The q-th percentile (linear interpolation), NaN for no values."""
-    return float(np.percentile(np.asarray(values, dtype=float), q)) if len(values) else math.nan
+def _diff(a: float | None, b: float | None) -> float | None:
+    return None if a is None or b is None else float(a - b)
+
+
+def _time(value: float | None) -> float | None:
+    return None if value is None else float(value)
+
+
+def on_time(task: TaskRecord, end_s: float) -> bool | None:
+    """True/False as defined in the module docstring; None when not judged."""
+    if task.due_s is None:
+        return None
+    if task.delivered_s is not None:
+        return task.delivered_s <= task.due_s + 1e-9
+    if task.failed or task.due_s < end_s:
+        return False
+    return None
+
+
+def task_rows(log: RunLog) -> list[dict[str, object]]:
+    end = log.shift_hours * 3600.0
+    rows = []
+    for t in sorted(log.tasks, key=lambda t: t.id):
+        rows.append({
+            "id": t.id, "from": t.origin, "to": t.destination, "agv": t.agv,
+            "created_s": _time(t.created_s), "assigned_s": _time(t.assigned_s),
+            "arrived_pickup_s": _time(t.arrived_pickup_s), "picked_s": _time(t.picked_s),
+            "arrived_drop_s": _time(t.arrived_drop_s), "delivered_s": _time(t.delivered_s),
+            "due_s": _time(t.due_s),
+            "queue_wait_s": _diff(t.assigned_s, t.created_s),
+            "approach_s": _diff(t.arrived_pickup_s, t.assigned_s),
+            "loading_s": _diff(t.picked_s, t.arrived_pickup_s),
+            "transport_s": _diff(t.arrived_drop_s, t.picked_s),
+            "unloading_s": _diff(t.delivered_s, t.arrived_drop_s),
+            "lead_time_s": _diff(t.delivered_s, t.created_s),
+            "lateness_s": _diff(t.delivered_s, t.due_s),
+            "on_time": on_time(t, end),
+            "failed": t.failed,
+        })
+    return rows
 
 
 def state_seconds(log: RunLog) -> dict[int, dict[str, float]]:
-    """Seconds per AGV and state, from the state spans."""
-    out = {v.agv: {s: 0.0 for s in STATES} for v in log.vehicles}
+    """Raw seconds per AGV and simulator state, from the state spans."""
+    from reports.log import STATES
+
+    out = {v.agv: dict.fromkeys(STATES, 0.0) for v in log.vehicles}
     for span in log.spans:
-        out.setdefault(span.agv, {s: 0.0 for s in STATES})[span.state] += span.end_s - span.start_s
+        out.setdefault(span.agv, dict.fromkeys(STATES, 0.0))
+        out[span.agv][span.state] = out[span.agv].get(span.state, 0.0) + span.end_s - span.start_s
     return out
 
 
-def _completed(log: RunLog) -> list:
-    warm = log.warmup_hours * 3600.0
-    return [t for t in log.tasks if t.delivered_s is not None and t.delivered_s >= warm]
+def _busy_seconds(log: RunLog) -> dict[int, float]:
+    """Seconds each AGV had a task (assignment to delivery, or to its last timestamp)."""
+    end = log.shift_hours * 3600.0
+    out: dict[int, float] = {}
+    for t in log.tasks:
+        if t.agv is None or t.assigned_s is None:
+            continue
+        stop = t.delivered_s
+        if stop is None:
+            stop = end if not t.failed else max(
+                x for x in (t.assigned_s, t.arrived_pickup_s, t.picked_s, t.arrived_drop_s)
+                if x is not None)
+        out[t.agv] = out.get(t.agv, 0.0) + max(min(stop, end) - t.assigned_s, 0.0)
+    return out
 
 
-def summary_row(log: RunLog) -> dict[str, object]:
+@dataclass
+class Tables:
+    """Every table of the report, computed once from a log."""
+
+    summary: dict[str, object]
+    tasks: list[dict[str, object]]
+    vehicles: list[dict[str, object]]
+    soc: list[dict[str, object]]
+    charging_events: list[dict[str, object]]
+    chargers: list[dict[str, object]]
+    conflicts: list[dict[str, object]]
+    congestion: list[dict[str, object]]
+    hourly: list[dict[str, object]]
+    times: dict[int, AgvTime]
+    series: dict[int, np.ndarray]
+
+
+def vehicle_rows(log: RunLog, *, times: Mapping[int, AgvTime] | None = None,
+                 series: Mapping[int, np.ndarray] | None = None,
+                 spans: Mapping[int, Sequence[StateSpan]] | None = None) -> list[dict[str, object]]:
+    if spans is None:
+        spans = spans_by_agv(log)
+    if times is None:
+        times = agv_times(log, dict(spans))
+    if series is None:
+        series = soc_series(log)
+    shift_s = max(log.shift_hours * 3600.0, 1e-9)
+    busy = _busy_seconds(log)
+    sessions: dict[int, int] = {}
+    for c in log.charges:
+        sessions[c.agv] = sessions.get(c.agv, 0) + 1
+    rows = []
+    for v in sorted(log.vehicles, key=lambda v: v.agv):
+        at = times.get(v.agv) or AgvTime()
+        soc = series.get(v.agv)
+        row: dict[str, object] = {
+            "agv": v.agv, "depot": v.depot, "tasks_done": v.tasks_done,
+            "utilisation_pct": 100.0 * busy.get(v.agv, 0.0) / shift_s,
+        }
+        row.update({f"{c}_s": at.seconds[c] for c in CATEGORIES})
+        row.update({f"{c}_pct": 100.0 * at.seconds[c] / shift_s for c in CATEGORIES})
+        row.update({
+            "planned_wait_s": at.planned_wait_s, "plan_retry_s": at.plan_retry_s,
+            "waits": at.waits, "plans_failed": at.plans_failed,
+            "distance_m": float(v.distance_m), "distance_loaded_m": float(v.distance_loaded_m),
+            "distance_empty_m": float(v.distance_m - v.distance_loaded_m),
+            "energy_consumed_wh": float(v.energy_consumed_wh),
+            "energy_charged_wh": float(v.energy_charged_wh),
+            "wh_per_task": v.energy_consumed_wh / v.tasks_done if v.tasks_done else math.nan,
+            "soc_start_pct": float(v.soc_start_pct), "soc_end_pct": float(v.soc_end_pct),
+            "soc_min_pct": float(soc[:, 1].min()) if soc is not None and len(soc) else math.nan,
+            "charge_sessions": sessions.get(v.agv, 0), "depletions": v.depletions,
+        })
+        rows.append(row)
+    return rows
+
+
+def summary_row(log: RunLog, *, tables: Tables | None = None,
+                chargers: Mapping[str, Sequence[object]] | None = None) -> dict[str, object]:
     """The one row of ``shift_summary.csv``."""
+    if tables is not None:
+        return tables.summary
+    return build_tables(log, chargers=chargers).summary
+
+
+def _summary(log: RunLog, vehicles: list[dict[str, object]], events: list[dict[str, object]],
+             chargers: list[dict[str, object]], hourly: list[dict[str, object]],
+             times: Mapping[int, AgvTime]) -> dict[str, object]:
+    warm = log.warmup_hours * 3600.0
+    end = log.shift_hours * 3600.0
     done_all = [t for t in log.tasks if t.delivered_s is not None]
     failed = [t for t in log.tasks if t.failed]
-    done = _completed(log)
-    lead = [t.delivered_s - t.created_s for t in done]
+    done = [t for t in done_all if t.delivered_s >= warm]  # type: ignore[operator]
+    lead = [t.delivered_s - t.created_s for t in done]  # type: ignore[operator]
     hours = max(log.shift_hours - log.warmup_hours, 1e-9)
     soc_min = min((s.soc_pct for s in log.soc_samples), default=math.nan)
-    return {
+    queue = [t.assigned_s - t.created_s for t in done if t.assigned_s is not None]
+    approach = [t.arrived_pickup_s - t.assigned_s for t in done
+                if t.arrived_pickup_s is not None and t.assigned_s is not None]
+    transport = [t.arrived_drop_s - t.picked_s for t in done
+                 if t.arrived_drop_s is not None and t.picked_s is not None]
+    judged = []
+    for t in log.tasks:
+        ok = on_time(t, end)
+        if ok is not None and (t.delivered_s if t.delivered_s is not None else t.due_s) >= warm:
+            judged.append(ok)
+    consumed = sum(v.energy_consumed_wh for v in log.vehicles)
+    distance = sum(v.distance_m for v in log.vehicles)
+    loaded = sum(v.distance_loaded_m for v in log.vehicles)
+    fleet_s = max(len(times), 1) * max(end, 1e-9)
+    full_hours = [r for r in hourly if float(r["end_s"]) - float(r["start_s"]) >= 3600.0 - 1e-6]
+    waits = [float(e["queue_wait_s"]) for e in events]
+    points = sum(int(c["points"]) for c in chargers)
+    row: dict[str, object] = {
         "scenario": log.scenario,
         "seed": log.seed,
         "version": log.version,
@@ -77,10 +237,10 @@ def summary_row(log: RunLog) -> dict[str, object]:
         "tasks_failed": len(failed),
         "tasks_open_at_end": len(log.tasks) - len(done_all) - len(failed),
         "throughput_per_hour": len(done) / hours,
-        "lead_time_mean_s": float(np.mean(lead)) if lead else math.nan,
+        "lead_time_mean_s": mean(lead),
         "lead_time_p95_s": percentile(lead, 95),
-        "distance_m": sum(v.distance_m for v in log.vehicles),
-        "energy_consumed_wh": sum(v.energy_consumed_wh for v in log.vehicles),
+        "distance_m": distance,
+        "energy_consumed_wh": consumed,
         "energy_charged_wh": sum(v.energy_charged_wh for v in log.vehicles),
         "min_soc_pct": soc_min,
         "charging_events": len(log.charges),
@@ -93,98 +253,62 @@ def summary_row(log: RunLog) -> dict[str, object]:
         "wall_seconds": log.wall_seconds,
         "complete": log.complete,
         "reason": log.reason,
+        # -- added with the full report (issue 6) --
+        "tasks_on_time": sum(judged),
+        "tasks_late": len(judged) - sum(judged),
+        "on_time_pct": 100.0 * sum(judged) / len(judged) if judged else math.nan,
+        "lead_time_p50_s": percentile(lead, 50),
+        "lead_time_max_s": max(lead, default=math.nan),
+        "queue_wait_mean_s": mean(queue),
+        "queue_wait_p95_s": percentile(queue, 95),
+        "approach_mean_s": mean(approach),
+        "transport_mean_s": mean(transport),
+        "throughput_peak_per_hour": max((int(r["tasks_completed"]) for r in full_hours),
+                                        default=math.nan),
+        "utilisation_pct": mean([float(v["utilisation_pct"]) for v in vehicles]),
     }
+    for c in CATEGORIES:
+        row[f"{c}_pct"] = 100.0 * sum(at.seconds[c] for at in times.values()) / fleet_s
+    row.update({
+        "distance_loaded_m": loaded,
+        "distance_empty_m": distance - loaded,
+        "wh_per_task": consumed / len(done_all) if done_all else math.nan,
+        "depletions": sum(v.depletions for v in log.vehicles),
+        "charge_queue_wait_mean_s": mean(waits),
+        "charge_queue_wait_p95_s": percentile(waits, 95),
+        "charger_occupancy_pct": (100.0 * sum(float(c["charge_s"]) for c in chargers)
+                                  / (points * max(end, 1e-9))) if points else math.nan,
+    })
+    row.update(conflict_counts(log))
+    return row
 
 
-def _time(value: float | None) -> float | None:
-    return None if value is None else float(value)
+def build_tables(log: RunLog, *, chargers: Mapping[str, Sequence[object]] | None = None) -> Tables:
+    """Compute every table of the report (``chargers``: name -> point cells, see
+    :func:`reports.energy.charger_rows`)."""
+    spans = spans_by_agv(log)
+    times = agv_times(log, spans)
+    series = soc_series(log)
+    vehicles = vehicle_rows(log, times=times, series=series, spans=spans)
+    events = charging_event_rows(log, spans)
+    charger_tab = charger_rows(log, events, chargers)
+    hourly = hourly_rows(log, series)
+    return Tables(
+        summary=_summary(log, vehicles, events, charger_tab, hourly, times),
+        tasks=task_rows(log), vehicles=vehicles, soc=soc_rows(series),
+        charging_events=events, chargers=charger_tab, conflicts=conflict_rows(log),
+        congestion=congestion_rows(log), hourly=hourly, times=times, series=series)
 
 
-def task_rows(log: RunLog) -> list[dict[str, object]]:
-    rows = []
-    for t in sorted(log.tasks, key=lambda t: t.id):
-        rows.append({
-            "id": t.id, "from": t.origin, "to": t.destination, "agv": t.agv,
-            "created_s": _time(t.created_s), "assigned_s": _time(t.assigned_s),
-            "picked_s": _time(t.picked_s), "delivered_s": _time(t.delivered_s),
-            "lead_time_s": None if t.delivered_s is None else float(t.delivered_s - t.created_s),
-            "failed": t.failed,
-        })
-    return rows
-
-
-def vehicle_rows(log: RunLog) -> list[dict[str, object]]:
-    secs = state_seconds(log)
-    rows = []
-    for v in sorted(log.vehicles, key=lambda v: v.agv):
-        s = secs[v.agv]
-        row: dict[str, object] = {
-            "agv": v.agv, "depot": v.depot,
-            "soc_start_pct": v.soc_start_pct, "soc_end_pct": v.soc_end_pct,
-            "energy_consumed_wh": v.energy_consumed_wh, "energy_charged_wh": v.energy_charged_wh,
-            "distance_m": v.distance_m, "distance_loaded_m": v.distance_loaded_m,
-            "tasks_done": v.tasks_done, "depletions": v.depletions,
-        }
-        row.update({f"{state}_s": s[state] for state in STATES})
-        row["utilisation_pct"] = 100.0 * sum(s[k] for k in TASK_WORK) / max(log.shift_hours * 3600.0, 1e-9)
-        rows.append(row)
-    return rows
-
-
-def _fmt(value: object) -> str:
-    if value is None:
-        return ""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, float):
-        if math.isnan(value):
-            return ""
-        if math.isinf(value):
-            return "inf" if value > 0 else "-inf"
-        text = f"{value:.4f}"
-        return "0.0000" if text == "-0.0000" else text
-    return str(value)
-
-
-def write_csv(path: str | os.PathLike[str], rows: Iterable[dict[str, object]],
-              columns: Sequence[str] | None = None) -> str:
-    """Write ``rows`` as CSV atomically; returns the path. ``columns`` fixes the header."""
-    rows = list(rows)
-    if columns is None:
-        columns = list(rows[0]) if rows else []
-    buf = io.StringIO()
-    writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(columns)
-    for row in rows:
-        writer.writerow([_fmt(row.get(c)) for c in columns])
-    return write_text_atomic(path, buf.getvalue())
-
-
-def write_text_atomic(path: str | os.PathLike[str], text: str) -> str:
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", dir=folder)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
-
-
-def write_report(log: RunLog, out_dir: str | os.PathLike[str]) -> list[str]:
-    """Write the CSV files of one run into ``out_dir``; returns their paths."""
-    out_dir = os.fspath(out_dir)
-    vehicle_cols = None
-    paths = [
-        write_csv(os.path.join(out_dir, "shift_summary.csv"), [summary_row(log)]),
-        write_csv(os.path.join(out_dir, "tasks.csv"), task_rows(log),
-                  columns=["id", "from", "to", "agv", "created_s", "assigned_s", "picked_s",
-                           "delivered_s", "lead_time_s", "failed"]),
-        write_csv(os.path.join(out_dir, "vehicles.csv"), vehicle_rows(log), columns=vehicle_cols),
-    ]
-    return paths
+#: file name -> (Tables attribute, fixed columns or None for the row's own keys)
+CSV_FILES: dict[str, tuple[str, Sequence[str] | None]] = {
+    "shift_summary.csv": ("summary", None),
+    "tasks.csv": ("tasks", TASK_COLUMNS),
+    "vehicles.csv": ("vehicles", VEHICLE_COLUMNS),
+    "soc_trace.csv": ("soc", SOC_COLUMNS),
+    "charging_events.csv": ("charging_events", CHARGE_COLUMNS),
+    "chargers.csv": ("chargers", CHARGER_COLUMNS),
+    "conflicts.csv": ("conflicts", CONFLICT_COLUMNS),
+    "congestion.csv": ("congestion", CONGESTION_COLUMNS),
+    "hourly.csv": ("hourly", HOURLY_COLUMNS),
+}

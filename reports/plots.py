@@ -1,0 +1,268 @@
+"""The pictures of one run, as PNG files: routes on the map, SoC traces, time per state,
+hourly throughput, congestion.
+
+matplotlib is imported on first use, and only its object-oriented core (``Figure`` and the
+Agg canvas): no pyplot, no global figure registry, no backend switch for the caller. Each
+picture is one small figure with few artists (one line per AGV for all its routes, images for
+grids), rendered once and written atomically.
+"""
+
+from __future__ import annotations
+
+import io
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from reports.files import write_bytes_atomic
+from reports.spline import dedupe_waits, smooth_routes
+from reports.states import CATEGORIES
+
+__all__ = ["DPI", "routes_png", "soc_png", "states_png", "hourly_png", "congestion_png"]
+
+DPI = 100
+# two font sizes only: matplotlib looks a font up (scoring every installed font) once per
+# distinct size and weight
+SMALL, LABEL = 7, 8
+Cell = tuple[int, int]
+
+#: colours of the state categories (stacked bars), fixed so every report reads the same
+CATEGORY_COLOURS = {
+    "travel_loaded": "#1f77b4", "travel_empty": "#aec7e8", "loading": "#2ca02c",
+    "unloading": "#98df8a", "waiting_traffic": "#d62728", "waiting_station": "#ff9896",
+    "to_charger": "#c5b0d5", "waiting_charger": "#ff7f0e", "charging": "#9467bd",
+    "idle": "#c7c7c7", "broken": "#000000",
+}
+
+
+def _figure(w_in: float, h_in: float):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(w_in, h_in), dpi=DPI)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _save(fig, path: str) -> str:
+    buf = io.BytesIO()
+    # no "Software" stamp: the same log gives the same bytes whatever matplotlib wrote them
+    # compress_level 3 instead of Pillow's 6: a third of the encoding time, files ~20 % larger
+    fig.canvas.print_png(buf, metadata={"Software": None}, pil_kwargs={"compress_level": 3})
+    return write_bytes_atomic(path, buf.getvalue())
+
+
+def _title(ax, text: str) -> None:
+    # an explicit y turns off matplotlib's automatic title placement, which measures every
+    # tick label of the axes at draw time (a tenth of the rendering time of a plot)
+    ax.set_title(text, fontsize=LABEL, y=1.0, pad=4)
+
+
+def _ticks(axis, lo: float, hi: float, n: int = 5) -> None:
+    """At most ``n`` ticks on round values: each tick is a few artists to build and draw."""
+    from matplotlib.ticker import MaxNLocator
+
+    axis.set_major_locator(MaxNLocator(nbins=n - 1, steps=[1, 2, 5, 10], integer=True,
+                                       min_n_ticks=2))
+
+
+def _bars(x0, x1, y0, y1, *, color, label: str):
+    """Rectangles ``[x0, x1] x [y0, y1]`` as one collection: one artist however many bars
+    (``bar``/``barh`` make a patch per bar, each a costly artist)."""
+    from matplotlib.collections import PolyCollection
+
+    x0, x1, y0, y1 = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (x0, x1, y0, y1)))
+    verts = np.stack([np.stack([x0, y0], 1), np.stack([x1, y0], 1), np.stack([x1, y1], 1),
+                      np.stack([x0, y1], 1)], axis=1)
+    return PolyCollection(verts, facecolors=color, edgecolors="none", linewidths=0, label=label)
+
+
+def agv_colours(agvs: Sequence[int]) -> dict[int, tuple]:
+    from matplotlib import colormaps
+
+    n = len(agvs)
+    cmap = colormaps["tab10" if n <= 10 else "tab20" if n <= 20 else "hsv"]
+    if n <= 20:
+        return {a: cmap(i % cmap.N) for i, a in enumerate(agvs)}
+    return {a: cmap(i / n) for i, a in enumerate(agvs)}
+
+
+def _legend(ax, n: int, **kw) -> None:
+    ax.legend(fontsize=SMALL, ncol=1 if n <= 12 else 2, frameon=False, handlelength=1.2,
+              borderaxespad=0.2, **kw)
+
+
+def _map_axes(blocked: np.ndarray, title: str, *, legend_room: float):
+    h, w = blocked.shape
+    scale = 5.5 / max(h, w)
+    fig = _figure(w * scale + legend_room + 0.6, h * scale + 0.7)
+    fw, fh = fig.get_size_inches()
+    ax = fig.add_axes((0.45 / fw, 0.35 / fh, w * scale / fw, h * scale / fh))
+    ax.imshow(blocked.astype(np.uint8), cmap="Greys", vmin=0, vmax=2.2, interpolation="nearest",
+              extent=(-0.5, w - 0.5, h - 0.5, -0.5))
+    ax.set_xlim(-0.5, w - 0.5)
+    ax.set_ylim(h - 0.5, -0.5)
+    _ticks(ax.xaxis, 0, w)
+    _ticks(ax.yaxis, 0, h)
+    _title(ax, title)
+    ax.tick_params(labelsize=SMALL)
+    return fig, ax
+
+
+def _sites(ax, stations: Mapping[str, Cell], chargers: Mapping[str, Sequence[Cell]],
+           depots: Mapping[str, Cell]) -> None:
+    label = dict(fontsize=SMALL, ha="left", va="bottom", clip_on=True)
+    if stations:
+        xy = np.array(list(stations.values()), dtype=float)
+        ax.scatter(xy[:, 0], xy[:, 1], marker="s", s=30, facecolor="white", edgecolor="black",
+                   linewidth=0.8, zorder=4)
+        for name, (x, y) in stations.items():
+            ax.text(x + 0.45, y - 0.45, name, fontweight="bold", zorder=5, **label)
+    pts = [(name, c) for name, cells in chargers.items() for c in cells]
+    if pts:
+        xy = np.array([c for _, c in pts], dtype=float)
+        ax.scatter(xy[:, 0], xy[:, 1], marker="^", s=30, color="#2ca02c", edgecolor="black",
+                   linewidth=0.5, zorder=4)
+        for name, cells in chargers.items():
+            if len(cells):
+                ax.text(cells[0][0] + 0.45, cells[0][1] - 0.45, name, color="#1a6b1a",
+                        fontweight="bold", zorder=5, **label)
+    if depots:
+        xy = np.array(list(depots.values()), dtype=float)
+        ax.scatter(xy[:, 0], xy[:, 1], marker="o", s=12, facecolor="#6baed6",
+                   edgecolor="black", linewidth=0.4, zorder=4)
+        if len(depots) <= 12:
+            for name, (x, y) in depots.items():
+                ax.text(x + 0.35, y + 0.35, name, color="#08519c", va="top", ha="left",
+                        fontsize=SMALL, clip_on=True, zorder=5)
+
+
+def routes_png(path: str, routes: Mapping[int, Sequence[Sequence[Cell]]], blocked: np.ndarray, *,
+               stations: Mapping[str, Cell], chargers: Mapping[str, Sequence[Cell]],
+               depots: Mapping[str, Cell], title: str) -> str:
+    """Every AGV's routes in its colour, B-spline smoothed (:mod:`reports.spline`), each
+    distinct path drawn once, on the map with the sites labelled (the paper's Figure 3)."""
+    agvs = sorted(routes)
+    fig, ax = _map_axes(blocked, title, legend_room=1.1 if len(agvs) <= 12 else 1.8)
+    colours = agv_colours(agvs)
+    for agv in agvs:
+        distinct: dict[bytes, np.ndarray] = {}
+        for cells in dict.fromkeys(map(tuple, routes[agv])):  # distinct, in order
+            pts = dedupe_waits(cells)
+            distinct.setdefault(pts.tobytes(), pts)
+        xy = smooth_routes(list(distinct.values()), samples=3)
+        if len(xy):
+            ax.plot(xy[:, 0], xy[:, 1], color=colours[agv], lw=1.0, alpha=0.75,
+                    label=f"AGV {agv}", solid_capstyle="round", zorder=3)
+    _sites(ax, stations, chargers, depots)
+    if agvs:
+        _legend(ax, len(agvs), loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    return _save(fig, path)
+
+
+def congestion_png(path: str, visits: Mapping[Cell, int], blocked: np.ndarray, *,
+                   stations: Mapping[str, Cell], chargers: Mapping[str, Sequence[Cell]],
+                   depots: Mapping[str, Cell], title: str) -> str:
+    """Route steps per cell on a log colour scale; cells never used are left blank."""
+    from matplotlib.colors import LogNorm
+    from matplotlib.ticker import FuncFormatter
+
+    fig, ax = _map_axes(blocked, title, legend_room=1.0)
+    h, w = blocked.shape
+    grid = np.full((h, w), np.nan)
+    for (x, y), n in visits.items():
+        if 0 <= y < h and 0 <= x < w and n > 0:
+            grid[y, x] = n
+    if np.isfinite(grid).any():
+        img = ax.imshow(grid, cmap="inferno_r", norm=LogNorm(vmin=1, vmax=max(np.nanmax(grid), 2)),
+                        interpolation="nearest", extent=(-0.5, w - 0.5, h - 0.5, -0.5), zorder=2)
+        cax = fig.add_axes((ax.get_position().x1 + 0.02, ax.get_position().y0, 0.025,
+                            ax.get_position().height))
+        cb = fig.colorbar(img, cax=cax)
+        cb.set_label("route steps per cell", fontsize=SMALL)
+        cb.minorticks_off()
+        # plain numbers: the default 10^k labels would build the mathtext parser (0.1 s)
+        cb.ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        cb.ax.tick_params(labelsize=SMALL)
+    _sites(ax, stations, chargers, {})
+    return _save(fig, path)
+
+
+def soc_png(path: str, series: Mapping[int, np.ndarray], *, title: str) -> str:
+    """SoC over the shift, one line per AGV."""
+    agvs = sorted(series)
+    fig = _figure(7.0, 3.6)
+    ax = fig.add_axes((0.08, 0.13, 0.74, 0.78))
+    colours = agv_colours(agvs)
+    for agv in agvs:
+        arr = series[agv]
+        if len(arr):
+            ax.plot(arr[:, 0] / 3600.0, arr[:, 1], color=colours[agv], lw=1.0, label=f"AGV {agv}")
+    ax.set_ylim(0, 100)
+    ax.set_yticks([0, 25, 50, 75, 100])
+    _ticks(ax.xaxis, 0, 1, n=9)
+    ax.set_xlabel("time (h)", fontsize=LABEL)
+    ax.set_ylabel("state of charge (%)", fontsize=LABEL)
+    _title(ax, title)
+    ax.tick_params(labelsize=SMALL)
+    ax.grid(alpha=0.3, lw=0.5)
+    if agvs:
+        _legend(ax, len(agvs), loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    return _save(fig, path)
+
+
+def states_png(path: str, vehicles: Sequence[Mapping[str, object]], *, title: str) -> str:
+    """Per AGV, the share of the shift in each state category, as stacked bars."""
+    n = len(vehicles)
+    fig = _figure(7.0, min(1.2 + 0.22 * n, 7.0))
+    fw, fh = fig.get_size_inches()
+    ax = fig.add_axes((0.1, 0.5 / fh, 0.62, 1 - 0.85 / fh))
+    y = np.arange(n)
+    left = np.zeros(n)
+    for c in CATEGORIES:
+        vals = np.array([float(v[f"{c}_pct"]) for v in vehicles])  # type: ignore[arg-type]
+        if vals.any():
+            ax.add_collection(_bars(left, left + vals, y - 0.4, y + 0.4, color=CATEGORY_COLOURS[c],
+                                    label=c.replace("_", " ")), autolim=False)
+            left += vals
+    ax.set_yticks(y, [f"AGV {v['agv']}" for v in vehicles])
+    ax.set_ylim(n - 0.5, -0.5)
+    ax.set_xlim(0, 100)
+    ax.set_xticks([0, 25, 50, 75, 100])
+    ax.set_xlabel("share of the shift (%)", fontsize=LABEL)
+    _title(ax, title)
+    ax.tick_params(labelsize=SMALL)
+    ax.legend(fontsize=SMALL, frameon=False, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    return _save(fig, path)
+
+
+def hourly_png(path: str, hourly: Sequence[Mapping[str, object]], *, title: str) -> str:
+    """Tasks completed per hour (bars) and that hour's lead time p50 and p95 (lines)."""
+    fig = _figure(7.0, 3.4)
+    ax = fig.add_axes((0.08, 0.14, 0.78, 0.76))
+    x = np.array([int(r["hour"]) for r in hourly])  # type: ignore[call-overload]
+    done = np.array([int(r["tasks_completed"]) for r in hourly])  # type: ignore[call-overload]
+    ax.add_collection(_bars(x - 0.4, x + 0.4, np.zeros(len(x)), done, color="#1f77b4",
+                            label="tasks completed"), autolim=False)
+    ax.set_xlim(-0.6, max(len(x), 1) - 0.4)
+    ax.set_ylim(0, max(int(done.max(initial=0)), 1) * 1.1)
+    ax.set_xlabel("hour of the shift", fontsize=LABEL)
+    ax.set_ylabel("tasks completed", fontsize=LABEL, color="#1f77b4")
+    if len(x) <= 12:
+        ax.set_xticks(x)
+    else:
+        _ticks(ax.xaxis, 0, len(x), n=9)
+    _ticks(ax.yaxis, 0, 1)
+    ax.tick_params(labelsize=SMALL)
+    _title(ax, title)
+    ax2 = ax.twinx()
+    for q, style in (("p50", "-"), ("p95", "--")):
+        v = np.array([float(r[f"lead_time_{q}_s"]) if r[f"lead_time_{q}_s"] is not None
+                      else np.nan for r in hourly]) / 60.0
+        ax2.plot(x, v, style, color="#d62728", marker="o", ms=3, lw=1.2, label=f"lead time {q}")
+    ax2.set_ylabel("lead time (min)", fontsize=LABEL, color="#d62728")
+    ax2.set_ylim(bottom=0)
+    _ticks(ax2.yaxis, 0, 1)
+    ax2.tick_params(labelsize=SMALL)
+    ax2.legend(fontsize=SMALL, frameon=False, loc="upper right")
+    return _save(fig, path)

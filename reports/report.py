@@ -1,0 +1,139 @@
+"""``write_report``: every file of one run's report, written next to each other.
+
+CSV tables first (:mod:`reports.shift` and the modules it gathers), then the plots
+(:mod:`reports.plots`), then ``report.html``, which shows the summary and the plots. The map
+pictures (routes and congestion) need the map: pass ``blocked`` (and the sites to label
+them); without it they are skipped.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from reports.energy import CHARGER_COLUMNS
+from reports.errors import ReportError
+from reports.files import write_csv, write_text_atomic
+from reports.html import report_html
+from reports.log import RunLog
+from reports.shift import CSV_FILES, Tables, build_tables
+from reports.states import CATEGORIES
+
+__all__ = ["write_report", "PLOT_FILES"]
+
+log = logging.getLogger(__name__)
+
+Cell = tuple[int, int]
+
+#: plot file -> caption; the first two need the map
+PLOT_FILES = {
+    "routes.png": "Routes of each AGV over the shift (B-spline smoothed), with the sites",
+    "congestion.png": "Congestion: planned route steps per cell (log scale)",
+    "soc.png": "State of charge of each AGV",
+    "states.png": "Where each AGV's time went (share of the shift per state)",
+    "hourly.png": "Tasks completed per hour, with that hour's lead time p50 and p95",
+}
+
+_HTML_VEHICLE_COLUMNS = (("agv", "tasks_done", "utilisation_pct")
+                         + tuple(f"{c}_pct" for c in CATEGORIES)
+                         + ("distance_loaded_m", "distance_empty_m", "energy_consumed_wh",
+                            "energy_charged_wh", "wh_per_task", "soc_min_pct"))
+
+
+def _cell(value: object, what: str) -> Cell:
+    try:
+        x, y = value  # type: ignore[misc]
+        return (int(x), int(y))
+    except (TypeError, ValueError):
+        raise ReportError(f"{what}: expected a cell (x, y), got {value!r}") from None
+
+
+def _cells(value: object, what: str) -> tuple[Cell, ...]:
+    seq = list(value)  # type: ignore[call-overload]
+    if len(seq) == 2 and all(isinstance(v, (int, np.integer)) for v in seq):
+        return (_cell(seq, what),)  # one point given as a bare cell
+    return tuple(_cell(c, f"{what}[{i}]") for i, c in enumerate(seq))
+
+
+def _blocked(value: object) -> np.ndarray:
+    arr = np.asarray(value, dtype=bool)
+    if arr.ndim != 2 or arr.size == 0:
+        raise ReportError(f"blocked: expected a non-empty 2-D array indexed [y, x], "
+                          f"got shape {arr.shape}")
+    return arr
+
+
+def write_report(log_: RunLog, out_dir: str | os.PathLike[str], *,
+                 blocked: np.ndarray | None = None, pitch_m: float | None = None,
+                 stations: Mapping[str, Cell] | None = None,
+                 chargers: Mapping[str, Sequence[Cell] | Cell] | None = None,
+                 depots: Mapping[str, Cell] | None = None,
+                 plots: bool = True) -> list[str]:
+    """Write the report of one run into ``out_dir``; returns the paths written, in order.
+
+    ``blocked``: the map's obstacle mask, a bool array indexed ``[y, x]`` (needed for the
+    routes and congestion pictures); ``pitch_m``: the cell size, shown on the map pictures;
+    ``stations`` / ``depots``: name -> cell; ``chargers``: name -> its charging points' cells
+    in point order (also lists chargers that had no session in ``chargers.csv``);
+    ``plots=False`` writes the CSV files and the page only (sweeps).
+    """
+    t0 = time.perf_counter()
+    out_dir = os.fspath(out_dir)
+    mask = None if blocked is None else _blocked(blocked)
+    st = {str(k): _cell(v, f"stations[{k!r}]") for k, v in (stations or {}).items()}
+    dp = {str(k): _cell(v, f"depots[{k!r}]") for k, v in (depots or {}).items()}
+    ch = None if chargers is None else {str(k): _cells(v, f"chargers[{k!r}]")
+                                        for k, v in chargers.items()}
+    tables = build_tables(log_, chargers=ch)
+    paths = []
+    for name, (attr, cols) in CSV_FILES.items():
+        rows = getattr(tables, attr)
+        paths.append(write_csv(os.path.join(out_dir, name),
+                               [rows] if isinstance(rows, dict) else rows, columns=cols))
+    t1 = time.perf_counter()
+    images: list[tuple[str, str]] = []
+    note = ""
+    if plots:
+        images = _plots(log_, tables, out_dir, mask, pitch_m, st, ch or {}, dp)
+        paths += [os.path.join(out_dir, name) for name, _ in images]
+        if mask is None:
+            note = "Routes and congestion pictures need the map (write_report(..., blocked=...))."
+    t2 = time.perf_counter()
+    page = report_html(tables.summary, vehicles=tables.vehicles,
+                       vehicle_columns=_HTML_VEHICLE_COLUMNS, chargers=tables.chargers,
+                       charger_columns=CHARGER_COLUMNS, images=images, files=list(CSV_FILES),
+                       note=note)
+    paths.append(write_text_atomic(os.path.join(out_dir, "report.html"), page))
+    log.debug("report in %.3f s (tables %.3f s, plots %.3f s)", time.perf_counter() - t0,
+              t1 - t0, t2 - t1)
+    return paths
+
+
+def _plots(log_: RunLog, tables: Tables, out_dir: str, mask: np.ndarray | None,
+           pitch_m: float | None, stations: Mapping[str, Cell],
+           chargers: Mapping[str, Sequence[Cell]], depots: Mapping[str, Cell]) -> list[tuple[str, str]]:
+    from reports import plots
+
+    name = f"{log_.scenario} seed {log_.seed}, {log_.fleet_size} AGVs, {log_.shift_hours:g} h"
+    cell = f", 1 cell = {pitch_m:g} m" if pitch_m else ""
+    done = []
+    if mask is not None:
+        plots.routes_png(os.path.join(out_dir, "routes.png"), log_.routes, mask,
+                         stations=stations, chargers=chargers, depots=depots,
+                         title=f"Routes: {name}{cell}")
+        done.append("routes.png")
+        plots.congestion_png(os.path.join(out_dir, "congestion.png"), log_.cell_visits, mask,
+                             stations=stations, chargers=chargers, depots=depots,
+                             title=f"Congestion: {name}")
+        done.append("congestion.png")
+    plots.soc_png(os.path.join(out_dir, "soc.png"), tables.series, title=f"State of charge: {name}")
+    plots.states_png(os.path.join(out_dir, "states.png"), tables.vehicles,
+                     title=f"Time per state: {name}")
+    plots.hourly_png(os.path.join(out_dir, "hourly.png"), tables.hourly,
+                     title=f"Hourly throughput: {name}")
+    done += ["soc.png", "states.png", "hourly.png"]
+    return [(f, PLOT_FILES[f]) for f in done]

@@ -1,0 +1,120 @@
+"""Where each AGV's time went: the simulator's states folded into report categories.
+
+The simulator logs :class:`~reports.log.StateSpan` s in its own states
+(:data:`reports.log.STATES`). The report folds them into :data:`CATEGORIES`:
+
+==================  =====================================================================
+category            states, and what is moved between them
+==================  =====================================================================
+travel_loaded       ``to_drop`` minus the planned waits of its routes
+travel_empty        ``to_pickup`` and ``parking`` (to the depot) minus their planned waits
+loading             ``loading``
+unloading           ``unloading``
+waiting_traffic     ``waiting_traffic`` (no route, retried after a delay) plus every planned
+                    wait inside a route (steps spent standing because a higher-priority
+                    AGV goes first; the ``"wait"`` :class:`~reports.log.ConflictRecord` s)
+waiting_station     ``waiting_station`` (at the depot until the next station is free)
+to_charger          ``to_charger`` minus its planned waits
+waiting_charger     ``waiting_charger`` (queued for a charging point)
+charging            ``charging``
+idle                ``idle`` (parked at the depot with nothing to do)
+broken              ``broken`` (fault model)
+==================  =====================================================================
+
+A planned wait is booked on the span of that AGV that holds the wait's time ``t_s`` (the
+moment the route was committed; the wait happens later in the same span). It is capped at
+what is left of the span after ``t_s``, so a route cut by the end of the shift never books
+more than the shift holds, and the categories of an AGV always add up to its spans.
+"""
+
+from __future__ import annotations
+
+from bisect import bisect_right
+from collections import defaultdict
+from dataclasses import dataclass, field
+
+from reports.errors import ReportError
+from reports.log import STATES, RunLog, StateSpan
+
+__all__ = ["CATEGORIES", "STATE_CATEGORY", "AgvTime", "agv_times", "spans_by_agv"]
+
+CATEGORIES: tuple[str, ...] = (
+    "travel_loaded", "travel_empty", "loading", "unloading", "waiting_traffic",
+    "waiting_station", "to_charger", "waiting_charger", "charging", "idle", "broken",
+)
+
+STATE_CATEGORY: dict[str, str] = {
+    "idle": "idle", "to_pickup": "travel_empty", "loading": "loading",
+    "to_drop": "travel_loaded", "unloading": "unloading", "to_charger": "to_charger",
+    "waiting_charger": "waiting_charger", "charging": "charging", "parking": "travel_empty",
+    "waiting_traffic": "waiting_traffic", "waiting_station": "waiting_station",
+    "broken": "broken",
+}
+if set(STATE_CATEGORY) != set(STATES):  # pragma: no cover - caught by the tests
+    raise ImportError("reports.states: STATE_CATEGORY must map exactly reports.log.STATES")
+
+
+@dataclass
+class AgvTime:
+    """Seconds of one AGV per category, and the two parts of ``waiting_traffic``."""
+
+    seconds: dict[str, float] = field(default_factory=lambda: dict.fromkeys(CATEGORIES, 0.0))
+    planned_wait_s: float = 0.0   # waits inside routes, as booked (see module docstring)
+    plan_retry_s: float = 0.0     # time in the ``waiting_traffic`` state
+    waits: int = 0                # routes with planned waits
+    plans_failed: int = 0         # ``plan_failed`` records
+
+
+def spans_by_agv(log: RunLog) -> dict[int, list[StateSpan]]:
+    """Each AGV's spans sorted by start time (AGVs of ``log.vehicles`` always present)."""
+    out: dict[int, list[StateSpan]] = {v.agv: [] for v in log.vehicles}
+    for span in log.spans:
+        out.setdefault(span.agv, []).append(span)
+    for spans in out.values():
+        spans.sort(key=lambda s: (s.start_s, s.end_s))
+    return out
+
+
+def agv_times(log: RunLog, spans: dict[int, list[StateSpan]] | None = None) -> dict[int, AgvTime]:
+    """Category seconds per AGV (module docstring). Raises :class:`ReportError` on a state
+    the report does not know."""
+    if spans is None:
+        spans = spans_by_agv(log)
+    out = {agv: AgvTime() for agv in spans}
+    for agv, lst in spans.items():
+        secs = out[agv].seconds
+        for s in lst:
+            cat = STATE_CATEGORY.get(s.state)
+            if cat is None:
+                raise ReportError(f"AGV {agv}: unknown state {s.state!r} in a span at "
+                                  f"t={s.start_s:g} s (known: {', '.join(STATES)})")
+            secs[cat] += s.end_s - s.start_s
+        out[agv].plan_retry_s = secs["waiting_traffic"]
+    starts = {agv: [s.start_s for s in lst] for agv, lst in spans.items()}
+    booked: dict[tuple[int, int], float] = defaultdict(float)
+    for c in log.conflicts:
+        if c.agv is None or c.agv not in out:
+            continue
+        if c.kind == "plan_failed":
+            out[c.agv].plans_failed += 1
+            continue
+        if c.kind != "wait" or c.seconds <= 0:
+            continue
+        at = out[c.agv]
+        at.waits += 1
+        i = bisect_right(starts[c.agv], c.t_s) - 1
+        if i < 0:
+            continue
+        span = spans[c.agv][i]
+        cat = STATE_CATEGORY[span.state]
+        if cat == "waiting_traffic":
+            continue
+        room = span.end_s - max(c.t_s, span.start_s) - booked[(c.agv, i)]
+        moved = min(c.seconds, max(room, 0.0))
+        if moved <= 0:
+            continue
+        booked[(c.agv, i)] += moved
+        at.seconds[cat] -= moved
+        at.seconds["waiting_traffic"] += moved
+        at.planned_wait_s += moved
+    return out
