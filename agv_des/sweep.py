@@ -77,10 +77,13 @@ __all__ = [
     "default_workers",
     "execute_run",
     "mean_ci",
+    "package_version",
     "parse_fleet",
     "parse_param_values",
     "plan_sweep",
+    "plot_sweep",
     "recommend",
+    "rule_text",
     "summarize",
     "t_quantile",
     "write_run_report",
@@ -391,6 +394,8 @@ def execute_run(task: RunTask) -> RunResult:
 def _plain_row(row: Mapping) -> dict:
     """JSON-safe plain values (NaN -> None); the stored and the fresh row are the same."""
     def plain(v: object) -> object:
+        if hasattr(v, "item") and not isinstance(v, (bool, int, float, str)):
+            v = v.item()  # a numpy scalar
         if isinstance(v, bool) or v is None or isinstance(v, (int, str)):
             return v
         try:
