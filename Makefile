@@ -28,6 +28,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/table1.py --json benchmarks/results/table1.json
 	$(PY) benchmarks/mapf.py --json benchmarks/results/mapf.json
 	$(PY) benchmarks/shift.py --json benchmarks/results/shift.json
+	$(PY) benchmarks/sweep.py --json benchmarks/results/sweep.json
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache

@@ -17,7 +17,7 @@ from typing import Sequence
 __all__ = ["build_parser", "main", "COMMANDS"]
 
 #: Subcommand modules under ``agv_des.commands``, in the order ``--help`` lists them.
-COMMANDS: tuple[str, ...] = ("plan", "mapf", "net", "run")
+COMMANDS: tuple[str, ...] = ("plan", "mapf", "net", "run", "sweep")
 
 
 class _Parser(argparse.ArgumentParser):
