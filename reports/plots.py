@@ -15,7 +15,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from reports.files import write_bytes_atomic
-from reports.spline import dedupe_waits, smooth_routes
+from reports.spline import spline_pieces
 from reports.states import CATEGORIES
 
 __all__ = ["DPI", "routes_png", "soc_png", "states_png", "hourly_png", "congestion_png"]
@@ -58,7 +58,7 @@ def _title(ax, text: str) -> None:
     ax.set_title(text, fontsize=LABEL, y=1.0, pad=4)
 
 
-def _ticks(axis, lo: float, hi: float, n: int = 5) -> None:
+def _ticks(axis, n: int = 5) -> None:
     """At most ``n`` ticks on round values: each tick is a few artists to build and draw."""
     from matplotlib.ticker import MaxNLocator
 
@@ -92,18 +92,29 @@ def _legend(ax, n: int, **kw) -> None:
               borderaxespad=0.2, **kw)
 
 
-def _map_axes(blocked: np.ndarray, title: str, *, legend_room: float):
-    h, w = blocked.shape
+OBSTACLE_RGBA = (0.64, 0.64, 0.64, 1.0)
+
+
+def _map_rgba(blocked: np.ndarray) -> np.ndarray:
+    """The map as an RGBA image: obstacles grey, free cells white."""
+    img = np.ones(blocked.shape + (4,))
+    img[blocked] = OBSTACLE_RGBA
+    return img
+
+
+def _map_axes(image: np.ndarray, title: str, *, legend_room: float):
+    """A figure sized to the map, showing ``image`` (RGBA, indexed [y, x]) cell by cell."""
+    h, w = image.shape[:2]
     scale = 5.5 / max(h, w)
     fig = _figure(w * scale + legend_room + 0.6, h * scale + 0.7)
     fw, fh = fig.get_size_inches()
     ax = fig.add_axes((0.45 / fw, 0.35 / fh, w * scale / fw, h * scale / fh))
-    ax.imshow(blocked.astype(np.uint8), cmap="Greys", vmin=0, vmax=2.2, interpolation="nearest",
-              extent=(-0.5, w - 0.5, h - 0.5, -0.5))
+    # one image with the colours already applied: a single resampling pass when drawn
+    ax.imshow(image, interpolation="nearest", extent=(-0.5, w - 0.5, h - 0.5, -0.5))
     ax.set_xlim(-0.5, w - 0.5)
     ax.set_ylim(h - 0.5, -0.5)
-    _ticks(ax.xaxis, 0, w)
-    _ticks(ax.yaxis, 0, h)
+    _ticks(ax.xaxis)
+    _ticks(ax.yaxis)
     _title(ax, title)
     ax.tick_params(labelsize=SMALL)
     return fig, ax
@@ -143,14 +154,12 @@ def routes_png(path: str, routes: Mapping[int, Sequence[Sequence[Cell]]], blocke
     """Every AGV's routes in its colour, B-spline smoothed (:mod:`reports.spline`), each
     distinct path drawn once, on the map with the sites labelled (the paper's Figure 3)."""
     agvs = sorted(routes)
-    fig, ax = _map_axes(blocked, title, legend_room=1.1 if len(agvs) <= 12 else 1.8)
+    fig, ax = _map_axes(_map_rgba(blocked), title, legend_room=1.1 if len(agvs) <= 12 else 1.8)
     colours = agv_colours(agvs)
     for agv in agvs:
-        distinct: dict[bytes, np.ndarray] = {}
-        for cells in dict.fromkeys(map(tuple, routes[agv])):  # distinct, in order
-            pts = dedupe_waits(cells)
-            distinct.setdefault(pts.tobytes(), pts)
-        xy = smooth_routes(list(distinct.values()), samples=3)
+        # each distinct piece of the smoothed curves once: a few thousand short pieces
+        # instead of every route's full curve (8 h of routes revisit the same aisles)
+        xy = spline_pieces(routes[agv], samples=3)
         if len(xy):
             ax.plot(xy[:, 0], xy[:, 1], color=colours[agv], lw=1.0, alpha=0.75,
                     label=f"AGV {agv}", solid_capstyle="round", zorder=3)
@@ -167,18 +176,24 @@ def congestion_png(path: str, visits: Mapping[Cell, int], blocked: np.ndarray, *
     from matplotlib.colors import LogNorm
     from matplotlib.ticker import FuncFormatter
 
-    fig, ax = _map_axes(blocked, title, legend_room=1.0)
+    from matplotlib import colormaps
+    from matplotlib.cm import ScalarMappable
+
     h, w = blocked.shape
-    grid = np.full((h, w), np.nan)
+    grid = np.zeros((h, w))
     for (x, y), n in visits.items():
         if 0 <= y < h and 0 <= x < w and n > 0:
             grid[y, x] = n
-    if np.isfinite(grid).any():
-        img = ax.imshow(grid, cmap="inferno_r", norm=LogNorm(vmin=1, vmax=max(np.nanmax(grid), 2)),
-                        interpolation="nearest", extent=(-0.5, w - 0.5, h - 0.5, -0.5), zorder=2)
-        cax = fig.add_axes((ax.get_position().x1 + 0.02, ax.get_position().y0, 0.025,
-                            ax.get_position().height))
-        cb = fig.colorbar(img, cax=cax)
+    image = _map_rgba(blocked)
+    used = grid > 0
+    norm = LogNorm(vmin=1, vmax=max(grid.max(), 2))
+    cmap = colormaps["inferno_r"]
+    image[used] = cmap(norm(grid[used]))
+    fig, ax = _map_axes(image, title, legend_room=1.0)
+    if used.any():
+        pos = ax.get_position()
+        cax = fig.add_axes((pos.x1 + 0.02, pos.y0, 0.025, pos.height))
+        cb = fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), cax=cax)
         cb.set_label("route steps per cell", fontsize=SMALL)
         cb.minorticks_off()
         # plain numbers: the default 10^k labels would build the mathtext parser (0.1 s)
@@ -200,7 +215,7 @@ def soc_png(path: str, series: Mapping[int, np.ndarray], *, title: str) -> str:
             ax.plot(arr[:, 0] / 3600.0, arr[:, 1], color=colours[agv], lw=1.0, label=f"AGV {agv}")
     ax.set_ylim(0, 100)
     ax.set_yticks([0, 25, 50, 75, 100])
-    _ticks(ax.xaxis, 0, 1, n=9)
+    _ticks(ax.xaxis, n=9)
     ax.set_xlabel("time (h)", fontsize=LABEL)
     ax.set_ylabel("state of charge (%)", fontsize=LABEL)
     _title(ax, title)
@@ -251,8 +266,8 @@ def hourly_png(path: str, hourly: Sequence[Mapping[str, object]], *, title: str)
     if len(x) <= 12:
         ax.set_xticks(x)
     else:
-        _ticks(ax.xaxis, 0, len(x), n=9)
-    _ticks(ax.yaxis, 0, 1)
+        _ticks(ax.xaxis, n=9)
+    _ticks(ax.yaxis)
     ax.tick_params(labelsize=SMALL)
     _title(ax, title)
     ax2 = ax.twinx()
@@ -262,7 +277,7 @@ def hourly_png(path: str, hourly: Sequence[Mapping[str, object]], *, title: str)
         ax2.plot(x, v, style, color="#d62728", marker="o", ms=3, lw=1.2, label=f"lead time {q}")
     ax2.set_ylabel("lead time (min)", fontsize=LABEL, color="#d62728")
     ax2.set_ylim(bottom=0)
-    _ticks(ax2.yaxis, 0, 1)
+    _ticks(ax2.yaxis)
     ax2.tick_params(labelsize=SMALL)
     ax2.legend(fontsize=SMALL, frameon=False, loc="upper right")
     return _save(fig, path)

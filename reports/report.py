@@ -8,10 +8,12 @@ them); without it they are skipped.
 
 from __future__ import annotations
 
+import gc
 import logging
 import os
 import time
-from typing import Mapping, Sequence
+from contextlib import contextmanager
+from typing import Iterator, Mapping, Sequence
 
 import numpy as np
 
@@ -81,6 +83,37 @@ def write_report(log_: RunLog, out_dir: str | os.PathLike[str], *,
     in point order (also lists chargers that had no session in ``chargers.csv``);
     ``plots=False`` writes the CSV files and the page only (sweeps).
     """
+    with _caller_heap_frozen():
+        return _write_report(log_, out_dir, blocked=blocked, pitch_m=pitch_m, stations=stations,
+                             chargers=chargers, depots=depots, plots=plots)
+
+
+@contextmanager
+def _caller_heap_frozen() -> Iterator[None]:
+    """Keep the cyclic garbage collector off the objects that exist before the report.
+
+    The log and whatever the caller holds (a finished simulation: hundreds of thousands of
+    objects) are long-lived; matplotlib allocates many objects while it imports and draws,
+    and each full collection then walks the whole heap (measured: 0.1-0.2 s of a 0.7 s
+    report after an 8 h run). ``gc.freeze`` moves them out of the collector's sight until
+    ``gc.unfreeze``; garbage made by the report itself is still collected. Left alone when
+    the caller already uses the permanent generation.
+    """
+    if gc.get_freeze_count():
+        yield
+        return
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+
+
+def _write_report(log_: RunLog, out_dir: str | os.PathLike[str], *,
+                  blocked: np.ndarray | None, pitch_m: float | None,
+                  stations: Mapping[str, Cell] | None,
+                  chargers: Mapping[str, Sequence[Cell] | Cell] | None,
+                  depots: Mapping[str, Cell] | None, plots: bool) -> list[str]:
     t0 = time.perf_counter()
     out_dir = os.fspath(out_dir)
     mask = None if blocked is None else _blocked(blocked)

@@ -31,7 +31,7 @@ import numpy as np
 from reports.energy import (CHARGE_COLUMNS, CHARGER_COLUMNS, SOC_COLUMNS, charger_rows,
                             charging_event_rows, soc_rows, soc_series)
 from reports.hourly import HOURLY_COLUMNS, hourly_rows
-from reports.log import RunLog, StateSpan, TaskRecord
+from reports.log import STATES, RunLog, StateSpan, TaskRecord
 from reports.states import CATEGORIES, AgvTime, agv_times, spans_by_agv
 from reports.stats import mean, percentile
 from reports.traffic import (CONFLICT_COLUMNS, CONGESTION_COLUMNS, conflict_counts,
@@ -105,8 +105,6 @@ def task_rows(log: RunLog) -> list[dict[str, object]]:
 
 def state_seconds(log: RunLog) -> dict[int, dict[str, float]]:
     """Raw seconds per AGV and simulator state, from the state spans."""
-    from reports.log import STATES
-
     out = {v.agv: dict.fromkeys(STATES, 0.0) for v in log.vehicles}
     for span in log.spans:
         out.setdefault(span.agv, dict.fromkeys(STATES, 0.0))

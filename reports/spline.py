@@ -10,18 +10,19 @@ curve stays within the cells the route uses, up to the cell corners it turns aro
 
 from __future__ import annotations
 
+from itertools import chain
 from typing import Sequence
 
 import numpy as np
 
-__all__ = ["smooth_route", "smooth_routes", "dedupe_waits"]
+__all__ = ["smooth_route", "spline_pieces", "dedupe_waits"]
 
 # uniform cubic B-spline basis: point(u) = [u^3, u^2, u, 1] @ _M @ [P0, P1, P2, P3]
 _M = np.array([[-1, 3, -3, 1], [3, -6, 3, 0], [-3, 0, 3, 0], [1, 4, 1, 0]], dtype=float) / 6.0
 
 
-def _basis(samples: int) -> np.ndarray:
-    u = np.arange(samples, dtype=float) / samples
+def _basis(samples: int, *, closed: bool = False) -> np.ndarray:
+    u = np.arange(samples + closed, dtype=float) / samples
     return np.stack([u ** 3, u ** 2, u, np.ones_like(u)], axis=1) @ _M      # (samples, 4)
 
 
@@ -47,26 +48,59 @@ def smooth_route(cells: Sequence[Sequence[int]], *, samples: int = 4) -> np.ndar
     return np.concatenate([out, pts[-1:]])
 
 
-def smooth_routes(routes: Sequence[np.ndarray], *, samples: int = 4) -> np.ndarray:
-    """All ``routes`` (arrays of cells without waits, at least 2 each) smoothed in one pass,
-    as one ``(m, 2)`` array with a NaN row after each route (one polyline to draw)."""
+def spline_pieces(routes: Sequence[Sequence[Sequence[int]]], *, samples: int = 3) -> np.ndarray:
+    """The smoothed curves of many routes as their *distinct* pieces, for drawing.
+
+    A cubic B-spline piece depends on four consecutive control points only, so the curves of
+    all ``routes`` are the union of the pieces of their distinct 4-point windows (a window and
+    its reverse give the same piece). Returns one ``(m, 2)`` array: each piece as
+    ``samples + 1`` points followed by a NaN row (one polyline to draw). Deterministic: the
+    pieces come sorted.
+    """
     routes = [r for r in routes if len(r) >= 2]
     if not routes:
         return np.empty((0, 2))
-    lens = np.array([len(r) for r in routes])
-    # padded control polygons back to back: first and last cell three times each
-    ctrl = np.concatenate([np.concatenate([r[:1], r[:1], r, r[-1:], r[-1:]]) for r in routes])
-    starts = np.concatenate([[0], np.cumsum(lens + 4)[:-1]])
-    nseg = lens + 1
-    seg0 = np.repeat(starts, nseg) + (np.arange(nseg.sum()) - np.repeat(np.cumsum(nseg) - nseg, nseg))
-    idx = seg0[:, None] + np.arange(4)[None, :]
-    curve = np.einsum("sk,nkd->nsd", _basis(samples), ctrl[idx]).reshape(-1, 2)
-    # per route: its samples, its last cell, a NaN break
-    per = nseg * samples
-    out = np.empty((per.sum() + 2 * len(routes), 2))
-    pos = np.cumsum(per + 2) - (per + 2)                 # where each route's block starts
-    row = np.arange(per.sum()) + np.repeat(pos - (np.cumsum(per) - per), per)
-    out[row] = curve
-    out[pos + per] = np.array([r[-1] for r in routes])
-    out[pos + per + 1] = np.nan
-    return out
+    lens = np.fromiter((len(r) for r in routes), dtype=np.int64, count=len(routes))
+    flat = np.fromiter(chain.from_iterable(chain.from_iterable(routes)), dtype=float,
+                       count=2 * int(lens.sum())).reshape(-1, 2)
+    rid = np.repeat(np.arange(len(routes)), lens)
+    keep = np.ones(len(flat), dtype=bool)          # drop waits (a cell repeated in a route)
+    keep[1:] = np.any(flat[1:] != flat[:-1], axis=1) | (rid[1:] != rid[:-1])
+    flat, rid = flat[keep], rid[keep]
+    n = np.bincount(rid, minlength=len(routes))
+    ok = (n >= 2)[rid]                             # routes that move at all
+    flat, rid = flat[ok], rid[ok]
+    n = n[n >= 2]
+    if not len(n):
+        return np.empty((0, 2))
+    first = np.r_[True, rid[1:] != rid[:-1]]
+    last = np.r_[rid[1:] != rid[:-1], True]
+    ctrl = np.repeat(flat, 1 + 2 * first + 2 * last, axis=0)   # end cells tripled
+    plen = n + 4
+    pos = np.arange(int(plen.sum())) - np.repeat(np.cumsum(plen) - plen, plen)
+    starts = np.flatnonzero(pos <= np.repeat(n, plen))         # n + 1 windows per route
+    win = ctrl[starts[:, None] + np.arange(4)[None, :]]                 # (windows, 4, 2)
+    rev = win[:, ::-1]
+    key, key_rev = _window_key(win), _window_key(rev)
+    if key is None or key_rev is None:  # cells too far apart to pack: sort the rows (slower)
+        win = np.unique(win.reshape(-1, 8), axis=0).reshape(-1, 4, 2)
+    else:  # a window and its reverse make the same piece: keep the smaller key's
+        flip = key_rev < key
+        _, idx = np.unique(np.where(flip, key_rev, key), return_index=True)
+        win = np.where(flip[idx, None, None], rev[idx], win[idx])
+    pts = np.einsum("sk,nkd->nsd", _basis(samples, closed=True), win)   # (pieces, samples+1, 2)
+    out = np.concatenate([pts, np.full((len(pts), 1, 2), np.nan)], axis=1)
+    return out.reshape(-1, 2)
+
+
+def _window_key(win: np.ndarray) -> np.ndarray | None:
+    """One int64 per 4-cell window: the first cell (16 bits per coordinate) and the three
+    steps (4 bits per coordinate); ``None`` if a coordinate or step does not fit."""
+    c0 = win[:, 0].astype(np.int64)
+    steps = np.diff(win, axis=1).astype(np.int64).reshape(len(win), 6) + 8
+    if len(win) and (c0.min() < 0 or c0.max() >= 1 << 16 or steps.min() < 0 or steps.max() > 15):
+        return None
+    key = (c0[:, 0] << 16) | c0[:, 1]
+    for j in range(6):
+        key = (key << 4) | steps[:, j]
+    return key

@@ -1,0 +1,61 @@
+"""The drawing spline of reports.spline: clamped, straight where the route is, close to the
+cells, and the de-duplicated pieces draw exactly the curves of the routes."""
+
+import numpy as np
+import pytest
+
+from reports.spline import dedupe_waits, smooth_route, spline_pieces
+
+
+def _walk(rng, n):
+    steps = np.array([(1, 0), (0, 1), (-1, 0), (0, -1)])
+    cells = [(10, 10)]
+    for _ in range(n):
+        dx, dy = steps[rng.integers(4)] if rng.random() > 0.1 else (0, 0)  # some waits
+        cells.append((cells[-1][0] + int(dx), cells[-1][1] + int(dy)))
+    return cells
+
+
+def test_clamped_and_straight():
+    pts = smooth_route([(0, 0), (1, 0), (1, 0), (2, 0), (3, 0)], samples=4)
+    assert tuple(pts[0]) == (0, 0) and tuple(pts[-1]) == (3, 0)
+    assert np.all(pts[:, 1] == 0) and np.all(np.diff(pts[:, 0]) >= 0)
+
+
+def test_corner_is_rounded_by_a_sixth_of_the_diagonal():
+    pts = smooth_route([(0, 0), (1, 0), (2, 0), (2, 1), (2, 2)], samples=8)
+    nearest = np.min(np.hypot(pts[:, 0] - 2, pts[:, 1] - 0))
+    assert nearest == pytest.approx(np.sqrt(2) / 6)
+
+
+def test_curve_stays_in_the_cells_of_the_route():
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        cells = _walk(rng, 30)
+        pts = smooth_route(cells, samples=6)
+        c = np.asarray(cells, dtype=float)
+        inside = np.max(np.abs(pts[:, None, :] - c[None, :, :]), axis=2).min(axis=1)
+        assert inside.max() <= 0.5 + 1e-9
+
+
+def test_pieces_draw_the_same_curves_once():
+    rng = np.random.default_rng(1)
+    routes = [_walk(rng, 20) for _ in range(10)]
+    routes += [list(reversed(routes[0])), routes[1]]  # a reversed and a repeated route
+    pieces = spline_pieces(routes, samples=3)
+    breaks = np.isnan(pieces[:, 0])
+    assert breaks.sum() * 5 == len(pieces)  # 4 points and a NaN row per piece
+    drawn = pieces[~breaks]
+    for r in routes:
+        pts = smooth_route(r, samples=3)
+        if len(dedupe_waits(r)) < 2:
+            continue
+        d = np.abs(pts[:, None, :] - drawn[None, :, :]).sum(axis=2).min(axis=1)
+        assert d.max() < 1e-9
+    assert len(spline_pieces(routes[:10], samples=3)) == len(pieces)  # nothing new to draw
+
+
+def test_waits_only_and_empty():
+    assert spline_pieces([[(3, 3), (3, 3)], [(1, 1)]]).shape == (0, 2)
+    assert spline_pieces([]).shape == (0, 2)
+    assert len(spline_pieces([[(0, 0), (50, 0)]])) == 3 * 5  # cells far apart: the slow path
