@@ -116,12 +116,12 @@ def charger_rows(log: RunLog, events: Sequence[dict[str, object]],
         else:  # not given: as many points as the log shows
             points = max((int(e["point"]) for e in evs), default=0) + 1
         waits = [float(e["queue_wait_s"]) for e in evs]
-        charge_s = sum(float(e["charge_s"]) for e in evs)
+        charge_s = float(sum(float(e["charge_s"]) for e in evs))
         rows.append({
             "charger": name, "points": points, "sessions": len(evs), "charge_s": charge_s,
             "occupancy_pct": 100.0 * charge_s / (max(points, 1) * end),
             "queue_wait_mean_s": mean(waits), "queue_wait_p95_s": percentile(waits, 95),
             "queue_wait_max_s": max(waits, default=float("nan")),
-            "wh_delivered": sum(float(e["wh"]) for e in evs),
+            "wh_delivered": float(sum(float(e["wh"]) for e in evs)),
         })
     return rows

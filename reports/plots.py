@@ -207,7 +207,7 @@ def soc_png(path: str, series: Mapping[int, np.ndarray], *, title: str) -> str:
     """SoC over the shift, one line per AGV."""
     agvs = sorted(series)
     fig = _figure(7.0, 3.6)
-    ax = fig.add_axes((0.08, 0.13, 0.74, 0.78))
+    ax = fig.add_axes((0.08, 0.13, 0.74 if len(agvs) <= 12 else 0.64, 0.78))
     colours = agv_colours(agvs)
     for agv in agvs:
         arr = series[agv]
@@ -241,13 +241,14 @@ def states_png(path: str, vehicles: Sequence[Mapping[str, object]], *, title: st
                                     label=c.replace("_", " ")), autolim=False)
             left += vals
     ax.set_yticks(y, [f"AGV {v['agv']}" for v in vehicles])
-    ax.set_ylim(n - 0.5, -0.5)
+    ax.set_ylim(max(n, 1) - 0.5, -0.5)
     ax.set_xlim(0, 100)
     ax.set_xticks([0, 25, 50, 75, 100])
     ax.set_xlabel("share of the shift (%)", fontsize=LABEL)
     _title(ax, title)
     ax.tick_params(labelsize=SMALL)
-    ax.legend(fontsize=SMALL, frameon=False, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    if left.any():
+        ax.legend(fontsize=SMALL, frameon=False, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     return _save(fig, path)
 
 

@@ -214,9 +214,9 @@ def _summary(log: RunLog, vehicles: list[dict[str, object]], events: list[dict[s
         ok = on_time(t, end)
         if ok is not None and (t.delivered_s if t.delivered_s is not None else t.due_s) >= warm:
             judged.append(ok)
-    consumed = sum(v.energy_consumed_wh for v in log.vehicles)
-    distance = sum(v.distance_m for v in log.vehicles)
-    loaded = sum(v.distance_loaded_m for v in log.vehicles)
+    consumed = float(sum(v.energy_consumed_wh for v in log.vehicles))
+    distance = float(sum(v.distance_m for v in log.vehicles))
+    loaded = float(sum(v.distance_loaded_m for v in log.vehicles))
     fleet_s = max(len(times), 1) * max(end, 1e-9)
     full_hours = [r for r in hourly if float(r["end_s"]) - float(r["start_s"]) >= 3600.0 - 1e-6]
     waits = [float(e["queue_wait_s"]) for e in events]
@@ -228,8 +228,8 @@ def _summary(log: RunLog, vehicles: list[dict[str, object]], events: list[dict[s
         "scenario_hash": log.scenario_hash,
         "planner": log.planner,
         "fleet_size": log.fleet_size,
-        "shift_hours": log.shift_hours,
-        "warmup_hours": log.warmup_hours,
+        "shift_hours": float(log.shift_hours),
+        "warmup_hours": float(log.warmup_hours),
         "tasks_arrived": len(log.tasks),
         "tasks_completed": len(done_all),
         "tasks_failed": len(failed),
@@ -239,16 +239,16 @@ def _summary(log: RunLog, vehicles: list[dict[str, object]], events: list[dict[s
         "lead_time_p95_s": percentile(lead, 95),
         "distance_m": distance,
         "energy_consumed_wh": consumed,
-        "energy_charged_wh": sum(v.energy_charged_wh for v in log.vehicles),
-        "min_soc_pct": soc_min,
+        "energy_charged_wh": float(sum(v.energy_charged_wh for v in log.vehicles)),
+        "min_soc_pct": float(soc_min),
         "charging_events": len(log.charges),
         "collisions": log.collisions,
-        "min_separation_m": log.min_separation_m,
+        "min_separation_m": float(log.min_separation_m),
         "teleports": log.teleports,
         "replans": log.replans,
         "planner_calls": log.planner_calls,
-        "planner_seconds": log.planner_seconds,
-        "wall_seconds": log.wall_seconds,
+        "planner_seconds": float(log.planner_seconds),
+        "wall_seconds": float(log.wall_seconds),
         "complete": log.complete,
         "reason": log.reason,
         # -- added with the full report (issue 6) --

@@ -148,7 +148,8 @@ def test_written_files_are_deterministic_and_complete(tmp_path):
     for name in CSV_FILES:
         assert (a / name).read_bytes() == (b / name).read_bytes()
     assert [p.rsplit("/", 1)[1] for p in pa] == [*CSV_FILES, "report.html"]
-    rows = list(csv.DictReader(open(a / "tasks.csv")))
+    with open(a / "tasks.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
     assert rows[2]["delivered_s"] == "" and rows[0]["lead_time_s"] == "300.0000"
     assert rows[0]["on_time"] == "true" and rows[3]["on_time"] == ""
     assert not list(a.glob(".tmp-*"))
@@ -162,3 +163,18 @@ def test_bad_site_arguments_are_errors(tmp_path):
         write_report(toy(), tmp_path, blocked=[1, 2, 3])
     with pytest.raises(ReportError, match="stations"):
         write_report(toy(), tmp_path, stations={"S1": (1, 2, 3)})
+
+
+@pytest.mark.filterwarnings("error")
+def test_an_empty_shift_still_writes_every_file(tmp_path):
+    import numpy as np
+
+    from reports import PLOT_FILES
+
+    log = RunLog(scenario="empty", seed=0, fleet_size=0, shift_hours=0.5)
+    paths = write_report(log, tmp_path, blocked=np.zeros((5, 6), bool), stations={"S1": (1, 1)},
+                         chargers={"C1": (2, 2)}, depots={})
+    assert [p.rsplit("/", 1)[1] for p in paths] == [*CSV_FILES, *PLOT_FILES, "report.html"]
+    with open(tmp_path / "chargers.csv", newline="") as fh:
+        (row,) = csv.DictReader(fh)
+    assert (row["points"], row["sessions"], row["charge_s"]) == ("1", "0", "0.0000")
