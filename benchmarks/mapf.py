@@ -64,6 +64,7 @@ REFERENCE = {
     ("empty-32-32", "even-1", 100): (2028, (4, 2066), (6, 2099), None, (186, 2046)),
 }
 SWEEP_KS = (10, 25, 50, 75, 100, 125, 150, 200, 250, 300, 400, 500)
+STYLES = {"pp-sipp": ("-", "o"), "pp-astar": ("--", "s"), "pp-iac": (":", "^"), "pymapf": ("-.", "x")}
 
 
 def load(name: str, scen: str, k: int) -> tuple[Grid, list[Agent]]:
@@ -161,7 +162,8 @@ def fmt(r: dict | None) -> str:
         return "-"
     if not r["solved"]:
         return "time-out" if r.get("reason") == "time-out" else "fails"
-    return f"{r['seconds'] * 1000:.0f} ms / {r['soc']}"
+    more = f" ({r['restarts']} r)" if r.get("restarts") else ""
+    return f"{r['seconds'] * 1000:.0f} ms / {r['soc']}{more}"
 
 
 def ref_cell(x) -> str:
@@ -248,6 +250,8 @@ def goals(rows: list[dict], sweep: list[dict]) -> list[tuple[str, bool | None, s
 
 
 def sweep_part(args: argparse.Namespace) -> list[dict]:
+    args = argparse.Namespace(**{**vars(args), "time_limit": args.sweep_time_limit,
+                                 "repeat": 1})
     out = []
     for name in args.maps or MAPS:
         scens = args.scens
@@ -269,7 +273,6 @@ def sweep_part(args: argparse.Namespace) -> list[dict]:
                     runs.append(r)
                     solved += r["solved"]
                 out += runs
-                rate = solved / max(len(runs), 1)
                 print(f"  sweep {name} {planner} k={k}: {solved}/{len(runs)} solved", file=sys.stderr)
                 if solved == 0:
                     break        # up to the point where the planner fails
@@ -306,7 +309,9 @@ def plot(sweep: list[dict], planners: list[str], path: pathlib.Path) -> None:
                 runs = [s for s in sweep if (s["map"], s["planner"], s["k"]) == (name, planner, k)]
                 rates.append(sum(s["solved"] for s in runs) / len(runs))
             if ks:
-                ax.plot(ks, rates, marker="o", ms=3, label=planner)
+                style = STYLES.get(planner, ("-", "o"))
+                ax.plot(ks, rates, linestyle=style[0], marker=style[1], ms=4, alpha=0.85,
+                        label=planner)
         ax.set_title(name, fontsize=9)
         ax.set_xlabel("agents")
         ax.set_ylim(-0.05, 1.05)
@@ -323,9 +328,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--maps", default="", help="comma-separated map names (default: all)")
     p.add_argument("--scens", default="random-1,random-2,random-3")
     p.add_argument("--ks", default=",".join(map(str, SWEEP_KS)))
-    p.add_argument("--time-limit", type=float, default=60.0, help="per instance, our planners")
+    p.add_argument("--time-limit", type=float, default=60.0,
+                   help="per reference instance, our planners (s)")
+    p.add_argument("--sweep-time-limit", type=float, default=10.0,
+                   help="per sweep instance, our planners (s)")
     p.add_argument("--pymapf-limit", type=float, default=60.0, help="per instance, pymapf")
-    p.add_argument("--pymapf-max-agents", type=int, default=100)
+    p.add_argument("--pymapf-max-agents", type=int, default=50, help="in the sweep")
     p.add_argument("--iac-max-agents", type=int, default=50)
     p.add_argument("--iac-ants", type=int, default=20)
     p.add_argument("--iac-iterations", type=int, default=30)
@@ -335,6 +343,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="reference instances only, 10 s limits (a smoke test)")
     p.add_argument("--out-dir", default=str(ROOT / "benchmarks" / "results"))
     p.add_argument("--json", metavar="PATH", help="also write every measurement as JSON")
+    p.add_argument("--note", default="", help="a line for the report (e.g. the machine's load)")
     args = p.parse_args(argv)
     args.planners = [x for x in args.planners.split(",") if x]
     for name in args.planners:
@@ -362,14 +371,20 @@ def main(argv: list[str] | None = None) -> int:
     checks = goals(rows, sweep)
     cpu = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores"
     text = [f"# MAPF benchmark ({time.strftime('%Y-%m-%d %H:%M')}, {cpu})", "",
-            "Times: wall clock of the planner call (pp-sipp: best of "
+            "Cells: time / sum of costs (n r = solved after n restarts with other priority "
+            "orders). Times: wall clock of the planner call (pp-sipp: best of "
             f"{args.repeat}); sum of costs in steps; LB = sum of 4-connected BFS distances; the "
             "C++ and README pymapf columns are copied from ../shared/benchmarks/README.md, the "
-            "pymapf column next to ours was measured in this run.", "", *table, "",
+            "pymapf column next to ours was measured in this run.",
+            *(["", args.note] if args.note else []), "", *table, "",
             "## Goals (issue 3)", ""]
     text += [f"- [{'x' if ok else ' '}] {goal}: {detail}" for goal, ok, detail in checks]
     if sweep:
-        text += ["", "## Sweep (first k rows of each scen file)", "", *sweep_table(sweep, args.planners)]
+        text += ["", "## Sweep (first k rows of each scen file)", "",
+                 f"Scen files {', '.join(args.scens)}; {args.sweep_time_limit:g} s per instance; "
+                 f"pp-iac up to {args.iac_max_agents} agents and pymapf up to "
+                 f"{args.pymapf_max_agents}; a planner stops at the first k it solves nowhere.",
+                 "", *sweep_table(sweep, args.planners)]
         plot(sweep, args.planners, out_dir / "mapf_success.png")
         text += ["", "![success rate](mapf_success.png)"]
     (out_dir / "mapf.md").write_text("\n".join(text) + "\n")

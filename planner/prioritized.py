@@ -30,6 +30,7 @@ Restarts are off by default because they break the battery order the paper requi
 from __future__ import annotations
 
 import heapq
+import logging
 import math
 import time
 from dataclasses import dataclass, field
@@ -46,6 +47,8 @@ from planner.sipp import sipp
 from planner.spacetime_astar import spacetime_astar
 
 __all__ = ["Agent", "PLANNERS", "PPResult", "Plan", "prioritized_plan"]
+
+log = logging.getLogger(__name__)
 
 #: Single-agent planners usable as Best-traj, by name.
 PLANNERS: tuple[str, ...] = ("sipp", "astar", "iac")
@@ -179,9 +182,11 @@ def prioritized_plan(grid: Grid, agents: Sequence[Agent], *,
     their goals); a failed batch, or ``commit=False``, leaves the table as it was.
 
     ``priority`` is ``"battery"`` (lowest first, ties by id), ``"given"`` (input order) or
-    ``"distance"`` (longest free-space path first); ``urgent`` ids go first. ``restarts``
-    bounds the random-order retries after a failure (drawn from ``seed``); ``time_limit``
-    (seconds) bounds the whole call. ``options`` go to the single-agent planner
+    ``"distance"`` (shortest free-space path first); ``urgent`` ids go first. ``restarts``
+    bounds the retries with other orders after a failure (see the module docstring; random
+    orders are drawn from ``seed``); ``time_limit`` (seconds) bounds the whole call.
+    ``avoid_starts=False`` gives classic PP (HCA*): lower-priority start cells are not
+    avoided. ``options`` go to the single-agent planner
     (``max_expansions`` for sipp and astar; the colony and repair options of
     :func:`planner.pp_iac.pp_iac` for iac).
 
@@ -208,12 +213,13 @@ def prioritized_plan(grid: Grid, agents: Sequence[Agent], *,
     if table.grid is not grid:
         raise ParameterError("reservations: the table belongs to another grid")
     agents = list(agents)
+    urgent = tuple(urgent)
     dist = _check_batch(grid, agents, table, connectivity)
     by_id = {a.id: a for a in agents}
     ids = [a.id for a in agents]
     order = priority_order(ids, priority, battery=lambda i: by_id[i].battery,
                            distance=lambda i: dist[i], urgent=urgent)
-    n_urgent = len(tuple(urgent))
+    n_urgent = len(urgent)
     best_traj = _best_traj(planner)
     if planner == "iac":
         options = {**options, "seed": seed} if "seed" not in options else options
@@ -284,6 +290,7 @@ def prioritized_plan(grid: Grid, agents: Sequence[Agent], *,
             return PPResult(False, tuple(order), {}, failed_agent=failed, reason=reason,
                             restarts=used, seconds=time.perf_counter() - t_begin)
         used += 1
+        log.debug("restart %d: agent %s failed: %s", used, failed, reason)
         order = _next_order(order, failed, blockers, n_urgent, rng, tried)
 
 

@@ -23,6 +23,8 @@ from __future__ import annotations
 from collections import defaultdict
 from typing import Iterable, Mapping, NamedTuple, Sequence
 
+import numpy as np
+
 from planner.errors import ParameterError, ValidationError
 from planner.grid import Cell, Grid, moves
 from planner.reservations import FOREVER, Plan
@@ -60,9 +62,9 @@ def violations(grid: Grid, plans: Mapping[object, Plan] | Iterable[Plan], *,
     (e.g. :class:`planner.prioritized.Agent`).
     """
     moves(connectivity)
-    if isinstance(dt_steps, bool) or not isinstance(dt_steps, int) or dt_steps < 0:
+    if isinstance(dt_steps, bool) or not isinstance(dt_steps, (int, np.integer)) or dt_steps < 0:
         raise ParameterError(f"dt_steps: expected a non-negative integer, got {dt_steps!r}")
-    dt = dt_steps
+    dt = int(dt_steps)
     items = _as_plans(plans)
     found: list[Violation] = []
 
