@@ -38,9 +38,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("scen", help="MovingAI .scen file (agent i = row i)")
     p.add_argument("--agents", type=positive_int, required=True, metavar="K",
                    help="plan the first K rows")
-    p.add_argument("--planner", choices=tuple(PLANNERS), default="pp-sipp")
-    p.add_argument("--connectivity", type=int, choices=(4, 8), default=4)
-    p.add_argument("--priority", choices=("battery", "given", "distance"), default="distance")
+    p.add_argument("--planner", choices=tuple(PLANNERS), default="pp-sipp",
+                   help="single-AGV planner inside prioritized planning (default pp-sipp)")
+    p.add_argument("--connectivity", type=int, choices=(4, 8), default=4,
+                   help="moves per step (default 4, the benchmark's)")
+    p.add_argument("--priority", choices=("battery", "given", "distance"), default="distance",
+                   help="planning order (default distance: shortest trip first; given and "
+                        "distance retry other orders until the time limit)")
     p.add_argument("--time-limit", type=positive_float, default=60.0, metavar="S",
                    help="give up after S seconds (default 60)")
     p.add_argument("--dt-steps", type=nonneg_int, default=0, metavar="N",
