@@ -47,7 +47,7 @@ def _figure(w_in: float, h_in: float):
 def _save(fig, path: str) -> str:
     buf = io.BytesIO()
     # no "Software" stamp: the same log gives the same bytes whatever matplotlib wrote them
-    # compress_level 3 instead of Pillow's 6: a third of the encoding time, files ~20 % larger
+    # compress_level 3 instead of Pillow's 6: a quarter less encoding time, files ~10 % larger
     fig.canvas.print_png(buf, metadata={"Software": None}, pil_kwargs={"compress_level": 3})
     return write_bytes_atomic(path, buf.getvalue())
 
