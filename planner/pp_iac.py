@@ -175,7 +175,9 @@ def pp_iac(grid: Grid, start: Cell, goal: Cell, *, reservations: ReservationTabl
                 best = plan
             waits = plan.cost - (len(route) - 1)
             if max_wait is None or waits <= max_wait:
-                return plan
+                # the cheapest timed plan so far: a detour without waits must not beat a
+                # shorter route with a short wait found on an earlier attempt
+                return best
             point = _deviation(plan, tuple(route))
         if point in (start, goal) or point in obstacles:
             why = (f"the IAC route conflicts with higher-priority traffic at {point}, which "

@@ -94,3 +94,23 @@ def test_random_small_instances_are_valid_or_fail_cleanly(seed, k, conn, dt):
         validate(g, res.plans, agents=agents, connectivity=conn, dt_steps=dt)
     else:
         assert res.failed_agent is not None and res.reason and len(table) == 0
+
+
+def test_cheapest_timed_plan_wins_over_a_longer_detour_without_waits():
+    """The avoidance crossing (paper Figure 4): waiting two steps before the centre beats
+    going round the ring, so pp-iac must return the short route with its wait."""
+    from planner.grid import Grid
+    from planner.pp_iac import pp_iac
+    from planner.reservations import Plan, ReservationTable
+
+    rows = ["@@@@@@@.@@@@@@@", "@.............@"] + ["@.@@@@@.@@@@@.@"] * 5 + \
+        ["..............@"] + ["@.@@@@@.@@@@@.@"] * 5 + ["@.............@", "@@@@@@@.@@@@@@@"]
+    grid = Grid.from_strings(rows)
+    table = ReservationTable(grid, dt_steps=1)
+    east = tuple((x, 7) for x in range(1, 14))           # AGV 1 crosses the centre at step 6
+    table.reserve(Plan(1, 0, east))
+    plan = pp_iac(grid, (7, 1), (7, 13), reservations=table, agent=2, start_time=0,
+                  connectivity=4, seed=0, ants=20, iterations=30)
+    assert plan.cells[-1] == (7, 13)
+    assert all(c[0] == 7 for c in plan.cells)             # straight down, no detour
+    assert 12 < plan.cost <= 16                           # 12 moves plus a short wait
