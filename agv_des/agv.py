@@ -269,7 +269,7 @@ class Agv:
         req = res.request()
         if not req.triggered:
             yield from self._to_depot_if_on_site(state)
-            self.set_state(state)
+            self.set_state("waiting_station")
             yield req
         self.held.append(_Hold(res, req, cell))
 

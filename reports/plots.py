@@ -88,6 +88,8 @@ def agv_colours(agvs: Sequence[int]) -> dict[int, tuple]:
 
 
 def _legend(ax, n: int, **kw) -> None:
+    if not ax.get_legend_handles_labels()[0]:  # nothing drawn (e.g. a run with no route)
+        return
     ax.legend(fontsize=SMALL, ncol=1 if n <= 12 else 2, frameon=False, handlelength=1.2,
               borderaxespad=0.2, **kw)
 

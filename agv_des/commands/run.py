@@ -10,7 +10,7 @@ import sys
 from agv_des.commands._args import nonneg_int, positive_float
 from agv_des.errors import UsageError
 
-__all__ = ["add_parser", "run", "default_out_dir"]
+__all__ = ["add_parser", "run", "default_out_dir", "report_inputs"]
 
 PLANNERS = ("pp-iac", "pp-sipp", "pp-astar")
 
@@ -24,6 +24,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--planner", choices=PLANNERS, help="override the scenario's planner")
     p.add_argument("--gui", action="store_true", help="watch the run in sumo-gui (needs a display)")
     p.set_defaults(handler=run)
+
+
+def report_inputs(scenario) -> dict:
+    """The map and sites ``reports.write_report`` draws the route and congestion plots on."""
+    return dict(blocked=scenario.grid.blocked, pitch_m=scenario.grid.pitch,
+                stations=dict(scenario.stations), depots=dict(scenario.depots),
+                chargers={n: tuple(map(tuple, c.cells)) for n, c in scenario.chargers.items()})
 
 
 def default_out_dir(name: str, seed: int) -> str:
@@ -56,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         with _Progress(scenario.shift.hours * 3600.0) as bar:
             log = run_shift(scenario, out_dir=out, gui=args.gui, progress=bar.update, stop=stop)
-        paths = write_report(log, out)
+        paths = write_report(log, out, **report_inputs(scenario))
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
