@@ -102,7 +102,8 @@ class Agv:
         self.distance_m = 0.0
         self.distance_loaded_m = 0.0
         self.tasks_done = 0
-        self.routes: list[list[Cell]] = []
+        self.routes: list[list[Cell]] = []   # distinct routes driven, waits collapsed
+        self._route_keys: set[tuple[Cell, ...]] = set()
         self.held: list[_Hold] = []
         self.arrival: simpy.Event | None = None
         self.charging: _Charging | None = None
@@ -349,7 +350,7 @@ class Agv:
             w.log.conflicts.append(ConflictRecord(
                 self.env.now, "wait", self.idx, route.wait_steps * w.traffic.step_s,
                 f"rank {route.priority_rank + 1}/{route.batch_size}"))
-        self.routes.append(list(route.cells))
+        self.record_route(route.cells)
         for c in route.cells:
             w.log.cell_visits[c] = w.log.cell_visits.get(c, 0) + 1
         self.arrival = self.env.event()
@@ -358,6 +359,13 @@ class Agv:
         self.arrival = None
         self.cell = goal
         self.book_energy()
+
+    def record_route(self, cells) -> None:
+        """Keep each distinct route once (the route plot needs no more; memory stays flat)."""
+        key = tuple(c for i, c in enumerate(cells) if i == 0 or c != cells[i - 1])
+        if key not in self._route_keys:
+            self._route_keys.add(key)
+            self.routes.append(list(key))
 
     def _leave(self, cell: Cell) -> None:
         """A route away from ``cell`` is committed: free what was held for that site."""

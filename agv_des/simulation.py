@@ -315,7 +315,7 @@ class World:
         self.dispatcher.withdraw(agv)
         self._aside[agv_idx] = route
         agv.set_state("parking")
-        agv.routes.append(list(route.cells))
+        agv.record_route(route.cells)
         self.drive(agv_idx, route)
 
     def _on_plan(self, t: float, n: int, seconds: float) -> None:

@@ -328,6 +328,7 @@ class SumoBridge:
                 v = self._vehicles[agv]
                 tr.vehicle.resume(v.vid)
                 v.depart_at = None
+                self._next_check = min(self._next_check, self._step + 1)
             if not self._moving:
                 # nobody moves until the next departure: let SUMO run that stretch in one call
                 self._step = target
@@ -372,9 +373,11 @@ class SumoBridge:
     def _check_separation(self, tr) -> None:
         """The smallest distance between AGV centres, exact over every step.
 
-        A check finds the current closest pair ``d_now``; since two centres approach each
-        other by at most ``2 v_max`` per second, none can fall below the record ``r`` within
-        the next ``(d_now - r) / (2 v_max step)`` steps, and those are skipped. The record is
+        A check finds the closest pair that involves a moving AGV, ``d_now``; since two
+        centres approach each other by at most ``2 v_max`` per second, none of those pairs
+        can fall below the record ``r`` within the next ``(d_now - r) / (2 v_max step)``
+        steps, and those are skipped. Two standing AGVs cannot approach each other until one
+        is released, and every release forces a check at the next step. The record is
         therefore the same as with a check at every step, at a fraction of the cost.
         """
         if len(self._vehicles) < 2:
@@ -407,7 +410,7 @@ class SumoBridge:
                     self.min_separation_at = (self.time, *sorted((ids[i], ids[j])))
         movers = [v for v in self._moving.values() if v.vid in results]
         mpts = [self._centre(v, results[v.vid]) for v in movers]
-        now_min, pair = self._still_min, None
+        now_min, pair = math.inf, None
         if len(mpts) + len(self._still_ids) <= 8:  # small fleets: plain Python is faster
             still = list(zip(self._still_ids, self._still_pts))
             for i, (x, y) in enumerate(mpts):

@@ -50,6 +50,7 @@ def _child(argv: list[str]) -> dict:
 
 
 def child_run(scenario: str, hours: float, planner: str | None, trace_file: str | None) -> dict:
+    from agv_des.commands.run import report_inputs
     from agv_des.scenario import load_scenario
     from agv_des.simulation import World
     from reports import write_report
@@ -65,7 +66,7 @@ def child_run(scenario: str, hours: float, planner: str | None, trace_file: str 
             world.close()
         t_sim = time.perf_counter() - t0
         t1 = time.perf_counter()
-        write_report(log, out)
+        write_report(log, out, **report_inputs(sc))  # as `agv-des run` writes it
         t_report = time.perf_counter() - t1
     if trace_file:
         with open(trace_file, "wb") as fh:
@@ -128,7 +129,8 @@ def main(argv: list[str] | None = None) -> int:
 
     def run(name, scenario, hours, planner, goal):
         r = _child(["run", scenario, str(hours), planner or "-", "-"])
-        rows.append((name, f"{hours:g} h", f"{r['wall_s']:.1f} s", goal,
+        rows.append((name, f"{hours:g} h", f"{r['wall_s']:.1f} s (+{r['report_s']:.2f} s report, "
+                     f"{100 * r['report_s'] / r['wall_s']:.1f} %)", goal,
                      f"{r['tasks_delivered']}/{r['tasks_arrived']}", r["collisions"],
                      f"{r['min_separation_m']:.2f}", f"{r['planner_s']:.1f} s",
                      f"{r['rss_mb']:.0f} MB"))

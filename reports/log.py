@@ -117,7 +117,7 @@ class RunLog:
     conflicts: list[ConflictRecord] = field(default_factory=list)
     vehicles: list[VehicleRecord] = field(default_factory=list)
     soc_samples: list[SocSample] = field(default_factory=list)
-    routes: dict[int, list[list[tuple[int, int]]]] = field(default_factory=dict)
+    routes: dict[int, list[list[tuple[int, int]]]] = field(default_factory=dict)  # distinct, no waits
     cell_visits: dict[tuple[int, int], int] = field(default_factory=dict)
     soc_sample_s: float = 60.0          # interval of ``soc_samples``
     collisions: int = 0
