@@ -33,6 +33,7 @@ text, so they can cross process boundaries (sweeps) and print as one line.
 
 from __future__ import annotations
 
+import functools
 import heapq
 import logging
 import math
@@ -401,7 +402,7 @@ class SumoBridge:
             if len(pts) > 1:
                 st = self._still
                 dd = np.hypot(st[:, None, 0] - st[None, :, 0], st[:, None, 1] - st[None, :, 1])
-                dd[np.tril_indices(len(st))] = np.inf
+                dd += _lower_inf(len(st))
                 k = int(dd.argmin())
                 self._still_min = float(dd.flat[k])
                 i, j = divmod(k, len(st))
@@ -410,46 +411,52 @@ class SumoBridge:
                     self.min_separation_at = (self.time, *sorted((ids[i], ids[j])))
         movers = [v for v in self._moving.values() if v.vid in results]
         mpts = [self._centre(v, results[v.vid]) for v in movers]
-        now_min, pair = math.inf, None
+        mm, ms = math.inf, math.inf   # closest mover-mover and mover-standing pairs
+        mm_pair = ms_pair = None
         if len(mpts) + len(self._still_ids) <= 8:  # small fleets: plain Python is faster
             still = list(zip(self._still_ids, self._still_pts))
             for i, (x, y) in enumerate(mpts):
                 for j in range(i + 1, len(mpts)):
                     d = math.hypot(x - mpts[j][0], y - mpts[j][1])
-                    if d < now_min:
-                        now_min, pair = d, (movers[i].agv, movers[j].agv)
+                    if d < mm:
+                        mm, mm_pair = d, (movers[i].agv, movers[j].agv)
                 for agv, (sx, sy) in still:
                     d = math.hypot(x - sx, y - sy)
-                    if d < now_min:
-                        now_min, pair = d, (movers[i].agv, agv)
+                    if d < ms:
+                        ms, ms_pair = d, (movers[i].agv, agv)
         elif mpts:
             m = np.array(mpts)
             if len(m) > 1:
                 dm = np.hypot(m[:, None, 0] - m[None, :, 0], m[:, None, 1] - m[None, :, 1])
-                dm[np.tril_indices(len(m))] = np.inf
+                dm += _lower_inf(len(m))
                 k = int(dm.argmin())
-                if dm.flat[k] < now_min:
-                    i, j = divmod(k, len(m))
-                    now_min, pair = float(dm.flat[k]), (movers[i].agv, movers[j].agv)
+                i, j = divmod(k, len(m))
+                mm, mm_pair = float(dm.flat[k]), (movers[i].agv, movers[j].agv)
             if len(self._still):
                 st = self._still
                 ds = np.hypot(m[:, None, 0] - st[None, :, 0], m[:, None, 1] - st[None, :, 1])
                 k = int(ds.argmin())
-                if ds.flat[k] < now_min:
-                    i, j = divmod(k, len(st))
-                    now_min, pair = float(ds.flat[k]), (movers[i].agv, self._still_ids[j])
+                i, j = divmod(k, len(st))
+                ms, ms_pair = float(ds.flat[k]), (movers[i].agv, self._still_ids[j])
+        pair = mm_pair if mm <= ms else ms_pair
+        now_min = min(mm, ms)
         if now_min < self.min_separation_m:
             self.min_separation_m = now_min
             if pair is not None:
                 self.min_separation_at = (self.time, *sorted(pair))
-        slack = now_min - self.min_separation_m
-        skip = int(slack / self._closing_per_step) if math.isfinite(slack) else 0
-        self._next_check = self._step + max(1, skip)
+        # a moving pair closes in at up to 2 v_max, a mover and a standing AGV at up to v_max
+        record = self.min_separation_m
+        skip = min((mm - record) / self._closing_per_step if math.isfinite(mm) else math.inf,
+                   2.0 * (ms - record) / self._closing_per_step if math.isfinite(ms) else math.inf)
+        self._next_check = self._step + max(1, int(skip) if math.isfinite(skip) else 1)
 
     def _centre(self, v: _Vehicle, res: dict) -> tuple[float, float]:
         tc = self._tc
         edge = res.get(tc.VAR_ROAD_ID, "")
         pos = float(res.get(tc.VAR_LANEPOSITION, 0.0)) - self.half_length
+        geom = self._geom.get(edge)
+        if geom is not None and pos >= 0.0:  # the common case: the centre is on this edge
+            return (geom[0] + geom[2] * pos, geom[1] + geom[3] * pos)
         idx = int(res.get(tc.VAR_ROUTE_INDEX, 0)) - v.route_base
         geom = self._geom.get(edge)
         if geom is None:  # on no known edge (cannot happen without internal lanes)
@@ -462,6 +469,12 @@ class SumoBridge:
         pos = max(pos, 0.0)
         ax, ay, ux, uy, _ = geom
         return (ax + ux * pos, ay + uy * pos)
+
+
+@functools.lru_cache(maxsize=64)
+def _lower_inf(n: int) -> np.ndarray:
+    """n x n: inf on and below the diagonal, 0 above (each pair counted once)."""
+    return np.where(np.triu(np.ones((n, n), dtype=bool), k=1), 0.0, np.inf)
 
 
 def _sumo_binary(name: str) -> str:
