@@ -65,6 +65,7 @@ def child_run(scenario: str, hours: float, planner: str | None, trace_file: str 
         finally:
             world.close()
         t_sim = time.perf_counter() - t0
+        rss_sim = _rss_mb()  # peak of the simulation itself, before the report is drawn
         t1 = time.perf_counter()
         write_report(log, out, **report_inputs(sc))  # as `agv-des run` writes it
         t_report = time.perf_counter() - t1
@@ -75,7 +76,7 @@ def child_run(scenario: str, hours: float, planner: str | None, trace_file: str 
     return {"wall_s": t_sim, "report_s": t_report, "tasks_arrived": len(log.tasks),
             "tasks_delivered": done, "collisions": log.collisions, "teleports": log.teleports,
             "min_separation_m": log.min_separation_m, "planner_s": log.planner_seconds,
-            "planner_calls": log.planner_calls, "rss_mb": _rss_mb()}
+            "planner_calls": log.planner_calls, "rss_sim_mb": rss_sim, "rss_mb": _rss_mb()}
 
 
 def child_replay(scenario: str, trace_file: str, measure: bool) -> dict:
@@ -162,10 +163,13 @@ def main(argv: list[str] | None = None) -> int:
         m8 = _child(["run", "factory_20", "8", "pp-sipp", "-"])
         m24 = _child(["run", "factory_20", "24", "pp-sipp", "-"])
         results["memory"] = {"8h_rss_mb": m8["rss_mb"], "24h_rss_mb": m24["rss_mb"],
-                             "8h": m8, "24h": m24}
-        rows.append(("factory_20 peak RSS 8 h / 24 h", "", f"{m8['rss_mb']:.0f} / "
-                     f"{m24['rss_mb']:.0f} MB", "flat", f"{m24['tasks_delivered']} (24 h)",
+                             "8h_rss_sim_mb": m8["rss_sim_mb"],
+                             "24h_rss_sim_mb": m24["rss_sim_mb"], "8h": m8, "24h": m24}
+        rows.append(("factory_20 peak RSS 8 h / 24 h, simulation", "", f"{m8['rss_sim_mb']:.0f} / "
+                     f"{m24['rss_sim_mb']:.0f} MB", "flat", f"{m24['tasks_delivered']} (24 h)",
                      m24["collisions"], f"{m24['min_separation_m']:.2f}", "", ""))
+        rows.append(("factory_20 peak RSS 8 h / 24 h, with report", "", f"{m8['rss_mb']:.0f} / "
+                     f"{m24['rss_mb']:.0f} MB", "", "", "", "", "", ""))
 
     head = ("case", "shift", "wall", "goal", "delivered", "collisions", "min sep m",
             "planner", "peak RSS")
