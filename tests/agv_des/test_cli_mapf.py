@@ -12,7 +12,7 @@ from planner.prioritized import Agent
 from planner.reservations import Plan
 from planner.validate import validate
 
-BENCH = pathlib.Path(__file__).resolve().parents[3] / "shared" / "benchmarks" / "movingai"
+BENCH = pathlib.Path(__file__).resolve().parents[1] / "fixtures" / "movingai"
 MAP = str(BENCH / "maps" / "random-32-32-10.map")
 SCEN = str(BENCH / "scen" / "random-32-32-10-random-1.scen")
 

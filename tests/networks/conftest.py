@@ -11,7 +11,7 @@ from networks import build_network
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 MAPS = ROOT / "scenarios" / "maps"
-WAREHOUSE = ROOT.parent / "shared" / "benchmarks" / "movingai" / "maps" / "warehouse-10-20-10-2-1.map"
+WAREHOUSE = ROOT / "tests" / "fixtures" / "movingai" / "maps" / "warehouse-10-20-10-2-1.map"
 STEP = 0.1
 
 

@@ -13,7 +13,7 @@ from planner.prioritized import Agent, prioritized_plan  # noqa: E402
 from planner.reservations import Plan, ReservationTable  # noqa: E402
 from planner.validate import validate  # noqa: E402
 
-BENCH = pathlib.Path(__file__).resolve().parents[3] / "shared" / "benchmarks" / "movingai"
+BENCH = pathlib.Path(__file__).resolve().parents[1] / "fixtures" / "movingai"
 CROSS = Grid.from_strings(["@@.@@", "@@.@@", ".....", "@@.@@", "@@.@@"])
 FAST = dict(ants=10, iterations=10)
 

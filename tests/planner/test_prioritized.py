@@ -10,7 +10,7 @@ from planner.prioritized import Agent, Plan, prioritized_plan
 from planner.reservations import ReservationTable
 from planner.validate import validate
 
-BENCH = pathlib.Path(__file__).resolve().parents[3] / "shared" / "benchmarks" / "movingai"
+BENCH = pathlib.Path(__file__).resolve().parents[1] / "fixtures" / "movingai"
 CROSS = Grid.from_strings(["@@.@@", "@@.@@", ".....", "@@.@@", "@@.@@"])
 
 
