@@ -31,9 +31,9 @@ import time
 import numpy as np
 
 from planner.errors import NoPathError, ParameterError
-from planner.grid import Cell, Grid, moves
+from planner.grid import Cell, Grid
 from planner.reservations import FOREVER, Plan, ReservationTable
-from planner.sipp import avoid_mask, explain_failure, sipp
+from planner.sipp import avoid_mask, check_request, explain_failure, sipp
 
 __all__ = ["pp_iac"]
 
@@ -119,14 +119,8 @@ def pp_iac(grid: Grid, start: Cell, goal: Cell, *, reservations: ReservationTabl
     if max_wait is not None and (isinstance(max_wait, bool) or not isinstance(max_wait, int)
                                  or max_wait < 0):
         raise ParameterError(f"max_wait: expected a non-negative integer or None, got {max_wait!r}")
-    table = reservations if reservations is not None else ReservationTable(grid)
-    if table.grid is not grid:
-        raise ParameterError("reservations: the table belongs to another grid")
-    start = grid.require_free(start, "start")
-    goal = grid.require_free(goal, "goal")
-    t0 = ReservationTable._time(start_time, "start_time")
-    table._check_not_pruned(t0, "start_time")
-    moves(connectivity)
+    table, start, goal, t0 = check_request(grid, start, goal, reservations, start_time,
+                                           connectivity)
     mask = avoid_mask(grid, avoid)
 
     def fail(kind: str, detail: str = "") -> NoPathError:

@@ -30,7 +30,7 @@ from planner.errors import NoPathError, ParameterError
 from planner.grid import Cell, Grid, moves
 from planner.reservations import FOREVER, NOBODY, Plan, ReservationTable
 
-__all__ = ["sipp", "avoid_mask"]
+__all__ = ["sipp", "avoid_mask", "check_request"]
 
 _FOUND, _START_BLOCKED, _LIMIT, _EXHAUSTED = 0, 1, 2, 3
 
@@ -245,6 +245,24 @@ def explain_failure(table: ReservationTable, start: Cell, goal: Cell, *, agent: 
             f"reservations ({len(table)} runs) and {int(avoid.sum())} avoided start cells")
 
 
+def check_request(grid: Grid, start: Cell, goal: Cell, reservations: ReservationTable | None,
+                  start_time: int, connectivity: int) -> tuple[ReservationTable, Cell, Cell, int]:
+    """The checks every single-agent planner makes: returns ``(table, start, goal, t0)``.
+
+    The table (a fresh one when ``None``) must belong to ``grid``; start and goal must be free
+    cells; ``start_time`` an integer step not before the table's pruned past.
+    """
+    table = reservations if reservations is not None else ReservationTable(grid)
+    if table.grid is not grid:
+        raise ParameterError("reservations: the table belongs to another grid")
+    start = grid.require_free(start, "start")
+    goal = grid.require_free(goal, "goal")
+    t0 = ReservationTable._time(start_time, "start_time")
+    table._check_not_pruned(t0, "start_time")
+    moves(connectivity)
+    return table, start, goal, t0
+
+
 def sipp(grid: Grid, start: Cell, goal: Cell, *, reservations: ReservationTable | None = None,
          agent: int | None = None, start_time: int = 0, connectivity: int = 4,
          avoid: object = None, max_expansions: int | None = None) -> Plan:
@@ -255,14 +273,8 @@ def sipp(grid: Grid, start: Cell, goal: Cell, *, reservations: ReservationTable 
     waiting pays, and ends in the goal's last safe interval. Raises
     :class:`~planner.errors.NoPathError` (``reason`` says why) when no such plan exists.
     """
-    table = reservations if reservations is not None else ReservationTable(grid)
-    if table.grid is not grid:
-        raise ParameterError("reservations: the table belongs to another grid")
-    start = grid.require_free(start, "start")
-    goal = grid.require_free(goal, "goal")
-    t0 = ReservationTable._time(start_time, "start_time")
-    table._check_not_pruned(t0, "start_time")
-    moves(connectivity)
+    table, start, goal, t0 = check_request(grid, start, goal, reservations, start_time,
+                                           connectivity)
     nbr, _ = grid.neighbor_table(connectivity)
     mask = avoid_mask(grid, avoid)
     h = table.step_distances(goal, connectivity)

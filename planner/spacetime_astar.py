@@ -18,10 +18,10 @@ from __future__ import annotations
 import bisect
 import heapq
 
-from planner.errors import NoPathError, ParameterError
-from planner.grid import Cell, Grid, moves
+from planner.errors import NoPathError
+from planner.grid import Cell, Grid
 from planner.reservations import FOREVER, Plan, ReservationTable
-from planner.sipp import avoid_mask, explain_failure
+from planner.sipp import avoid_mask, check_request, explain_failure
 
 __all__ = ["spacetime_astar"]
 
@@ -31,14 +31,8 @@ def spacetime_astar(grid: Grid, start: Cell, goal: Cell, *,
                     start_time: int = 0, connectivity: int = 4, avoid: object = None,
                     max_expansions: int | None = None) -> Plan:
     """The earliest-arrival plan, like :func:`planner.sipp.sipp` (same arguments and errors)."""
-    table = reservations if reservations is not None else ReservationTable(grid)
-    if table.grid is not grid:
-        raise ParameterError("reservations: the table belongs to another grid")
-    start = grid.require_free(start, "start")
-    goal = grid.require_free(goal, "goal")
-    t0 = ReservationTable._time(start_time, "start_time")
-    table._check_not_pruned(t0, "start_time")
-    moves(connectivity)
+    table, start, goal, t0 = check_request(grid, start, goal, reservations, start_time,
+                                           connectivity)
     mask = avoid_mask(grid, avoid)
     h = table.step_distances(goal, connectivity)
     w = grid.width
