@@ -57,6 +57,10 @@ _PARK_S = 1.0e7  # an open-ended stop: longer than any shift
 #: placed exactly at the lane end of a through route (measured with libsumo 1.28: the
 #: vehicle slows down and drives on); 1 mm before it holds. 1 cm is safe against rounding.
 STOP_BACKOFF_M = 0.01
+#: SUMO keeps every edge a vehicle has driven and every past stop; a vehicle whose history
+#: exceeds this many edges is re-inserted where it stands (at a standstill, before its next
+#: route), which drops that history and keeps SUMO's memory flat over long shifts.
+HISTORY_EDGES = 2000
 
 
 def veh_id(agv: int) -> str:
@@ -88,6 +92,8 @@ class _Vehicle:
     stopped_step: int = 1        # SUMO step in which the vehicle's current stop began
     pending: tuple | None = None  # (route, [(edge, until)], depart_at) not yet given to SUMO
     still_pt: tuple[float, float] | None = None  # centre while standing (cached)
+    history: int = 0             # edges driven since the vehicle was (re-)inserted
+    odometer_m: float = 0.0      # distance driven before the last re-insertion
 
 
 class SumoBridge:
@@ -137,6 +143,8 @@ class SumoBridge:
         self._still_ids: list[int] = []
         self._still_pts: list[tuple[float, float]] = []
         self._still_min = math.inf                       # closest pair of standing vehicles
+        self._reinserts = 0
+        self.reinsertions = 0
         self._traci = None
         self._start(net_file, add_file, gui, seed, extra_args)
 
@@ -200,15 +208,36 @@ class SumoBridge:
         if edge is None:
             raise SimulationError(f"cell {cell} has no edge leading into it in the SUMO network")
         vid = veh_id(agv)
-        pos = self._stop_pos(edge)
-        self._call(t.route.add, f"r_{vid}", [edge])
-        self._call(t.vehicle.add, vid, f"r_{vid}", typeID=self.vtype_id, depart="now",
-                   departPos=f"{pos:.3f}", departSpeed="0")
-        self._call(t.vehicle.setStop, vid, edge, pos=pos, laneIndex=0, duration=_PARK_S)
         v = _Vehicle(agv=agv, vid=vid, cell=tuple(cell), edge_in=edge, route=[edge])
         self._vehicles[agv] = v
         self._by_vid[vid] = v
-        self._call(t.vehicle.subscribe, vid, list(self._vars))
+        self._insert(v, edge)
+
+    def _insert(self, v: _Vehicle, edge: str, *, generation: int = 0) -> None:
+        """Put ``v`` into SUMO standing at the end of ``edge``, parked."""
+        t = self._traci
+        pos = self._stop_pos(edge)
+        rid = f"r_{v.vid}" if generation == 0 else f"r_{v.vid}_{generation}"
+        self._call(t.route.add, rid, [edge])
+        self._call(t.vehicle.add, v.vid, rid, typeID=self.vtype_id, depart="now",
+                   departPos=f"{pos:.3f}", departSpeed="0")
+        self._call(t.vehicle.setStop, v.vid, edge, pos=pos, laneIndex=0, duration=_PARK_S)
+        self._call(t.vehicle.subscribe, v.vid, list(self._vars))
+        v.route = [edge]
+        v.route_base = 0
+        v.history = 0
+
+    def _reinsert(self, v: _Vehicle) -> None:
+        """Drop SUMO's history of a standing vehicle by removing and re-adding it in place."""
+        t = self._traci
+        standing_on = v.route[-1]
+        v.odometer_m += max(float(t.vehicle.getDistance(v.vid)), 0.0)
+        t.vehicle.remove(v.vid)
+        self._reinserts += 1
+        self._insert(v, standing_on, generation=self._reinserts)
+        v.stopped_step = self._step + 1   # it is inserted, and its stop begins, next step
+        self._still = None
+        self.reinsertions += 1
 
     def drive(self, agv: int, cells: Sequence[Cell], times: Sequence[float]) -> None:
         """Execute a plan: ``cells[i]`` is to be reached at absolute time ``times[i]`` (s).
@@ -267,6 +296,7 @@ class SumoBridge:
                    duration=_PARK_S)
         v.route = route
         v.route_base = max(base, 0)
+        v.history += len(route)
         v.depart_at = depart_at
         heapq.heappush(self._departures, (depart_at, v.agv))
         v.pending = None
@@ -277,8 +307,9 @@ class SumoBridge:
     def distance_m(self, agv: int) -> float:
         """SUMO's odometer of the AGV (m driven since insertion; 0 before it is inserted,
         where SUMO answers with its invalid-value sentinel)."""
-        d = float(self._call(self._traci.vehicle.getDistance, self._vehicles[agv].vid))
-        return d if d >= 0.0 else 0.0
+        v = self._vehicles[agv]
+        d = float(self._call(self._traci.vehicle.getDistance, v.vid))
+        return v.odometer_m + (d if d >= 0.0 else 0.0)
 
     def moving_count(self) -> int:
         return len(self._moving)
@@ -322,6 +353,9 @@ class SumoBridge:
             if self._to_apply:
                 for v in list(self._to_apply):
                     if self._step > v.stopped_step and tr.vehicle.getSpeed(v.vid) == 0.0:
+                        if v.history > HISTORY_EDGES:
+                            self._reinsert(v)   # the route follows once it stands again
+                            continue
                         self._to_apply.remove(v)
                         self._apply(v)
             while self._departures and self._departures[0][0] <= now + 1e-9:

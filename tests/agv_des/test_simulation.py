@@ -168,3 +168,23 @@ def test_cli_run_errors(tmp_path, capsys, monkeypatch):
     assert main(["run", str(SCEN / "paper_avoidance.toml"), "--gui"]) == 2
     assert "no display" in capsys.readouterr().err
     assert main(["run", str(SCEN / "paper_avoidance.toml"), "--hours", "-1"]) == 2
+
+
+def test_reinserted_vehicles_keep_the_invariants_and_their_odometer(tmp_path, monkeypatch):
+    """SUMO's per-vehicle history is dropped by re-inserting standing vehicles (flat memory);
+    with a tiny limit it happens on almost every leg, and nothing else may change."""
+    import agv_des.sumo_bridge as bridge
+
+    monkeypatch.setattr(bridge, "HISTORY_EDGES", 20)
+    scenario = load_scenario(SCEN / "paper_map1.toml")
+    world = World(scenario, seed=1, hours=0.5, out_dir=str(tmp_path))
+    try:
+        log = world.run()
+        assert world.mover.reinsertions > 10
+    finally:
+        world.close()
+    check_invariants(log, scenario)
+    # the odometer runs on across re-insertions: each AGV drove at least its planned moves
+    for v in log.vehicles:
+        planned = sum(len(r) - 1 for r in log.routes[v.agv]) * scenario.pitch_m
+        assert v.distance_m >= 0.9 * planned > 0
