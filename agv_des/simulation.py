@@ -25,7 +25,6 @@ import math
 import os
 import signal
 import time
-from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -121,14 +120,6 @@ def start_sumo(scenario, out_dir: str, *, gui: bool = False, seed: int = 0,
                       max_speed_mps=f.speed_mps)
 
 
-@dataclass(frozen=True)
-class _Charger:
-    cells: tuple[Cell, ...]
-    power_kw: float
-    efficiency: float
-    taper_above_pct: float
-
-
 class World:
     """Everything the processes of one shift share."""
 
@@ -154,9 +145,7 @@ class World:
         self.due_s = scenario.tasks.due_s
         self.stations: dict[str, Cell] = dict(scenario.stations)
         self.depots: dict[str, Cell] = dict(scenario.depots)
-        self.chargers: dict[str, _Charger] = {
-            name: _Charger(tuple(map(tuple, c.cells)), c.power_kw, c.efficiency, c.taper_above_pct)
-            for name, c in scenario.chargers.items()}
+        self.chargers = dict(scenario.chargers)   # name -> ChargerSpec (cells, power, ...)
         self._site_cells = set(self.stations.values()) | {
             p for c in self.chargers.values() for p in c.cells}
         self.planner_name = planner or scenario.planner.name

@@ -69,11 +69,21 @@ def veh_id(agv: int) -> str:
 
 
 class Mover(Protocol):
-    """What the SimPy side needs from whatever moves the vehicles."""
+    """What the SimPy side (:class:`agv_des.simulation.World`) uses of whatever moves the
+    vehicles; :class:`SumoBridge` is the implementation."""
 
+    step_s: float
+    collisions: int
+    teleports: int
+    min_separation_m: float
+
+    @property
+    def time(self) -> float: ...
+    @property
+    def step_index(self) -> int: ...
     def add_agv(self, agv: int, cell: Cell) -> None: ...
     def drive(self, agv: int, cells: Sequence[Cell], times: Sequence[float]) -> None: ...
-    def advance(self, t: float) -> list[int]: ...
+    def advance(self, t: float, *, until_arrival: bool = False) -> list[int]: ...
     def distance_m(self, agv: int) -> float: ...
     def moving_count(self) -> int: ...
     def close(self) -> None: ...
@@ -112,7 +122,6 @@ class SumoBridge:
         # two centres approach each other by at most this much per step
         self._closing_per_step = 2.0 * float(max_speed_mps) * self.step_s
         self._next_check = 0
-        self.separation_checks = 0
         self.pitch = float(pitch_m)
         self.half_length = 0.5 * float(length_m)
         self.vtype_id = vtype_id
@@ -134,7 +143,6 @@ class SumoBridge:
         self.min_separation_m = math.inf
         self.min_separation_at: tuple[float, int, int] | None = None  # (t, agv, agv)
         self.collision_log: list[tuple[float, int, int]] = []
-        self.steps_run = 0
         self._colliding: set[tuple[str, str]] = set()
         self._moving: dict[int, _Vehicle] = {}       # agv -> vehicle, in drive order
         self._to_apply: list[_Vehicle] = []
@@ -319,12 +327,6 @@ class SumoBridge:
         """SUMO's current step (time = ``step_index * step_s``)."""
         return self._step
 
-    def position_m(self, agv: int) -> tuple[float, float]:
-        """Centre of the AGV in workshop metres (x right, y down), from SUMO's state."""
-        v = self._vehicles[agv]
-        res = self._traci.vehicle.getSubscriptionResults(v.vid)
-        return self._centre(v, res)
-
     # -- time -----------------------------------------------------------------------------
     @property
     def time(self) -> float:
@@ -371,7 +373,6 @@ class SumoBridge:
                 break
             self._step += 1
             sim_step(self._step * self.step_s)
-            self.steps_run += 1
             for vid in tr.simulation.getStopStartingVehiclesIDList():
                 v = self._by_vid.get(vid)
                 # the goal stop: on the last edge, with no planned wait left after it
@@ -418,7 +419,6 @@ class SumoBridge:
         if len(self._vehicles) < 2:
             self._next_check = self._step + 10**9
             return
-        self.separation_checks += 1
         results = tr.vehicle.getAllSubscriptionResults()
         if self._still is None:
             # standing vehicles do not move: their centres are computed once per standstill

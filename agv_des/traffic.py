@@ -109,7 +109,6 @@ class Traffic:
         self.fail_streak: dict[int, int] = {}
         self.batteries: dict[int, float] = {}
         self.calls = 0
-        self.failures = 0
         self.seconds = 0.0
         self._batches = 0
 
@@ -170,7 +169,6 @@ class Traffic:
                 break
             failed = res.failed_agent
             log.debug("t=%.1f: planning failed for AGV %s: %s", now, failed, res.reason)
-            self.failures += 1
             for r in todo:  # nothing was committed: everyone is back where they stand
                 self.table.park(r.agv, self.cells[r.agv], from_time=k0)
             if failed is None or all(r.agv != failed for r in todo):
