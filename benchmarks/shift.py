@@ -10,6 +10,11 @@ Cases (each in a fresh process, because libsumo holds one simulation per process
 peak RSS is the run's own):
 
 * ``paper_map1``: ``scenarios/paper_map1.toml``, 8 h, its planner (pp-iac). Goal <= 15 s.
+  Every run is timed as ``agv-des run`` runs: the warm plot workers
+  (:mod:`reports.workers`) start with the simulation, inside its wall time, and the
+  report's time (CSV files, pictures, page) is reported beside it. Goal: report <= 5 %.
+* ``report``: ``paper_map1`` twice more, once with the report drawn in the simulating
+  process (no plot workers) and once as ``agv-des run`` draws it.
 * ``factory_20-sipp`` / ``factory_20-iac``: ``scenarios/factory_20.toml``, 8 h, pp-sipp
   (goal <= 60 s) and pp-iac (goal <= 300 s).
 * ``replay``: the SUMO-alone reference. The full simulation records every route it hands to
@@ -37,7 +42,7 @@ import time
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-CASES = ("paper_map1", "factory_20-sipp", "factory_20-iac", "replay", "memory")
+CASES = ("paper_map1", "report", "factory_20-sipp", "factory_20-iac", "replay", "memory")
 
 
 def _child(argv: list[str]) -> dict:
@@ -49,26 +54,32 @@ def _child(argv: list[str]) -> dict:
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-def child_run(scenario: str, hours: float, planner: str | None, trace_file: str | None) -> dict:
+def child_run(scenario: str, hours: float, planner: str | None, trace_file: str | None,
+              plot_workers: bool = True) -> dict:
     from agv_des.commands.run import report_inputs
     from agv_des.scenario import load_scenario
     from agv_des.simulation import World
     from reports import write_report
+    from reports.workers import PlotWorkers
 
     sc = load_scenario(ROOT / "scenarios" / f"{scenario}.toml")
     trace = [] if trace_file else None
     with tempfile.TemporaryDirectory() as out:
         t0 = time.perf_counter()
-        world = World(sc, seed=sc.seed, hours=hours, out_dir=out, planner=planner, trace=trace)
-        try:
-            log = world.run()
-        finally:
-            world.close()
-        t_sim = time.perf_counter() - t0
-        rss_sim = _rss_mb()  # peak of the simulation itself, before the report is drawn
-        t1 = time.perf_counter()
-        write_report(log, out, **report_inputs(sc))  # as `agv-des run` writes it
-        t_report = time.perf_counter() - t1
+        # as `agv-des run`: the plot workers start with the run (their start-up is timed in
+        # the simulation's wall time) and draw the pictures at its end
+        with PlotWorkers(None if plot_workers else 0) as workers:
+            world = World(sc, seed=sc.seed, hours=hours, out_dir=out, planner=planner,
+                          trace=trace)
+            try:
+                log = world.run()
+            finally:
+                world.close()
+            t_sim = time.perf_counter() - t0
+            rss_sim = _rss_mb()  # peak of the simulation itself, before the report is drawn
+            t1 = time.perf_counter()
+            write_report(log, out, workers=workers, **report_inputs(sc))
+            t_report = time.perf_counter() - t1
     if trace_file:
         with open(trace_file, "wb") as fh:
             pickle.dump({"trace": trace, "hours": hours}, fh)
@@ -76,7 +87,9 @@ def child_run(scenario: str, hours: float, planner: str | None, trace_file: str 
     return {"wall_s": t_sim, "report_s": t_report, "tasks_arrived": len(log.tasks),
             "tasks_delivered": done, "collisions": log.collisions, "teleports": log.teleports,
             "min_separation_m": log.min_separation_m, "planner_s": log.planner_seconds,
-            "planner_calls": log.planner_calls, "rss_sim_mb": rss_sim, "rss_mb": _rss_mb()}
+            "planner_calls": log.planner_calls, "rss_sim_mb": rss_sim, "rss_mb": _rss_mb(),
+            "plot_workers": len(workers) if plot_workers else 0,
+            "rss_plot_worker_mb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0}
 
 
 def child_replay(scenario: str, trace_file: str, measure: bool) -> dict:
@@ -116,9 +129,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.child is not None:
         kind, *rest = args.child
         if kind == "run":
-            scenario, hours, planner, trace = rest
+            scenario, hours, planner, trace, plot_workers = rest
             out = child_run(scenario, float(hours), None if planner == "-" else planner,
-                            None if trace == "-" else trace)
+                            None if trace == "-" else trace, plot_workers == "1")
         else:
             scenario, trace, measure = rest
             out = child_replay(scenario, trace, measure == "1")
@@ -128,8 +141,8 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     results: dict[str, object] = {"load_avg": os.getloadavg()}
 
-    def run(name, scenario, hours, planner, goal):
-        r = _child(["run", scenario, str(hours), planner or "-", "-"])
+    def run(name, scenario, hours, planner, goal, plot_workers=True):
+        r = _child(["run", scenario, str(hours), planner or "-", "-", "1" if plot_workers else "0"])
         rows.append((name, f"{hours:g} h", f"{r['wall_s']:.1f} s (+{r['report_s']:.2f} s report, "
                      f"{100 * r['report_s'] / r['wall_s']:.1f} %)", goal,
                      f"{r['tasks_delivered']}/{r['tasks_arrived']}", r["collisions"],
@@ -140,6 +153,11 @@ def main(argv: list[str] | None = None) -> int:
 
     if "paper_map1" in args.cases:
         run("paper_map1 (pp-iac)", "paper_map1", 8, None, "<= 15 s")
+    if "report" in args.cases:
+        # the report's cost in one run, side by side: drawn by the warm plot workers (as
+        # `agv-des run` does) and drawn in the simulating process
+        run("paper_map1, no plot workers", "paper_map1", 8, None, "report <= 5 %", False)
+        run("paper_map1, plot workers", "paper_map1", 8, None, "report <= 5 %")
     if "factory_20-sipp" in args.cases:
         run("factory_20 (pp-sipp)", "factory_20", 8, "pp-sipp", "<= 60 s")
     if "factory_20-iac" in args.cases:
@@ -147,7 +165,7 @@ def main(argv: list[str] | None = None) -> int:
     if "replay" in args.cases:
         with tempfile.TemporaryDirectory() as tmp:
             trace = os.path.join(tmp, "trace.pkl")
-            full = _child(["run", "factory_20", "8", "pp-sipp", trace])
+            full = _child(["run", "factory_20", "8", "pp-sipp", trace, "1"])
             bare = _child(["replay", "factory_20", trace, "0"])
             meas = _child(["replay", "factory_20", trace, "1"])
         ratio = full["wall_s"] / bare["wall_s"]
@@ -160,8 +178,8 @@ def main(argv: list[str] | None = None) -> int:
                      "", "", "", "", "", f"{meas['rss_mb']:.0f} MB"))
         rows.append(("  ratio full / SUMO alone", "", f"{ratio:.2f}", "<= 2", "", "", "", "", ""))
     if "memory" in args.cases:
-        m8 = _child(["run", "factory_20", "8", "pp-sipp", "-"])
-        m24 = _child(["run", "factory_20", "24", "pp-sipp", "-"])
+        m8 = _child(["run", "factory_20", "8", "pp-sipp", "-", "1"])
+        m24 = _child(["run", "factory_20", "24", "pp-sipp", "-", "1"])
         results["memory"] = {"8h_rss_mb": m8["rss_mb"], "24h_rss_mb": m24["rss_mb"],
                              "8h_rss_sim_mb": m8["rss_sim_mb"],
                              "24h_rss_sim_mb": m24["rss_sim_mb"], "8h": m8, "24h": m24}
@@ -170,6 +188,8 @@ def main(argv: list[str] | None = None) -> int:
                      m24["collisions"], f"{m24['min_separation_m']:.2f}", "", ""))
         rows.append(("factory_20 peak RSS 8 h / 24 h, with report", "", f"{m8['rss_mb']:.0f} / "
                      f"{m24['rss_mb']:.0f} MB", "", "", "", "", "", ""))
+        rows.append(("  each plot worker, peak RSS 8 h / 24 h", "", f"{m8['rss_plot_worker_mb']:.0f}"
+                     f" / {m24['rss_plot_worker_mb']:.0f} MB", "", "", "", "", "", ""))
 
     head = ("case", "shift", "wall", "goal", "delivered", "collisions", "min sep m",
             "planner", "peak RSS")

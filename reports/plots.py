@@ -10,6 +10,7 @@ grids), rendered once and written atomically.
 from __future__ import annotations
 
 import io
+import os
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -18,7 +19,8 @@ from reports.files import write_bytes_atomic
 from reports.spline import spline_pieces
 from reports.states import CATEGORIES
 
-__all__ = ["DPI", "routes_png", "soc_png", "states_png", "hourly_png", "congestion_png"]
+__all__ = ["DPI", "routes_png", "soc_png", "states_png", "hourly_png", "congestion_png",
+           "warm_up"]
 
 DPI = 100
 # two font sizes only: matplotlib looks a font up (scoring every installed font) once per
@@ -284,3 +286,30 @@ def hourly_png(path: str, hourly: Sequence[Mapping[str, object]], *, title: str)
     ax2.tick_params(labelsize=SMALL)
     ax2.legend(fontsize=SMALL, frameon=False, loc="upper right")
     return _save(fig, path)
+
+
+def warm_up() -> None:
+    """Draw one tiny picture of every kind and throw it away.
+
+    What a process pays once, before its first real picture: matplotlib's import, the font
+    look-up of each size and weight used, the colour maps, the spline and the PNG writer
+    (measured: the first routes picture takes 0.5 s, the next 0.15 s). Used by the warm
+    plotting workers (:mod:`reports.workers`).
+    """
+    import tempfile
+
+    blocked = np.zeros((6, 6), dtype=bool)
+    blocked[2, 2:4] = True
+    sites = dict(stations={"S": (0, 0)}, chargers={"C": ((5, 5),)}, depots={"D": (5, 0)})
+    routes = {0: [[(0, 0), (1, 0), (1, 1), (1, 2), (1, 3)]], 1: [[(5, 0), (4, 0), (4, 1)]]}
+    series = {0: np.array([[0.0, 90.0], [3600.0, 60.0]]), 1: np.array([[0.0, 80.0], [3600.0, 70.0]])}
+    vehicles = [{"agv": a, **{f"{c}_pct": 100.0 / len(CATEGORIES) for c in CATEGORIES}}
+                for a in (0, 1)]
+    hourly = [{"hour": 0, "tasks_completed": 3, "lead_time_p50_s": 60.0, "lead_time_p95_s": 90.0}]
+    with tempfile.TemporaryDirectory(prefix="agv-des-warm-") as tmp:
+        routes_png(os.path.join(tmp, "r.png"), routes, blocked, title="warm", **sites)
+        congestion_png(os.path.join(tmp, "c.png"), {(0, 0): 3, (1, 0): 1}, blocked,
+                       title="warm", **sites)
+        soc_png(os.path.join(tmp, "s.png"), series, title="warm")
+        states_png(os.path.join(tmp, "v.png"), vehicles, title="warm")
+        hourly_png(os.path.join(tmp, "h.png"), hourly, title="warm")

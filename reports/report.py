@@ -24,6 +24,7 @@ from reports.html import report_html
 from reports.log import RunLog
 from reports.shift import CSV_FILES, Tables, build_tables
 from reports.states import CATEGORIES
+from reports.workers import PlotJob, PlotWorkers
 
 __all__ = ["write_report", "PLOT_FILES"]
 
@@ -74,18 +75,22 @@ def write_report(log_: RunLog, out_dir: str | os.PathLike[str], *,
                  stations: Mapping[str, Cell] | None = None,
                  chargers: Mapping[str, Sequence[Cell] | Cell] | None = None,
                  depots: Mapping[str, Cell] | None = None,
-                 plots: bool = True) -> list[str]:
+                 plots: bool = True, workers: PlotWorkers | None = None) -> list[str]:
     """Write the report of one run into ``out_dir``; returns the paths written, in order.
 
     ``blocked``: the map's obstacle mask, a bool array indexed ``[y, x]`` (needed for the
     routes and congestion pictures); ``pitch_m``: the cell size, shown on the map pictures;
     ``stations`` / ``depots``: name -> cell; ``chargers``: name -> its charging points' cells
     in point order (also lists chargers that had no session in ``chargers.csv``);
-    ``plots=False`` writes the CSV files and the page only (sweeps).
+    ``plots=False`` writes the CSV files and the page only; ``workers``: warm plotting
+    processes (:class:`reports.workers.PlotWorkers`, started when the run started) that draw
+    the pictures while the CSV files are written; without them the pictures are drawn here.
+    The files are the same either way.
     """
     with _caller_heap_frozen():
         return _write_report(log_, out_dir, blocked=blocked, pitch_m=pitch_m, stations=stations,
-                             chargers=chargers, depots=depots, plots=plots)
+                             chargers=chargers, depots=depots, plots=plots,
+                             workers=workers or PlotWorkers(0))
 
 
 @contextmanager
@@ -113,7 +118,8 @@ def _write_report(log_: RunLog, out_dir: str | os.PathLike[str], *,
                   blocked: np.ndarray | None, pitch_m: float | None,
                   stations: Mapping[str, Cell] | None,
                   chargers: Mapping[str, Sequence[Cell] | Cell] | None,
-                  depots: Mapping[str, Cell] | None, plots: bool) -> list[str]:
+                  depots: Mapping[str, Cell] | None, plots: bool,
+                  workers: PlotWorkers) -> list[str]:
     t0 = time.perf_counter()
     out_dir = os.fspath(out_dir)
     mask = None if blocked is None else _blocked(blocked)
@@ -121,52 +127,77 @@ def _write_report(log_: RunLog, out_dir: str | os.PathLike[str], *,
     dp = {str(k): _cell(v, f"depots[{k!r}]") for k, v in (depots or {}).items()}
     ch = None if chargers is None else {str(k): _cells(v, f"chargers[{k!r}]")
                                         for k, v in chargers.items()}
-    tables = build_tables(log_, chargers=ch)
-    paths = []
-    for name, (attr, cols) in CSV_FILES.items():
-        rows = getattr(tables, attr)
-        paths.append(write_csv(os.path.join(out_dir, name),
-                               [rows] if isinstance(rows, dict) else rows, columns=cols))
-    t1 = time.perf_counter()
+    tables: Tables | None = None
+    paths: list[str] = []
+
+    def tabulate() -> Tables:
+        nonlocal tables
+        if tables is None:
+            tables = build_tables(log_, chargers=ch)
+        return tables
+
+    def write_csvs() -> None:
+        tables = tabulate()
+        for name, (attr, cols) in CSV_FILES.items():
+            rows = getattr(tables, attr)
+            paths.append(write_csv(os.path.join(out_dir, name),
+                                   [rows] if isinstance(rows, dict) else rows, columns=cols))
+
     images: list[tuple[str, str]] = []
     note = ""
     if plots:
-        images = _plots(log_, tables, out_dir, mask, pitch_m, st, ch or {}, dp)
+        os.makedirs(out_dir, exist_ok=True)
+        # the map pictures need only the log: handed out before the tables are built
+        first = _map_jobs(log_, out_dir, mask, pitch_m, st, ch or {}, dp)
+        later: list[tuple[str, PlotJob]] = []
+
+        def chart_jobs() -> list[PlotJob]:
+            later.extend(_chart_jobs(log_, tabulate(), out_dir))
+            return [job for _, job in later]
+
+        workers.draw([job for _, job in first], then=chart_jobs, between=write_csvs)
+        images = [(f, PLOT_FILES[f]) for f, _ in first + later]
         paths += [os.path.join(out_dir, name) for name, _ in images]
         if mask is None:
             note = "Routes and congestion pictures need the map (write_report(..., blocked=...))."
-    t2 = time.perf_counter()
+    else:
+        write_csvs()
+    tables = tabulate()
+    t1 = time.perf_counter()
     page = report_html(tables.summary, vehicles=tables.vehicles,
                        vehicle_columns=_HTML_VEHICLE_COLUMNS, chargers=tables.chargers,
                        charger_columns=CHARGER_COLUMNS, images=images, files=list(CSV_FILES),
                        note=note)
     paths.append(write_text_atomic(os.path.join(out_dir, "report.html"), page))
-    log.debug("report in %.3f s (tables %.3f s, plots %.3f s)", time.perf_counter() - t0,
-              t1 - t0, t2 - t1)
+    log.debug("report in %.3f s (CSV files and plots %.3f s, %d plot workers)",
+              time.perf_counter() - t0, t1 - t0, len(workers))
     return paths
 
 
-def _plots(log_: RunLog, tables: Tables, out_dir: str, mask: np.ndarray | None,
-           pitch_m: float | None, stations: Mapping[str, Cell],
-           chargers: Mapping[str, Sequence[Cell]], depots: Mapping[str, Cell]) -> list[tuple[str, str]]:
-    from reports import plots
+def _title(log_: RunLog) -> str:
+    return f"{log_.scenario} seed {log_.seed}, {log_.fleet_size} AGVs, {log_.shift_hours:g} h"
 
-    name = f"{log_.scenario} seed {log_.seed}, {log_.fleet_size} AGVs, {log_.shift_hours:g} h"
-    cell = f", 1 cell = {pitch_m:g} m" if pitch_m else ""
-    done = []
-    if mask is not None:
-        plots.routes_png(os.path.join(out_dir, "routes.png"), log_.routes, mask,
-                         stations=stations, chargers=chargers, depots=depots,
-                         title=f"Routes: {name}{cell}")
-        done.append("routes.png")
-        plots.congestion_png(os.path.join(out_dir, "congestion.png"), log_.cell_visits, mask,
-                             stations=stations, chargers=chargers, depots=depots,
-                             title=f"Congestion: {name}")
-        done.append("congestion.png")
-    plots.soc_png(os.path.join(out_dir, "soc.png"), tables.series, title=f"State of charge: {name}")
-    plots.states_png(os.path.join(out_dir, "states.png"), tables.vehicles,
-                     title=f"Time per state: {name}")
-    plots.hourly_png(os.path.join(out_dir, "hourly.png"), tables.hourly,
-                     title=f"Hourly throughput: {name}")
-    done += ["soc.png", "states.png", "hourly.png"]
-    return [(f, PLOT_FILES[f]) for f in done]
+
+def _map_jobs(log_: RunLog, out_dir: str, mask: np.ndarray | None, pitch_m: float | None,
+              stations: Mapping[str, Cell], chargers: Mapping[str, Sequence[Cell]],
+              depots: Mapping[str, Cell]) -> list[tuple[str, PlotJob]]:
+    """(file, job) of the map pictures (none without the map), the costliest first."""
+    if mask is None:
+        return []
+    name, cell = _title(log_), f", 1 cell = {pitch_m:g} m" if pitch_m else ""
+    sites = dict(stations=dict(stations), chargers=dict(chargers), depots=dict(depots))
+    return [("routes.png", ("routes_png", os.path.join(out_dir, "routes.png"),
+                            (dict(log_.routes), mask), dict(sites, title=f"Routes: {name}{cell}"))),
+            ("congestion.png", ("congestion_png", os.path.join(out_dir, "congestion.png"),
+                                (dict(log_.cell_visits), mask),
+                                dict(sites, title=f"Congestion: {name}")))]
+
+
+def _chart_jobs(log_: RunLog, tables: Tables, out_dir: str) -> list[tuple[str, PlotJob]]:
+    """(file, job) of the pictures drawn from the tables."""
+    name = _title(log_)
+    return [(f, (fn, os.path.join(out_dir, f), (data,), {"title": f"{title}: {name}"}))
+            for f, fn, data, title in (
+                ("soc.png", "soc_png", tables.series, "State of charge"),
+                ("states.png", "states_png", tables.vehicles, "Time per state"),
+                ("hourly.png", "hourly_png", tables.hourly, "Hourly throughput"))]

@@ -45,14 +45,21 @@ def run(args: argparse.Namespace) -> int:
     ``shift_summary.csv`` says ``complete=false`` and why).
     """
     from agv_des.scenario import load_scenario
-    from agv_des.simulation import StopRequest, run_shift
-    from reports import write_report
+    from reports.workers import PlotWorkers
 
     if args.gui and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
         raise UsageError("--gui: no display found (DISPLAY is not set); run without --gui, "
                          "or open the network later with the sumo-gui command that "
                          "'agv-des net' prints")
-    scenario = load_scenario(args.scenario)
+    # started first: they import matplotlib on the second core while the shift runs
+    with PlotWorkers() as workers:
+        return _run(args, scenario=load_scenario(args.scenario), workers=workers)
+
+
+def _run(args: argparse.Namespace, *, scenario, workers) -> int:
+    from agv_des.simulation import StopRequest, run_shift
+    from reports import write_report
+
     overrides = {k: v for k, v in (("seed", args.seed), ("hours", args.hours),
                                    ("planner", args.planner)) if v is not None}
     if overrides:
@@ -63,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         with _Progress(scenario.shift.hours * 3600.0) as bar:
             log = run_shift(scenario, out_dir=out, gui=args.gui, progress=bar.update, stop=stop)
-        paths = write_report(log, out, **report_inputs(scenario))
+        paths = write_report(log, out, workers=workers, **report_inputs(scenario))
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import os
 import pathlib
 import signal
 import subprocess
@@ -14,6 +15,7 @@ import pytest
 import agv_des.traffic as traffic_mod
 from agv_des.cli import main
 from agv_des.simulation import WATCHDOG_S
+from reports import PLOT_FILES
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 SCEN = ROOT / "scenarios"
@@ -24,18 +26,27 @@ def _summary(out: pathlib.Path) -> dict:
         return next(csv.DictReader(fh))
 
 
-@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
-def test_signal_mid_run_writes_the_partial_report(tmp_path, sig, code):
+@pytest.mark.parametrize("sig, code, group", [(signal.SIGINT, 130, False),
+                                              (signal.SIGTERM, 143, False),
+                                              (signal.SIGINT, 130, True)],
+                         ids=["SIGINT", "SIGTERM", "ctrl-c-to-the-process-group"])
+def test_signal_mid_run_writes_the_partial_report(tmp_path, sig, code, group):
+    """``group``: the signal reaches every process of the run, the plot workers too, as a
+    Ctrl-C at a terminal does; the partial report still has its pictures."""
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "agv_des", "run",
                              str(SCEN / "paper_map1.toml"), "--out", str(out)],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=group)
     # wait until the simulation runs (its network is built), then interrupt it mid-shift
     deadline = time.monotonic() + 60
     while not (out / "net" / "factory1.net.xml").exists() and time.monotonic() < deadline:
         time.sleep(0.1)
     time.sleep(1.5)
-    proc.send_signal(sig)
+    if group:
+        os.killpg(proc.pid, sig)
+    else:
+        proc.send_signal(sig)
     stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == code, stderr
     row = _summary(out)
@@ -44,6 +55,8 @@ def test_signal_mid_run_writes_the_partial_report(tmp_path, sig, code):
     assert 0 < float(row["shift_hours"]) < 8
     assert "Traceback" not in stderr and "run incomplete" in stderr
     assert (out / "tasks.csv").exists() and (out / "vehicles.csv").exists()
+    for name in PLOT_FILES:
+        assert (out / name).stat().st_size > 5000, name
 
 
 def test_sumo_failure_ends_the_run_with_a_partial_report(tmp_path, capsys, monkeypatch):

@@ -13,8 +13,9 @@ import pytest
 from agv_des.cli import main
 from agv_des.scenario import load_scenario
 from agv_des.simulation import World, run_shift, task_stream
-from reports import write_report
+from reports import PLOT_FILES, write_report
 from reports.shift import WALL_COLUMNS
+from reports.workers import default_worker_count
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 SCEN = ROOT / "scenarios"
@@ -145,8 +146,23 @@ def test_same_seed_same_report_in_separate_processes(tmp_path):
     for col in WALL_COLUMNS:
         a.pop(col), b.pop(col)
     assert a == b
-    for name in ("tasks.csv", "vehicles.csv"):
-        assert (outs[0] / name).read_bytes() == (outs[1] / name).read_bytes()
+    for name in ("tasks.csv", "vehicles.csv", *PLOT_FILES):  # pictures drawn by the workers
+        assert (outs[0] / name).read_bytes() == (outs[1] / name).read_bytes(), name
+
+
+def test_cli_run_draws_the_pictures_in_the_plot_workers(tmp_path):
+    """The simulating process never imports matplotlib: the warm workers draw."""
+    code = ("import sys; from agv_des.cli import main; "
+            f"rc = main(['run', {str(SCEN / 'paper_avoidance.toml')!r}, '--hours', '0.05', "
+            f"'--out', {str(tmp_path / 'r')!r}]); "
+            "print('matplotlib loaded:', 'matplotlib' in sys.modules); sys.exit(rc)")
+    proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    loaded = default_worker_count() == 0  # one core: drawn in-process
+    assert f"matplotlib loaded: {loaded}" in proc.stdout
+    for name in PLOT_FILES:
+        assert (tmp_path / "r" / name).stat().st_size > 5000, name
 
 
 def test_cli_run_writes_the_report(tmp_path, capsys):

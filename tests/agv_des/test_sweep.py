@@ -153,8 +153,8 @@ def test_sigterm_keeps_finished_runs_and_a_rerun_skips_them(tmp_path, capsys):
     proc.send_signal(signal.SIGTERM)
     stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 143, stderr
-    assert "Traceback" not in stderr
-    assert "sweep interrupted by SIGTERM" in stderr and "of 3 runs finished and kept" in stderr
+    assert "Traceback" not in stderr, stderr
+    assert "sweep interrupted by SIGTERM" in stderr and "of 3 runs finished and kept" in stderr, stderr
     kept = _mtimes(out)
     assert 1 <= len(kept) < 3
     assert len(_read(out / "sweep.csv")) == len(kept)

@@ -1,0 +1,276 @@
+"""Warm plotting processes: the report's pictures drawn on the other core.
+
+Why: matplotlib's import alone costs about 0.3 s, and drawing the five pictures with it
+loaded another 0.35 s; on a short shift (``paper_map1``, 8 h in about 6 s) that is a tenth of
+the run. A simulation is one busy thread (SimPy and libsumo share it), so the machine's second
+core sits idle while the shift runs. :class:`PlotWorkers` starts plotting processes when the
+run starts; each imports matplotlib and draws one throw-away picture of every kind
+(:func:`reports.plots.warm_up`: fonts, colour maps, the PNG writer), then waits. At shift end
+:func:`reports.write_report` hands them the pictures and writes the CSV files while they
+draw; the two workers share the pictures, so drawing takes about half as long as in one
+process, and nothing of matplotlib is imported by the simulating process.
+
+Design choices:
+
+- **spawn, not fork.** A forked child would inherit the parent's threads' locks (numba,
+  libsumo); a spawned one is a clean interpreter importing only ``reports``.
+- **Staggered warm-up.** Worker ``k`` waits for worker ``k - 1`` to be warm before it imports
+  matplotlib, so on two cores the warm-ups never compete with the simulation for the core it
+  runs on.
+- **SIGINT ignored in the workers** (set in the parent around the start, so it holds from the
+  child's first instruction): a Ctrl-C stops the simulation, whose partial report is then
+  still drawn by the workers, and no worker prints a ``KeyboardInterrupt`` traceback.
+- **One picture per worker at a time,** most expensive first (the caller's order): the first
+  idle worker takes the next picture, so a worker still warming up takes none.
+- **Always a report.** If a worker dies, hangs past :data:`JOB_TIMEOUT_S`, or a picture fails
+  in it, that picture is drawn in the calling process instead (an error there is raised as it
+  would be without workers), and a broken worker is not used again.
+- **Exit.** The workers are daemons: they end with the parent, and a worker whose parent has
+  gone sees its pipe close and exits.
+"""
+
+from __future__ import annotations
+
+import gc
+import logging
+import multiprocessing
+import multiprocessing.connection
+import os
+import signal
+import time
+import traceback
+from typing import Any, Callable, Sequence
+
+__all__ = ["PlotWorkers", "PlotJob", "JOB_TIMEOUT_S", "default_worker_count"]
+
+log = logging.getLogger(__name__)
+
+#: longest a worker may take over one picture before it is given up on (the 24 h factory
+#: pictures take well under a second)
+JOB_TIMEOUT_S = 120.0
+
+#: (plot function name in :mod:`reports.plots`, output path, positional args, keyword args)
+PlotJob = tuple[str, str, tuple, dict]
+
+
+def default_worker_count() -> int:
+    """Two workers where there are two or more cores; none on one core, where a worker would
+    only move matplotlib's cost onto the simulation's own core."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return 0 if (cores or 1) < 2 else 2
+
+
+def _call(job: PlotJob) -> str:
+    from reports import plots
+
+    name, path, args, kwargs = job
+    if name not in plots.__all__ or not name.endswith("_png"):
+        raise ValueError(f"unknown plot {name!r}")
+    fn: Callable[..., str] = getattr(plots, name)
+    return fn(path, *args, **kwargs)
+
+
+def _serve(conn: multiprocessing.connection.Connection, after: Any, ready: Any) -> None:
+    """A worker's main loop: warm up, say ``("ready",)``, then draw each job received and
+    answer ``("done", path)`` or ``("error", text)``; ``None`` ends it."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        if after is not None:
+            after.wait(timeout=JOB_TIMEOUT_S)  # the previous worker is warm (or gave up)
+        try:
+            from reports import plots
+
+            plots.warm_up()
+            # what is alive now (matplotlib, its caches) lives as long as the worker: out of
+            # the cyclic collector's sight, so its passes only walk the pictures' objects
+            gc.collect()
+            gc.freeze()
+        finally:
+            ready.set()
+        conn.send(("ready",))
+        while True:
+            job = conn.recv()
+            if job is None:
+                return
+            try:
+                conn.send(("done", _call(job)))
+            except Exception:  # noqa: BLE001 - reported to the parent, which redraws it
+                conn.send(("error", traceback.format_exc(limit=4)))
+    except (EOFError, BrokenPipeError, ConnectionResetError, KeyboardInterrupt):
+        return  # the parent has gone or closed the pipe
+
+
+class _Worker:
+    def __init__(self, ctx, after, index: int) -> None:
+        self.conn, child = ctx.Pipe()
+        self.ready_event = ctx.Event()
+        self.process = ctx.Process(target=_serve, args=(child, after, self.ready_event),
+                                   name=f"agv-des-plot-{index}", daemon=True)
+        self.process.start()
+        child.close()
+        self.warm = False
+        self.job: int | None = None  # index of the job it is drawing
+        self.since = 0.0
+        self.alive = True
+
+
+class PlotWorkers:
+    """Warm plotting processes; use as a context manager around the whole run.
+
+    ``PlotWorkers(0)`` (or one core) starts nothing and :meth:`draw` draws in the calling
+    process, so callers need no second code path.
+    """
+
+    def __init__(self, workers: int | None = None) -> None:
+        n = default_worker_count() if workers is None else int(workers)
+        if n < 0:
+            raise ValueError(f"workers: expected >= 0, got {n}")
+        self._workers: list[_Worker] = []
+        if n == 0:
+            return
+        ctx = multiprocessing.get_context("spawn")
+        old = signal.signal(signal.SIGINT, signal.SIG_IGN)  # inherited by the children
+        try:
+            after = None
+            for k in range(n):
+                w = _Worker(ctx, after, k)
+                self._workers.append(w)
+                after = w.ready_event
+        finally:
+            signal.signal(signal.SIGINT, old)
+
+    def __len__(self) -> int:
+        return sum(1 for w in self._workers if w.alive)
+
+    def __enter__(self) -> "PlotWorkers":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def draw(self, jobs: Sequence[PlotJob], *, then: Callable[[], Sequence[PlotJob]] | None = None,
+             between: Callable[[], Any] | None = None) -> list[str]:
+        """Draw every job; returns their paths in job order (``jobs``, then ``then()``'s).
+
+        ``then`` is called once ``jobs`` are handed out and returns more jobs (the report
+        builds its tables there, which the later pictures need); ``between`` is called once
+        all are handed out, while the workers draw (the report writes its CSV files there).
+        Pictures a worker cannot deliver are drawn here.
+        """
+        jobs = list(jobs)
+        done: dict[int, str] = {}
+        failed: list[int] = []
+        queue = list(range(len(jobs)))
+        live = [w for w in self._workers if w.alive]
+        for w in list(live):  # take the "ready" of workers that warmed up since the last call
+            while not w.warm and w.conn.poll(0):
+                msg = self._recv(w)
+                if msg is None:
+                    live.remove(w)
+                    break
+                w.warm = msg[0] == "ready" or w.warm
+        self._hand_out(live, jobs, queue)
+        if then is not None:
+            more = list(then())
+            queue += range(len(jobs), len(jobs) + len(more))
+            jobs += more
+            self._hand_out(live, jobs, queue)
+        if not live:
+            failed, queue = queue, []
+        if between is not None:
+            try:
+                between()
+            except BaseException:
+                for w in live:  # their answers would be read by the next draw
+                    self._kill(w)
+                raise
+        while live and (queue or any(w.job is not None for w in live)):
+            conns = [w.conn for w in live]
+            ready = multiprocessing.connection.wait(conns, timeout=1.0)
+            now = time.monotonic()
+            for w in list(live):
+                if w.conn in ready:
+                    msg = self._recv(w)
+                    if msg is None:  # died
+                        if w.job is not None:
+                            failed.append(w.job)
+                        w.job = None
+                        live.remove(w)
+                        continue
+                    if msg[0] == "ready":
+                        w.warm = True
+                        w.since = now  # a job sent during the warm-up starts now
+                    elif w.job is not None:
+                        if msg[0] == "done":
+                            done[w.job] = msg[1]
+                        else:
+                            log.warning("plot worker failed on %s; drawing it here:\n%s",
+                                        jobs[w.job][1], msg[1])
+                            failed.append(w.job)
+                        w.job = None
+                elif w.job is not None and now - w.since > JOB_TIMEOUT_S:
+                    log.warning("plot worker took over %.0f s on %s; drawing it here",
+                                JOB_TIMEOUT_S, jobs[w.job][1])
+                    failed.append(w.job)
+                    w.job = None
+                    self._kill(w)
+                    live.remove(w)
+            self._hand_out(live, jobs, queue)
+            if queue and not live:
+                failed += queue
+                queue = []
+        for i in sorted(failed):
+            done[i] = _call(jobs[i])
+        return [done[i] for i in range(len(jobs))]
+
+    def _hand_out(self, live: list[_Worker], jobs: Sequence[PlotJob], queue: list[int]) -> None:
+        """Give the next job to each worker that is free; workers still warming up get one
+        only when no warm worker exists yet (it then waits in their pipe)."""
+        free = [w for w in live if w.job is None and w.warm]
+        if not free and not any(w.job is not None for w in live):
+            free = [w for w in live if w.job is None][:1]
+        for w in free:
+            if not queue:
+                return
+            i = queue.pop(0)
+            try:
+                w.conn.send(jobs[i])
+            except (OSError, ValueError):
+                queue.insert(0, i)
+                self._kill(w)
+                live.remove(w)
+                continue
+            w.job, w.since = i, time.monotonic()
+
+    def _recv(self, w: _Worker):
+        try:
+            return w.conn.recv()
+        except (EOFError, OSError):
+            self._kill(w)
+            return None
+
+    @staticmethod
+    def _kill(w: _Worker) -> None:
+        w.alive = False
+        if w.process.is_alive():
+            w.process.kill()
+        w.process.join(timeout=5)
+        w.conn.close()
+
+    def close(self) -> None:
+        """Stop the workers (idempotent)."""
+        for w in self._workers:
+            if not w.alive:
+                continue
+            w.alive = False
+            try:
+                w.conn.send(None)
+            except (OSError, ValueError):
+                pass
+        for w in self._workers:
+            w.process.join(timeout=5)
+            if w.process.is_alive():
+                w.process.kill()
+                w.process.join(timeout=5)
+            w.conn.close()
+        self._workers = []

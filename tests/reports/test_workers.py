@@ -1,0 +1,130 @@
+"""The warm plotting workers: same pictures as drawn in-process, and a report whatever
+happens to a worker (killed, hung, failing on a picture, interrupted)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+
+import reports.workers as workers_mod
+from reports import PLOT_FILES, write_report
+from reports.workers import PlotWorkers
+from tests.reports.test_shift_kpis import CHARGERS, toy
+
+BLOCKED = np.zeros((10, 12), dtype=bool)
+BLOCKED[4, 2:9] = True
+SITES = dict(blocked=BLOCKED, pitch_m=1.6, stations={"S1": (1, 1), "S2": (9, 8)},
+             chargers=CHARGERS, depots={"D1": (0, 9)})
+
+
+def _log():
+    log = toy()
+    log.routes = {1: [[(0, 0), (1, 0), (2, 0), (3, 0)], [(3, 0), (3, 1), (3, 2)]],
+                  2: [[(9, 9), (9, 8), (8, 8)]]}
+    log.cell_visits = {(0, 0): 3, (1, 0): 2, (3, 1): 7, (9, 8): 1}
+    return log
+
+
+def _files(out):
+    return {name: (out / name).read_bytes() for name in sorted(os.listdir(out))}
+
+
+@pytest.fixture(scope="module")
+def workers():
+    with PlotWorkers(2) as w:
+        yield w
+
+
+@pytest.fixture(scope="module")
+def in_process(tmp_path_factory):
+    out = tmp_path_factory.mktemp("in-process")
+    write_report(_log(), out, **SITES)
+    return _files(out)
+
+
+def _pids(w: PlotWorkers) -> list[int]:
+    return [x.process.pid for x in w._workers if x.alive]
+
+
+def test_workers_draw_the_same_bytes_as_the_calling_process(workers, in_process, tmp_path):
+    paths = write_report(_log(), tmp_path, workers=workers, **SITES)
+    assert [os.path.basename(p) for p in paths][-len(PLOT_FILES) - 1:] == [*PLOT_FILES,
+                                                                          "report.html"]
+    assert _files(tmp_path) == in_process
+    assert len(workers) == 2  # both still there for the next report
+
+
+def test_a_killed_worker_leaves_the_pictures_to_the_others(in_process, tmp_path):
+    with PlotWorkers(2) as w:
+        write_report(_log(), tmp_path / "warm", workers=w, **SITES)  # both warm
+        os.kill(_pids(w)[0], signal.SIGKILL)
+        time.sleep(0.2)
+        write_report(_log(), tmp_path / "after", workers=w, **SITES)
+        assert len(w) == 1
+        for pid in _pids(w):
+            os.kill(pid, signal.SIGKILL)
+        time.sleep(0.2)
+        write_report(_log(), tmp_path / "none", workers=w, **SITES)  # drawn here
+        assert len(w) == 0
+    for out in ("after", "none"):
+        assert _files(tmp_path / out) == in_process
+
+
+def test_a_hung_worker_is_given_up_and_its_picture_drawn_here(in_process, tmp_path,
+                                                               monkeypatch):
+    monkeypatch.setattr(workers_mod, "JOB_TIMEOUT_S", 1.0)
+    with PlotWorkers(1) as w:
+        write_report(_log(), tmp_path / "warm", workers=w, **SITES)
+        (pid,) = _pids(w)
+        os.kill(pid, signal.SIGSTOP)
+        try:
+            t0 = time.monotonic()
+            write_report(_log(), tmp_path / "out", workers=w, **SITES)
+            assert time.monotonic() - t0 < 30
+        finally:
+            try:
+                os.kill(pid, signal.SIGCONT)
+            except ProcessLookupError:
+                pass  # killed by the timeout, as it should be
+        assert len(w) == 0
+    assert _files(tmp_path / "out") == in_process
+
+
+def test_a_picture_that_fails_in_a_worker_fails_as_it_would_here(workers, tmp_path):
+    job = ("soc_png", str(tmp_path / "soc.png"), ({1: "not a series"},), {"title": "x"})
+    with pytest.raises(TypeError) as here:
+        PlotWorkers(0).draw([job])
+    with pytest.raises(here.type):
+        workers.draw([job])
+    assert len(workers) == 2  # a failing picture does not cost the worker
+
+
+def test_unknown_plot_names_are_refused(workers, tmp_path):
+    with pytest.raises(ValueError, match="unknown plot 'warm_up'"):
+        workers.draw([("warm_up", str(tmp_path / "x.png"), (), {})])
+
+
+def test_workers_ignore_ctrl_c_and_end_with_close(tmp_path, in_process):
+    w = PlotWorkers(2)
+    procs = [x.process for x in w._workers]
+    for p in procs:
+        os.kill(p.pid, signal.SIGINT)  # as a Ctrl-C at the terminal reaches the whole group
+    time.sleep(0.3)
+    write_report(_log(), tmp_path, workers=w, **SITES)
+    assert len(w) == 2 and _files(tmp_path) == in_process
+    w.close()
+    w.close()  # idempotent
+    assert not any(p.is_alive() for p in procs)
+
+
+def test_no_workers_draws_here(tmp_path, in_process):
+    with PlotWorkers(0) as w:
+        assert len(w) == 0
+        write_report(_log(), tmp_path, workers=w, **SITES)
+    assert _files(tmp_path) == in_process
+    with pytest.raises(ValueError, match="workers: expected >= 0"):
+        PlotWorkers(-1)
