@@ -8,9 +8,9 @@ A sweep is planned, executed, stored and summarised:
   random numbers: the task stream depends only on the seed and the flows, so every fleet
   size of a seed serves the same tasks.
 * :meth:`Sweep.run` executes the runs that are not done yet, one simulation per process
-  (libsumo holds one simulation per process): locally on a ``ProcessPoolExecutor`` whose
-  workers run one task each (``max_tasks_per_child=1``, forkserver or spawn), or on a Dask
-  distributed cluster (``scheduler``: an address, or ``"local"`` for a ``LocalCluster``).
+  (libsumo holds one simulation per process): locally in a fresh process per run, at most
+  ``workers`` at once (forkserver or spawn; :class:`_PoolRunner` says why not
+  ``ProcessPoolExecutor``), or on a Dask distributed cluster (``scheduler``: an address, or ``"local"`` for a ``LocalCluster``).
   The largest fleets are submitted first (they take longest), which shortens the sweep.
 * Each finished run is stored at once: its report and its ``sweep.csv`` row
   (``sweep_row.json``) go to ``DIR/runs/<run id>/`` (written beside it, then renamed into
@@ -46,6 +46,7 @@ import json
 import logging
 import math
 import multiprocessing
+import multiprocessing.connection
 import os
 import re
 import shutil
@@ -56,8 +57,6 @@ import threading
 import time
 import traceback
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -427,44 +426,77 @@ def _ignore_sigint() -> None:
 # ----------------------------------------------------------------------------------------
 # executors
 # ----------------------------------------------------------------------------------------
-class _PoolRunner:
-    """A local process pool: a fresh process per run."""
+def _pool_child(conn, fn: Callable[[RunTask], RunResult], task: RunTask) -> None:
+    """A local worker: one run, its result sent back, then the process ends."""
+    _ignore_sigint()
+    result = fn(task)
+    try:
+        conn.send(result)
+    except (BrokenPipeError, ConnectionResetError):
+        pass  # the sweep was stopped: nobody waits for this run any more
+    finally:
+        conn.close()
 
-    def __init__(self, workers: int) -> None:
+
+class _PoolRunner:
+    """Local runs, each in a fresh process (forkserver, else spawn), at most ``workers`` at once.
+
+    Plain processes with one pipe each rather than ``ProcessPoolExecutor``: a fresh process
+    per run needs its ``max_tasks_per_child=1``, which in CPython 3.11 can strand queued work
+    or hang (python/cpython#115634 and #119592, fixed in 3.13 and later only), and stopping
+    such a pool mid-sweep (SIGTERM) printed a traceback at interpreter exit in 1 of 50 tries
+    here and took 30 s in 5 of 50. Here a run whose process dies without a result (killed,
+    out of memory) becomes a failed run; stopping kills the running processes at once.
+    """
+
+    def __init__(self, workers: int, fn: Callable[[RunTask], RunResult] | None = None) -> None:
         methods = multiprocessing.get_all_start_methods()
-        ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
-        self.pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
-                                        max_tasks_per_child=1, initializer=_ignore_sigint)
-        self.workers = workers
+        self.ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+        self.workers = max(1, workers)
+        self.fn = fn or execute_run
+        self.running: dict[object, tuple[multiprocessing.process.BaseProcess, RunTask]] = {}
+
+    def _start(self, task: RunTask) -> None:
+        parent, child = self.ctx.Pipe(duplex=False)
+        proc = self.ctx.Process(target=_pool_child, args=(child, self.fn, task),
+                                name=f"agv-des-run-{task.spec.run_id}", daemon=True)
+        # registered before it starts: a SIGTERM during the start still finds it in close()
+        self.running[parent] = (proc, task)
+        with _sigint_ignored():
+            proc.start()
+        child.close()  # the parent's copy: the pipe reports EOF once the child is gone
 
     def results(self, tasks: Sequence[RunTask]) -> Iterator[RunResult]:
-        futures = {self.pool.submit(execute_run, t): t for t in tasks}
-        for fut in as_completed(futures):
-            try:
-                yield fut.result()
-            except BrokenProcessPool as exc:
-                yield _failure(futures[fut], AgvDesError(
-                    f"a worker process died ({exc or 'killed'}); rerun the sweep to retry"))
+        todo = list(tasks)
+        while todo or self.running:
+            while todo and len(self.running) < self.workers:
+                self._start(todo.pop(0))
+            by_sentinel = {proc.sentinel: conn for conn, (proc, _) in self.running.items()}
+            ready = multiprocessing.connection.wait([*self.running, *by_sentinel])
+            for conn in dict.fromkeys(by_sentinel.get(r, r) for r in ready):
+                if conn not in self.running:
+                    continue
+                proc, task = self.running[conn]
+                try:
+                    result = conn.recv()  # a dead child's pipe: its result, else EOF
+                except (EOFError, OSError):
+                    proc.join(5)
+                    result = _failure(task, AgvDesError(
+                        f"a worker process died (exit code {proc.exitcode}); rerun the sweep "
+                        "to retry"))
+                del self.running[conn]
+                conn.close()
+                proc.join(30)
+                yield result
 
     def close(self, *, abort: bool = False) -> None:
-        if not abort:
-            self.pool.shutdown(wait=True)
-            return
-        # Terminate the workers until the pool's manager thread has seen one die and ended
-        # (it then fails the pending futures and stops the rest). Neither cancelling futures
-        # nor shutdown() first: with max_tasks_per_child, CPython 3.11's manager thread can
-        # then crash or wait for ever on a replacement worker that never comes.
-        procs = getattr(self.pool, "_processes", None) or {}  # the live dict, not a copy
-        thread = getattr(self.pool, "_executor_manager_thread", None)
-        deadline = time.monotonic() + 30.0
-        while thread is not None and thread.is_alive() and time.monotonic() < deadline:
-            for p in list(procs.values()):
-                if p.is_alive():
-                    p.terminate()
-            thread.join(0.05)
-        if thread is not None and thread.is_alive():
-            log.warning("the process pool did not stop within 30 s")
-        self.pool.shutdown(wait=False, cancel_futures=True)
+        for conn, (proc, _) in self.running.items():
+            if proc.pid is not None:  # started
+                if abort and proc.is_alive():
+                    proc.kill()
+                proc.join(30)
+            conn.close()
+        self.running.clear()
 
 
 class _DaskRunner:

@@ -311,3 +311,29 @@ def test_a_fleet_beyond_the_depots_of_factory_20(tmp_path, capsys):
     assert cli.main(argv) == 2
     err = capsys.readouterr().err
     assert "fleet.count: expected at most 24 AGVs" in err and "got 28" in err
+
+
+def _quick_or_die(task):
+    """A stand-in run (in the worker process): seed 1's process dies without a result."""
+    import os
+
+    if task.spec.seed == 1:
+        os._exit(3)
+    return sweep_mod._failure(task, sweep_mod.AgvDesError(f"stand-in run {task.spec.run_id}"))
+
+
+def test_a_worker_process_that_dies_is_a_failed_run_and_the_others_go_on():
+    from agv_des.scenario import load_scenario
+
+    plan = sweep_mod.plan_sweep(load_scenario(SCEN / "paper_avoidance.toml"), fleets=[1],
+                                seeds=3, hours=0.05, params=[("fleet.initial_soc_pct", ["50"])])
+    tasks = [sweep_mod.RunTask(s, plan.scenario(s)) for s in plan.runs]
+    runner = sweep_mod._PoolRunner(2, fn=_quick_or_die)
+    try:
+        results = {r.spec.seed: r.error for r in runner.results(tasks)}
+    finally:
+        runner.close()
+    assert results[0] == f"stand-in run {RUN_IDS[0]}"
+    assert results[2] == f"stand-in run {RUN_IDS[0][:-1]}2"
+    assert results[1] == "a worker process died (exit code 3); rerun the sweep to retry"
+    assert not runner.running
