@@ -59,7 +59,7 @@ def child_run(scenario: str, hours: float, planner: str | None, trace_file: str 
     from agv_des.commands.run import report_inputs
     from agv_des.scenario import load_scenario
     from agv_des.simulation import World
-    from reports import write_report
+    from reports import prepare_report, write_report
     from reports.workers import PlotWorkers
 
     sc = load_scenario(ROOT / "scenarios" / f"{scenario}.toml")
@@ -69,6 +69,8 @@ def child_run(scenario: str, hours: float, planner: str | None, trace_file: str 
         # as `agv-des run`: the plot workers start with the run (their start-up is timed in
         # the simulation's wall time) and draw the pictures at its end
         with PlotWorkers(None if plot_workers else 0) as workers:
+            prepare_report(workers, scenario=sc.name, seed=sc.seed,
+                           agvs=range(1, sc.fleet.count + 1), hours=hours, **report_inputs(sc))
             world = World(sc, seed=sc.seed, hours=hours, out_dir=out, planner=planner,
                           trace=trace)
             try:
@@ -89,6 +91,7 @@ def child_run(scenario: str, hours: float, planner: str | None, trace_file: str 
             "min_separation_m": log.min_separation_m, "planner_s": log.planner_seconds,
             "planner_calls": log.planner_calls, "rss_sim_mb": rss_sim, "rss_mb": _rss_mb(),
             "plot_workers": len(workers) if plot_workers else 0,
+            "report_wait_s": workers.stats.get("wait_s"), "plot_stats": workers.stats,
             "rss_plot_worker_mb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0}
 
 

@@ -7,7 +7,7 @@ and calls :func:`write_report`. ``reports/README.md`` describes every file and c
 from reports.errors import Error, ReportError
 from reports.log import (ChargeRecord, ConflictRecord, RunLog, SocSample, StateSpan,
                          TaskRecord, VehicleRecord, STATES)
-from reports.report import PLOT_FILES, write_report
+from reports.report import PLOT_FILES, prepare_report, write_report
 from reports.shift import (CSV_FILES, WALL_COLUMNS, build_tables, summary_row, task_rows,
                            vehicle_rows)
 from reports.states import CATEGORIES
@@ -15,5 +15,6 @@ from reports.states import CATEGORIES
 __all__ = [
     "CATEGORIES", "CSV_FILES", "ChargeRecord", "ConflictRecord", "Error", "PLOT_FILES",
     "ReportError", "RunLog", "SocSample", "StateSpan", "STATES", "TaskRecord", "VehicleRecord",
-    "WALL_COLUMNS", "build_tables", "summary_row", "task_rows", "vehicle_rows", "write_report",
+    "WALL_COLUMNS", "build_tables", "prepare_report", "summary_row", "task_rows", "vehicle_rows",
+    "write_report",
 ]

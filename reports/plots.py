@@ -5,13 +5,26 @@ matplotlib is imported on first use, and only its object-oriented core (``Figure
 Agg canvas): no pyplot, no global figure registry, no backend switch for the caller. Each
 picture is one small figure with few artists (one line per AGV for all its routes, images for
 grids), rendered once and written atomically.
+
+**Fixed parts drawn ahead.** What a picture shows that does not depend on the shift's data
+(the map, its axes and ticks, the sites, the title, the legend's place) is its *layout*:
+:func:`prepare` builds a layout and renders it, and the picture later only adds the data and
+draws the layers at and above the data's lowest z-order over that rendered background
+(``restore_region``), in the z-order matplotlib would use; fixed artists above the data are
+kept out of the background and drawn again on top, so the layering is that of one full draw.
+The warm plotting workers (:mod:`reports.workers`) prepare the layouts of a run while it
+runs; a picture whose layout was not prepared (or differs: another title after an
+interrupted run) builds it on the spot, so the files do not depend on who prepared what.
+``hourly.png`` has no fixed part worth it (both its y axes follow the data).
 """
 
 from __future__ import annotations
 
 import io
 import os
-from typing import Mapping, Sequence
+import pickle
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -20,7 +33,8 @@ from reports.spline import spline_pieces
 from reports.states import CATEGORIES
 
 __all__ = ["DPI", "routes_png", "soc_png", "states_png", "hourly_png", "congestion_png",
-           "warm_up"]
+           "warm_up", "prepare", "routes_layout", "congestion_layout", "soc_layout",
+           "states_layout"]
 
 DPI = 100
 # two font sizes only: matplotlib looks a font up (scoring every installed font) once per
@@ -51,6 +65,97 @@ def _save(fig, path: str) -> str:
     # no "Software" stamp: the same log gives the same bytes whatever matplotlib wrote them
     # compress_level 3 instead of Pillow's 6: a quarter less encoding time, files ~10 % larger
     fig.canvas.print_png(buf, metadata={"Software": None}, pil_kwargs={"compress_level": 3})
+    return write_bytes_atomic(path, buf.getvalue())
+
+
+@dataclass
+class _Layout:
+    """A figure whose fixed parts are rendered: ``background`` holds every artist below
+    each axes' data layer; ``redraw`` the fixed artists at or above it, drawn again over
+    the data; ``fixed`` the ids of what the layout had (anything else was added since)."""
+
+    fig: Any
+    axes: dict  # name -> Axes
+    layers: list  # (Axes, lowest z-order of its data)
+    background: Any = None
+    redraw: dict = field(default_factory=dict)
+    fixed: dict = field(default_factory=dict)
+
+
+#: rendered layouts, by :func:`_key` (each used once)
+_PREPARED: dict[bytes, _Layout] = {}
+#: how many pictures found their layout prepared (the workers report it)
+prepared_used = 0
+
+
+def _key(kind: str, layout: Mapping[str, Any]) -> bytes:
+    return pickle.dumps((kind, sorted(layout.items(), key=lambda kv: kv[0])), protocol=4)
+
+
+def _render(lay: _Layout) -> _Layout:
+    """Render ``lay``'s background. Drawn once in full first: matplotlib caches the text
+    layouts per renderer, so the fixed labels drawn again later cost less."""
+    canvas = lay.fig.canvas
+    canvas.draw()
+    for ax, zmin in lay.layers:
+        lay.redraw[ax] = [a for a in ax.get_children()
+                          if a is not ax.patch and a.get_visible() and a.get_zorder() >= zmin]
+        for a in lay.redraw[ax]:
+            a.set_visible(False)
+    canvas.draw()
+    lay.background = canvas.copy_from_bbox(lay.fig.bbox)
+    for ax, _ in lay.layers:
+        for a in lay.redraw[ax]:
+            a.set_visible(True)
+        lay.fixed[ax] = {id(a) for a in ax.get_children()}
+    return lay
+
+
+def _layout(kind: str, layout: Mapping[str, Any]) -> _Layout:
+    """The layout ``kind`` with these fixed inputs: the rendered one if prepared, else built
+    now and left unrendered (one full draw at the end is then cheapest)."""
+    global prepared_used
+    lay = _PREPARED.pop(_key(kind, layout), None)
+    if lay is None:
+        return _BUILDERS[kind](**layout)
+    prepared_used += 1
+    return lay
+
+
+def prepare(kind: str, layout: Mapping[str, Any]) -> None:
+    """Build and render a layout now (``kind``: a picture function's name; ``layout``: what
+    its ``*_layout`` function returns) so that the picture with the same fixed inputs only
+    draws its data."""
+    _PREPARED[_key(kind, layout)] = _render(_BUILDERS[kind](**layout))
+
+
+def _finish(lay: _Layout, path: str, *, new_axes: Sequence = ()) -> str:
+    """Draw the data and the layers above it over the background (a full draw when the
+    layout was not rendered ahead: the same pixels, see the tests); write the PNG."""
+    canvas = lay.fig.canvas
+    if lay.background is None:
+        canvas.draw()
+        return _write_png(np.asarray(canvas.buffer_rgba()), path)
+    canvas.restore_region(lay.background)
+    renderer = canvas.get_renderer()
+    for ax, _ in lay.layers:
+        again = {id(a) for a in lay.redraw[ax]}
+        fixed = lay.fixed[ax]
+        for a in sorted(ax.get_children(), key=lambda a: a.get_zorder()):  # as Axes.draw
+            if (id(a) in again or id(a) not in fixed) and a.get_visible():
+                a.draw(renderer)
+    for ax in new_axes:
+        ax.draw(renderer)
+    return _write_png(np.asarray(canvas.buffer_rgba()), path)
+
+
+def _write_png(rgba: np.ndarray, path: str) -> str:
+    from matplotlib.image import imsave
+
+    buf = io.BytesIO()
+    # as print_png does: same encoder, no "Software" stamp, compression level 3
+    imsave(buf, rgba, format="png", metadata={"Software": None},
+           pil_kwargs={"compress_level": 3})
     return write_bytes_atomic(path, buf.getvalue())
 
 
@@ -152,13 +257,37 @@ def _sites(ax, stations: Mapping[str, Cell], chargers: Mapping[str, Sequence[Cel
                         fontsize=SMALL, clip_on=True, zorder=5)
 
 
+def _legend_room(n: int) -> float:
+    return 1.1 if n <= 12 else 1.8
+
+
+def routes_layout(blocked: np.ndarray, *, stations: Mapping[str, Cell],
+                  chargers: Mapping[str, Sequence[Cell]], depots: Mapping[str, Cell],
+                  title: str, agvs: int) -> dict:
+    """The fixed inputs of :func:`routes_png` (``agvs``: how many AGVs have routes)."""
+    return dict(blocked=np.asarray(blocked, dtype=bool), stations=dict(stations),
+                chargers={k: tuple(map(tuple, v)) for k, v in chargers.items()},
+                depots=dict(depots), title=title, legend_room=_legend_room(agvs))
+
+
+def _routes_build(blocked, stations, chargers, depots, title, legend_room) -> _Layout:
+    fig, ax = _map_axes(_map_rgba(blocked), title, legend_room=legend_room)
+    _sites(ax, stations, chargers, depots)
+    return _Layout(fig, {"map": ax}, [(ax, ROUTE_Z)])
+
+
+ROUTE_Z = 3  # routes above the map and the axes, below the sites (4, 5)
+
+
 def routes_png(path: str, routes: Mapping[int, Sequence[Sequence[Cell]]], blocked: np.ndarray, *,
                stations: Mapping[str, Cell], chargers: Mapping[str, Sequence[Cell]],
                depots: Mapping[str, Cell], title: str) -> str:
     """Every AGV's routes in its colour, B-spline smoothed (:mod:`reports.spline`), each
     distinct path drawn once, on the map with the sites labelled (the paper's Figure 3)."""
     agvs = sorted(routes)
-    fig, ax = _map_axes(_map_rgba(blocked), title, legend_room=1.1 if len(agvs) <= 12 else 1.8)
+    lay = _layout("routes_png", routes_layout(blocked, stations=stations, chargers=chargers,
+                                              depots=depots, title=title, agvs=len(agvs)))
+    ax = lay.axes["map"]
     colours = agv_colours(agvs)
     for agv in agvs:
         # each distinct piece of the smoothed curves once: a few thousand short pieces
@@ -166,11 +295,27 @@ def routes_png(path: str, routes: Mapping[int, Sequence[Sequence[Cell]]], blocke
         xy = spline_pieces(routes[agv], samples=3)
         if len(xy):
             ax.plot(xy[:, 0], xy[:, 1], color=colours[agv], lw=1.0, alpha=0.75,
-                    label=f"AGV {agv}", solid_capstyle="round", zorder=3)
-    _sites(ax, stations, chargers, depots)
+                    label=f"AGV {agv}", solid_capstyle="round", zorder=ROUTE_Z)
     if agvs:
         _legend(ax, len(agvs), loc="upper left", bbox_to_anchor=(1.01, 1.0))
-    return _save(fig, path)
+    return _finish(lay, path)
+
+
+def congestion_layout(blocked: np.ndarray, *, stations: Mapping[str, Cell],
+                      chargers: Mapping[str, Sequence[Cell]], depots: Mapping[str, Cell],
+                      title: str) -> dict:
+    """The fixed inputs of :func:`congestion_png` (depots are not drawn on it)."""
+    return dict(blocked=np.asarray(blocked, dtype=bool), stations=dict(stations),
+                chargers={k: tuple(map(tuple, v)) for k, v in chargers.items()}, title=title)
+
+
+HEAT_Z = 0.5  # the heat image over the map image (0), below the axes (1.5) and sites
+
+
+def _congestion_build(blocked, stations, chargers, title) -> _Layout:
+    fig, ax = _map_axes(_map_rgba(blocked), title, legend_room=1.0)
+    _sites(ax, stations, chargers, {})
+    return _Layout(fig, {"map": ax}, [(ax, HEAT_Z)])
 
 
 def congestion_png(path: str, visits: Mapping[Cell, int], blocked: np.ndarray, *,
@@ -183,18 +328,26 @@ def congestion_png(path: str, visits: Mapping[Cell, int], blocked: np.ndarray, *
     from matplotlib import colormaps
     from matplotlib.cm import ScalarMappable
 
+    lay = _layout("congestion_png", congestion_layout(blocked, stations=stations,
+                                                      chargers=chargers, depots=depots,
+                                                      title=title))
+    ax, fig = lay.axes["map"], lay.fig
     h, w = blocked.shape
     grid = np.zeros((h, w))
     for (x, y), n in visits.items():
         if 0 <= y < h and 0 <= x < w and n > 0:
             grid[y, x] = n
-    image = _map_rgba(blocked)
     used = grid > 0
-    norm = LogNorm(vmin=1, vmax=max(grid.max(), 2))
-    cmap = colormaps["inferno_r"]
-    image[used] = cmap(norm(grid[used]))
-    fig, ax = _map_axes(image, title, legend_room=1.0)
+    new_axes = []
     if used.any():
+        norm = LogNorm(vmin=1, vmax=max(grid.max(), 2))
+        cmap = colormaps["inferno_r"]
+        heat = np.zeros((h, w, 4))  # transparent where unused: the map shows through
+        heat[used] = cmap(norm(grid[used]))
+        ax.imshow(heat, interpolation="nearest", extent=(-0.5, w - 0.5, h - 0.5, -0.5),
+                  zorder=HEAT_Z)
+        ax.set_xlim(-0.5, w - 0.5)  # imshow would reset them
+        ax.set_ylim(h - 0.5, -0.5)
         pos = ax.get_position()
         cax = fig.add_axes((pos.x1 + 0.02, pos.y0, 0.025, pos.height))
         cb = fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), cax=cax)
@@ -203,20 +356,19 @@ def congestion_png(path: str, visits: Mapping[Cell, int], blocked: np.ndarray, *
         # plain numbers: the default 10^k labels would build the mathtext parser (0.1 s)
         cb.ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
         cb.ax.tick_params(labelsize=SMALL)
-    _sites(ax, stations, chargers, {})
-    return _save(fig, path)
+        new_axes.append(cax)
+    return _finish(lay, path, new_axes=new_axes)
 
 
-def soc_png(path: str, series: Mapping[int, np.ndarray], *, title: str) -> str:
-    """SoC over the shift, one line per AGV."""
-    agvs = sorted(series)
+def soc_layout(*, title: str, agvs: int, hours: float) -> dict:
+    """The fixed inputs of :func:`soc_png`."""
+    return dict(title=title, wide=agvs <= 12, hours=float(hours))
+
+
+def _soc_build(title, wide, hours) -> _Layout:
     fig = _figure(7.0, 3.6)
-    ax = fig.add_axes((0.08, 0.13, 0.74 if len(agvs) <= 12 else 0.64, 0.78))
-    colours = agv_colours(agvs)
-    for agv in agvs:
-        arr = series[agv]
-        if len(arr):
-            ax.plot(arr[:, 0] / 3600.0, arr[:, 1], color=colours[agv], lw=1.0, label=f"AGV {agv}")
+    ax = fig.add_axes((0.08, 0.13, 0.74 if wide else 0.64, 0.78))
+    ax.set_xlim(0, max(hours, 1e-6))
     ax.set_ylim(0, 100)
     ax.set_yticks([0, 25, 50, 75, 100])
     _ticks(ax.xaxis, n=9)
@@ -225,17 +377,54 @@ def soc_png(path: str, series: Mapping[int, np.ndarray], *, title: str) -> str:
     _title(ax, title)
     ax.tick_params(labelsize=SMALL)
     ax.grid(alpha=0.3, lw=0.5)
+    return _Layout(fig, {"soc": ax}, [(ax, 2)])  # lines: z-order 2
+
+
+def soc_png(path: str, series: Mapping[int, np.ndarray], *, title: str,
+            hours: float | None = None) -> str:
+    """SoC over the shift (``hours``: its length, the x range; default: the last sample),
+    one line per AGV."""
+    agvs = sorted(series)
+    if hours is None:
+        hours = max((float(a[-1, 0]) for a in series.values() if len(a)), default=0.0) / 3600.0
+    lay = _layout("soc_png", soc_layout(title=title, agvs=len(agvs), hours=hours))
+    ax = lay.axes["soc"]
+    colours = agv_colours(agvs)
+    for agv in agvs:
+        arr = series[agv]
+        if len(arr):
+            ax.plot(arr[:, 0] / 3600.0, arr[:, 1], color=colours[agv], lw=1.0, label=f"AGV {agv}")
     if agvs:
         _legend(ax, len(agvs), loc="upper left", bbox_to_anchor=(1.01, 1.0))
-    return _save(fig, path)
+    return _finish(lay, path)
+
+
+def states_layout(agvs: Sequence[int], *, title: str) -> dict:
+    """The fixed inputs of :func:`states_png`: the AGVs (in row order), the title."""
+    return dict(names=tuple(f"AGV {a}" for a in agvs), title=title)
+
+
+def _states_build(names, title) -> _Layout:
+    n = len(names)
+    fig = _figure(7.0, min(1.2 + 0.22 * n, 7.0))
+    fw, fh = fig.get_size_inches()
+    ax = fig.add_axes((0.1, 0.5 / fh, 0.62, 1 - 0.85 / fh))
+    ax.set_yticks(np.arange(n), list(names))
+    ax.set_ylim(max(n, 1) - 0.5, -0.5)
+    ax.set_xlim(0, 100)
+    ax.set_xticks([0, 25, 50, 75, 100])
+    ax.set_xlabel("share of the shift (%)", fontsize=LABEL)
+    _title(ax, title)
+    ax.tick_params(labelsize=SMALL)
+    return _Layout(fig, {"states": ax}, [(ax, 1)])  # bars: z-order 1, below the axes
 
 
 def states_png(path: str, vehicles: Sequence[Mapping[str, object]], *, title: str) -> str:
     """Per AGV, the share of the shift in each state category, as stacked bars."""
+    lay = _layout("states_png", states_layout([v["agv"] for v in vehicles],  # type: ignore[misc]
+                                              title=title))
+    ax = lay.axes["states"]
     n = len(vehicles)
-    fig = _figure(7.0, min(1.2 + 0.22 * n, 7.0))
-    fw, fh = fig.get_size_inches()
-    ax = fig.add_axes((0.1, 0.5 / fh, 0.62, 1 - 0.85 / fh))
     y = np.arange(n)
     left = np.zeros(n)
     for c in CATEGORIES:
@@ -244,16 +433,9 @@ def states_png(path: str, vehicles: Sequence[Mapping[str, object]], *, title: st
             ax.add_collection(_bars(left, left + vals, y - 0.4, y + 0.4, color=CATEGORY_COLOURS[c],
                                     label=c.replace("_", " ")), autolim=False)
             left += vals
-    ax.set_yticks(y, [f"AGV {v['agv']}" for v in vehicles])
-    ax.set_ylim(max(n, 1) - 0.5, -0.5)
-    ax.set_xlim(0, 100)
-    ax.set_xticks([0, 25, 50, 75, 100])
-    ax.set_xlabel("share of the shift (%)", fontsize=LABEL)
-    _title(ax, title)
-    ax.tick_params(labelsize=SMALL)
     if left.any():
         ax.legend(fontsize=SMALL, frameon=False, loc="upper left", bbox_to_anchor=(1.01, 1.0))
-    return _save(fig, path)
+    return _finish(lay, path)
 
 
 def hourly_png(path: str, hourly: Sequence[Mapping[str, object]], *, title: str) -> str:
@@ -286,6 +468,12 @@ def hourly_png(path: str, hourly: Sequence[Mapping[str, object]], *, title: str)
     ax2.tick_params(labelsize=SMALL)
     ax2.legend(fontsize=SMALL, frameon=False, loc="upper right")
     return _save(fig, path)
+
+
+_BUILDERS: dict[str, Callable[..., _Layout]] = {
+    "routes_png": _routes_build, "congestion_png": _congestion_build, "soc_png": _soc_build,
+    "states_png": _states_build,
+}
 
 
 def warm_up() -> None:

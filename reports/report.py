@@ -26,7 +26,7 @@ from reports.shift import CSV_FILES, Tables, build_tables
 from reports.states import CATEGORIES
 from reports.workers import PlotJob, PlotWorkers
 
-__all__ = ["write_report", "PLOT_FILES"]
+__all__ = ["write_report", "prepare_report", "PLOT_FILES"]
 
 log = logging.getLogger(__name__)
 
@@ -175,7 +175,49 @@ def _write_report(log_: RunLog, out_dir: str | os.PathLike[str], *,
 
 
 def _title(log_: RunLog) -> str:
-    return f"{log_.scenario} seed {log_.seed}, {log_.fleet_size} AGVs, {log_.shift_hours:g} h"
+    return _run_title(log_.scenario, log_.seed, log_.fleet_size, log_.shift_hours)
+
+
+def _run_title(scenario: str, seed: int, fleet_size: int, hours: float) -> str:
+    return f"{scenario} seed {seed}, {fleet_size} AGVs, {hours:g} h"
+
+
+def _cell_title(pitch_m: float | None) -> str:
+    return f", 1 cell = {pitch_m:g} m" if pitch_m else ""
+
+
+def prepare_report(workers: PlotWorkers, *, scenario: str, seed: int, agvs: Sequence[int],
+                   hours: float, blocked: np.ndarray | None = None, pitch_m: float | None = None,
+                   stations: Mapping[str, Cell] | None = None,
+                   chargers: Mapping[str, Sequence[Cell] | Cell] | None = None,
+                   depots: Mapping[str, Cell] | None = None) -> None:
+    """Have the plot workers render the fixed parts of this run's pictures now (the map,
+    the sites, the axes, the titles), while the run goes on; call it when the run starts,
+    with what :func:`write_report` will get at its end (``agvs``: the AGV ids). A picture
+    whose fixed parts turn out different (an interrupted run has another title) is simply
+    drawn whole; the files are the same either way."""
+    from reports import plots  # numpy only: the layouts are plain data
+
+    if not len(workers):
+        return
+    mask = None if blocked is None else _blocked(blocked)
+    st = {str(k): _cell(v, f"stations[{k!r}]") for k, v in (stations or {}).items()}
+    dp = {str(k): _cell(v, f"depots[{k!r}]") for k, v in (depots or {}).items()}
+    ch = {str(k): _cells(v, f"chargers[{k!r}]") for k, v in (chargers or {}).items()}
+    agvs = sorted(int(a) for a in agvs)
+    name = _run_title(scenario, seed, len(agvs), hours)
+    layouts = []
+    if mask is not None:
+        sites = dict(stations=st, chargers=ch, depots=dp)
+        layouts += [("routes_png", plots.routes_layout(
+                        mask, **sites, title=f"Routes: {name}{_cell_title(pitch_m)}",
+                        agvs=len(agvs))),
+                    ("congestion_png", plots.congestion_layout(
+                        mask, **sites, title=f"Congestion: {name}"))]
+    layouts += [("soc_png", plots.soc_layout(title=f"State of charge: {name}", agvs=len(agvs),
+                                             hours=hours)),
+                ("states_png", plots.states_layout(agvs, title=f"Time per state: {name}"))]
+    workers.prepare(layouts)
 
 
 def _map_jobs(log_: RunLog, out_dir: str, mask: np.ndarray | None, pitch_m: float | None,
@@ -184,7 +226,7 @@ def _map_jobs(log_: RunLog, out_dir: str, mask: np.ndarray | None, pitch_m: floa
     """(file, job) of the map pictures (none without the map), the costliest first."""
     if mask is None:
         return []
-    name, cell = _title(log_), f", 1 cell = {pitch_m:g} m" if pitch_m else ""
+    name, cell = _title(log_), _cell_title(pitch_m)
     sites = dict(stations=dict(stations), chargers=dict(chargers), depots=dict(depots))
     return [("routes.png", ("routes_png", os.path.join(out_dir, "routes.png"),
                             (dict(log_.routes), mask), dict(sites, title=f"Routes: {name}{cell}"))),
@@ -196,8 +238,9 @@ def _map_jobs(log_: RunLog, out_dir: str, mask: np.ndarray | None, pitch_m: floa
 def _chart_jobs(log_: RunLog, tables: Tables, out_dir: str) -> list[tuple[str, PlotJob]]:
     """(file, job) of the pictures drawn from the tables."""
     name = _title(log_)
-    return [(f, (fn, os.path.join(out_dir, f), (data,), {"title": f"{title}: {name}"}))
-            for f, fn, data, title in (
-                ("soc.png", "soc_png", tables.series, "State of charge"),
-                ("states.png", "states_png", tables.vehicles, "Time per state"),
-                ("hourly.png", "hourly_png", tables.hourly, "Hourly throughput"))]
+    return [(f, (fn, os.path.join(out_dir, f), (data,), {"title": f"{title}: {name}", **extra}))
+            for f, fn, data, title, extra in (
+                ("soc.png", "soc_png", tables.series, "State of charge",
+                 {"hours": log_.shift_hours}),
+                ("states.png", "states_png", tables.vehicles, "Time per state", {}),
+                ("hourly.png", "hourly_png", tables.hourly, "Hourly throughput", {}))]

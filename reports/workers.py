@@ -72,11 +72,13 @@ def _call(job: PlotJob) -> str:
 
 def _serve(conn: multiprocessing.connection.Connection, after: Any, ready: Any) -> None:
     """A worker's main loop: warm up, say ``("ready",)``, then draw each job received and
-    answer ``("done", path)`` or ``("error", text)``; ``None`` ends it."""
+    answer ``("done", path, seconds, drawn on a prepared layout)`` or ``("error", text)``; ``("prepare", kind, layout)``
+    renders a layout ahead (:func:`reports.plots.prepare`), unanswered; ``None`` ends it."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         if after is not None:
             after.wait(timeout=JOB_TIMEOUT_S)  # the previous worker is warm (or gave up)
+        t0 = time.perf_counter()
         try:
             from reports import plots
 
@@ -87,13 +89,22 @@ def _serve(conn: multiprocessing.connection.Connection, after: Any, ready: Any) 
             gc.freeze()
         finally:
             ready.set()
-        conn.send(("ready",))
+        conn.send(("ready", time.perf_counter() - t0))
         while True:
             job = conn.recv()
             if job is None:
                 return
+            if job[0] == "prepare":
+                try:
+                    plots.prepare(job[1], job[2])
+                except Exception:  # noqa: BLE001 - the picture then builds it itself
+                    log.warning("plot worker: preparing %s failed:\n%s", job[1],
+                                traceback.format_exc(limit=4))
+                continue
             try:
-                conn.send(("done", _call(job)))
+                t, used = time.perf_counter(), plots.prepared_used
+                path = _call(job)
+                conn.send(("done", path, time.perf_counter() - t, plots.prepared_used > used))
             except Exception:  # noqa: BLE001 - reported to the parent, which redraws it
                 conn.send(("error", traceback.format_exc(limit=4)))
     except (EOFError, BrokenPipeError, ConnectionResetError, KeyboardInterrupt):
@@ -126,6 +137,11 @@ class PlotWorkers:
         if n < 0:
             raise ValueError(f"workers: expected >= 0, got {n}")
         self._workers: list[_Worker] = []
+        #: of the last :meth:`draw`: ``wait_s`` (the caller's wait after ``between``),
+        #: ``drawn_here`` (pictures drawn in the caller), ``pictures`` (path -> seconds a
+        #: worker took and whether its layout was prepared), ``warm_up_s`` (each worker's
+        #: warm-up, once known)
+        self.stats: dict[str, Any] = {"warm_up_s": []}
         if n == 0:
             return
         ctx = multiprocessing.get_context("spawn")
@@ -158,6 +174,8 @@ class PlotWorkers:
         Pictures a worker cannot deliver are drawn here.
         """
         jobs = list(jobs)
+        pictures: dict[str, float] = {}
+        self.stats.update(wait_s=0.0, drawn_here=0, pictures=pictures)
         done: dict[int, str] = {}
         failed: list[int] = []
         queue = list(range(len(jobs)))
@@ -168,7 +186,9 @@ class PlotWorkers:
                 if msg is None:
                     live.remove(w)
                     break
-                w.warm = msg[0] == "ready" or w.warm
+                if msg[0] == "ready":
+                    w.warm = True
+                    self.stats["warm_up_s"].append(msg[1])
         self._hand_out(live, jobs, queue)
         if then is not None:
             more = list(then())
@@ -184,6 +204,7 @@ class PlotWorkers:
                 for w in live:  # their answers would be read by the next draw
                     self._kill(w)
                 raise
+        t_wait = time.perf_counter()
         while live and (queue or any(w.job is not None for w in live)):
             conns = [w.conn for w in live]
             ready = multiprocessing.connection.wait(conns, timeout=1.0)
@@ -200,9 +221,11 @@ class PlotWorkers:
                     if msg[0] == "ready":
                         w.warm = True
                         w.since = now  # a job sent during the warm-up starts now
+                        self.stats["warm_up_s"].append(msg[1])
                     elif w.job is not None:
                         if msg[0] == "done":
                             done[w.job] = msg[1]
+                            pictures[msg[1]] = {"s": msg[2], "prepared": msg[3]}
                         else:
                             log.warning("plot worker failed on %s; drawing it here:\n%s",
                                         jobs[w.job][1], msg[1])
@@ -221,7 +244,23 @@ class PlotWorkers:
                 queue = []
         for i in sorted(failed):
             done[i] = _call(jobs[i])
+        self.stats.update(wait_s=time.perf_counter() - t_wait, drawn_here=len(failed))
         return [done[i] for i in range(len(jobs))]
+
+    def prepare(self, layouts: Sequence[tuple[str, dict]]) -> None:
+        """Have every worker render these picture layouts (``(plot function name, what its
+        ``*_layout`` function returns)``) as soon as it is warm: the pictures with the same
+        fixed parts then only draw their data. Nothing is answered; a failure only costs
+        the time saved."""
+        for w in self._workers:
+            if not w.alive:
+                continue
+            for kind, layout in layouts:
+                try:
+                    w.conn.send(("prepare", kind, layout))
+                except (OSError, ValueError):
+                    self._kill(w)
+                    break
 
     def _hand_out(self, live: list[_Worker], jobs: Sequence[PlotJob], queue: list[int]) -> None:
         """Give the next job to each worker that is free; workers still warming up get one

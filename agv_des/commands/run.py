@@ -58,13 +58,16 @@ def run(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace, *, scenario, workers) -> int:
     from agv_des.simulation import StopRequest, run_shift
-    from reports import write_report
+    from reports import prepare_report, write_report
 
     overrides = {k: v for k, v in (("seed", args.seed), ("hours", args.hours),
                                    ("planner", args.planner)) if v is not None}
     if overrides:
         scenario = scenario.with_overrides(**overrides)
     out = args.out or default_out_dir(scenario.name, scenario.seed)
+    prepare_report(workers, scenario=scenario.name, seed=scenario.seed,
+                   agvs=range(1, scenario.fleet.count + 1), hours=scenario.shift.hours,
+                   **report_inputs(scenario))
     stop = StopRequest()
     previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:

@@ -15,8 +15,9 @@ import pytest
 
 from agv_des.scenario import load_scenario
 from agv_des.simulation import run_shift
-from reports import CATEGORIES, PLOT_FILES, write_report
+from reports import CATEGORIES, PLOT_FILES, prepare_report, write_report
 from reports.shift import CSV_FILES, WALL_COLUMNS
+from reports.workers import PlotWorkers
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 HOURS = 0.3
@@ -144,6 +145,22 @@ def test_same_log_same_bytes(run, tmp_path):
     write_report(log, again, **site_kwargs(scenario))
     for name in [*CSV_FILES, *PLOT_FILES, "report.html"]:
         assert (out / name).read_bytes() == (again / name).read_bytes(), name
+
+
+def test_plot_workers_with_prepared_layouts_write_the_same_bytes(run, tmp_path):
+    """As ``agv-des run`` draws: layouts prepared when the run starts, pictures drawn in the
+    workers over them; the same files as one full draw in the calling process."""
+    scenario, log, out, _ = run
+    with PlotWorkers(2) as w:
+        prepare_report(w, scenario=scenario.name, seed=scenario.seed,
+                       agvs=range(1, scenario.fleet.count + 1), hours=HOURS,
+                       **site_kwargs(scenario))
+        write_report(log, tmp_path, workers=w, **site_kwargs(scenario))
+        used = {pathlib.Path(p).name: v["prepared"] for p, v in w.stats["pictures"].items()}
+    assert used == {"routes.png": True, "congestion.png": True, "soc.png": True,
+                    "states.png": True, "hourly.png": False}
+    for name in [*CSV_FILES, *PLOT_FILES, "report.html"]:
+        assert (out / name).read_bytes() == (tmp_path / name).read_bytes(), name
 
 
 def test_without_the_map_the_map_pictures_are_skipped(run, tmp_path):

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import reports.workers as workers_mod
-from reports import PLOT_FILES, write_report
+from reports import PLOT_FILES, prepare_report, write_report
 from reports.workers import PlotWorkers
 from tests.reports.test_shift_kpis import CHARGERS, toy
 
@@ -56,6 +56,31 @@ def test_workers_draw_the_same_bytes_as_the_calling_process(workers, in_process,
                                                                           "report.html"]
     assert _files(tmp_path) == in_process
     assert len(workers) == 2  # both still there for the next report
+
+
+def _prepare(w: PlotWorkers, log, **changes) -> None:
+    header = dict(scenario=log.scenario, seed=log.seed, agvs=[1, 2], hours=log.shift_hours)
+    prepare_report(w, **{**header, **changes}, **SITES)
+
+
+def _prepared(w: PlotWorkers) -> dict[str, bool]:
+    return {os.path.basename(p): v["prepared"] for p, v in w.stats["pictures"].items()}
+
+
+def test_prepared_layouts_give_the_same_bytes_as_one_full_draw(in_process, tmp_path):
+    """The fixed parts rendered ahead and the data drawn over them: pixel for pixel what
+    one full draw of the whole figure gives (the calling process draws in full)."""
+    log = _log()
+    with PlotWorkers(2) as w:
+        _prepare(w, log)
+        write_report(log, tmp_path / "a", workers=w, **SITES)
+        assert _prepared(w) == {"routes.png": True, "congestion.png": True, "soc.png": True,
+                                "states.png": True, "hourly.png": False}
+        _prepare(w, log, hours=2.0)  # another title and x range: not what the run gives
+        write_report(log, tmp_path / "b", workers=w, **SITES)
+        assert not any(_prepared(w).values())
+    for out in ("a", "b"):
+        assert _files(tmp_path / out) == in_process
 
 
 def test_a_killed_worker_leaves_the_pictures_to_the_others(in_process, tmp_path):
