@@ -33,7 +33,7 @@ from reports.spline import spline_pieces
 from reports.states import CATEGORIES
 
 __all__ = ["DPI", "routes_png", "soc_png", "states_png", "hourly_png", "congestion_png",
-           "warm_up", "prepare", "routes_layout", "congestion_layout", "soc_layout",
+           "warm_up", "prepare", "forget", "routes_layout", "congestion_layout", "soc_layout",
            "states_layout"]
 
 DPI = 100
@@ -127,6 +127,11 @@ def prepare(kind: str, layout: Mapping[str, Any]) -> None:
     its ``*_layout`` function returns) so that the picture with the same fixed inputs only
     draws its data."""
     _PREPARED[_key(kind, layout)] = _render(_BUILDERS[kind](**layout))
+
+
+def forget() -> None:
+    """Drop the prepared layouts not used (the report they were for is written)."""
+    _PREPARED.clear()
 
 
 def _finish(lay: _Layout, path: str, *, new_axes: Sequence = ()) -> str:

@@ -8,7 +8,14 @@ run starts; each imports matplotlib and draws one throw-away picture of every ki
 (:func:`reports.plots.warm_up`: fonts, colour maps, the PNG writer), then waits. At shift end
 :func:`reports.write_report` hands them the pictures and writes the CSV files while they
 draw; the two workers share the pictures, so drawing takes about half as long as in one
-process, and nothing of matplotlib is imported by the simulating process.
+process, and nothing of matplotlib is imported by the simulating process. Before that,
+:func:`reports.prepare_report` (called when the run starts) has each worker lay out and
+render the fixed parts of the run's pictures (:func:`reports.plots.prepare`: the map, the
+sites, axes and titles), so at shift end a picture only draws its data.
+
+Measured (``benchmarks/shift.py``, ``paper_map1`` 8 h, three runs side by side): the report
+takes 0.14-0.22 s (2.3-3.4 % of the run) with the workers against 0.62-0.70 s
+(10.4-10.8 %) drawn in the simulating process; each worker holds about 110 MB.
 
 Design choices:
 
@@ -25,6 +32,8 @@ Design choices:
 - **Always a report.** If a worker dies, hangs past :data:`JOB_TIMEOUT_S`, or a picture fails
   in it, that picture is drawn in the calling process instead (an error there is raised as it
   would be without workers), and a broken worker is not used again.
+- **One core:** no workers (:func:`default_worker_count`); the pictures are drawn in the
+  calling process, whole, and the files are the same.
 - **Exit.** The workers are daemons: they end with the parent, and a worker whose parent has
   gone sees its pipe close and exits.
 """
@@ -73,7 +82,8 @@ def _call(job: PlotJob) -> str:
 def _serve(conn: multiprocessing.connection.Connection, after: Any, ready: Any) -> None:
     """A worker's main loop: warm up, say ``("ready",)``, then draw each job received and
     answer ``("done", path, seconds, drawn on a prepared layout)`` or ``("error", text)``; ``("prepare", kind, layout)``
-    renders a layout ahead (:func:`reports.plots.prepare`), unanswered; ``None`` ends it."""
+    renders a layout ahead (:func:`reports.plots.prepare`) and ``("forget",)`` drops those
+    not used, both unanswered; ``None`` ends it."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         if after is not None:
@@ -100,6 +110,9 @@ def _serve(conn: multiprocessing.connection.Connection, after: Any, ready: Any) 
                 except Exception:  # noqa: BLE001 - the picture then builds it itself
                     log.warning("plot worker: preparing %s failed:\n%s", job[1],
                                 traceback.format_exc(limit=4))
+                continue
+            if job[0] == "forget":
+                plots.forget()
                 continue
             try:
                 t, used = time.perf_counter(), plots.prepared_used
@@ -242,6 +255,11 @@ class PlotWorkers:
             if queue and not live:
                 failed += queue
                 queue = []
+        for w in live:  # layouts the other worker used stay unused: drop them
+            try:
+                w.conn.send(("forget",))
+            except (OSError, ValueError):
+                self._kill(w)
         for i in sorted(failed):
             done[i] = _call(jobs[i])
         self.stats.update(wait_s=time.perf_counter() - t_wait, drawn_here=len(failed))
