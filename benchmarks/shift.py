@@ -13,8 +13,9 @@ peak RSS is the run's own):
   Every run is timed as ``agv-des run`` runs: the warm plot workers
   (:mod:`reports.workers`) start with the simulation, inside its wall time, and the
   report's time (CSV files, pictures, page) is reported beside it. Goal: report <= 5 %.
-* ``report``: ``paper_map1`` twice more, once with the report drawn in the simulating
-  process (no plot workers) and once as ``agv-des run`` draws it.
+* ``report``: what the report adds to a whole ``paper_map1`` run, side by side: ``--rounds``
+  rounds (default 5) of three runs each, with no report, with the report drawn in the
+  simulating process, and as ``agv-des run`` draws it; medians of the total wall time.
 * ``factory_20-sipp`` / ``factory_20-iac``: ``scenarios/factory_20.toml``, 8 h, pp-sipp
   (goal <= 60 s) and pp-iac (goal <= 300 s).
 * ``replay``: the SUMO-alone reference. The full simulation records every route it hands to
@@ -55,7 +56,9 @@ def _child(argv: list[str]) -> dict:
 
 
 def child_run(scenario: str, hours: float, planner: str | None, trace_file: str | None,
-              plot_workers: bool = True) -> dict:
+              report: str = "workers") -> dict:
+    """One run in this process; ``report``: ``workers`` (as ``agv-des run``), ``here`` (drawn
+    in this process) or ``none`` (no report at all: the reference of the report's cost)."""
     from agv_des.commands.run import report_inputs
     from agv_des.scenario import load_scenario
     from agv_des.simulation import World
@@ -68,6 +71,7 @@ def child_run(scenario: str, hours: float, planner: str | None, trace_file: str 
         t0 = time.perf_counter()
         # as `agv-des run`: the plot workers start with the run (their start-up is timed in
         # the simulation's wall time) and draw the pictures at its end
+        plot_workers = report == "workers"
         with PlotWorkers(None if plot_workers else 0) as workers:
             prepare_report(workers, scenario=sc.name, seed=sc.seed,
                            agvs=range(1, sc.fleet.count + 1), hours=hours, **report_inputs(sc))
@@ -80,7 +84,8 @@ def child_run(scenario: str, hours: float, planner: str | None, trace_file: str 
             t_sim = time.perf_counter() - t0
             rss_sim = _rss_mb()  # peak of the simulation itself, before the report is drawn
             t1 = time.perf_counter()
-            write_report(log, out, workers=workers, **report_inputs(sc))
+            if report != "none":
+                write_report(log, out, workers=workers, **report_inputs(sc))
             t_report = time.perf_counter() - t1
     if trace_file:
         with open(trace_file, "wb") as fh:
@@ -93,6 +98,40 @@ def child_run(scenario: str, hours: float, planner: str | None, trace_file: str 
             "plot_workers": len(workers) if plot_workers else 0,
             "report_wait_s": workers.stats.get("wait_s"), "plot_stats": workers.stats,
             "rss_plot_worker_mb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0}
+
+
+def report_cost(rows: list, rounds: int) -> dict:
+    """What the report adds to a whole ``paper_map1`` 8 h run: ``rounds`` rounds of three
+    runs (no report; report drawn in the simulating process; report drawn by the plot
+    workers, as ``agv-des run``), the order rotated each round. Cost = median total wall of
+    a variant minus the median of the no-report runs: it includes what the workers' work on
+    the second core costs the simulation, not only the time spent after the shift."""
+    import statistics
+
+    variants = ("none", "here", "workers")
+    runs: dict[str, list[dict]] = {v: [] for v in variants}
+    for k in range(rounds):
+        for v in variants[k % 3:] + variants[:k % 3]:
+            runs[v].append(_child(["run", "paper_map1", "8", "-", "-", v]))
+    total = {v: statistics.median(r["wall_s"] + r["report_s"] for r in runs[v]) for v in variants}
+    out: dict[str, object] = {"rounds": rounds, "median_total_s": total, "runs": runs}
+    for v, label in (("here", "drawn in the simulating process"),
+                     ("workers", "plot workers (agv-des run)")):
+        added = total[v] - total["none"]
+        rep_s = statistics.median(r["report_s"] for r in runs[v])
+        # the same difference within each round (the machine's state is shared by a round)
+        paired = statistics.median(a["wall_s"] + a["report_s"] - b["wall_s"] - b["report_s"]
+                                   for a, b in zip(runs[v], runs["none"]))
+        out[v] = {"added_s": added, "added_pct": 100 * added / total["none"],
+                  "paired_added_s": paired, "paired_added_pct": 100 * paired / total["none"],
+                  "report_s_median": rep_s}
+        rows.append((f"paper_map1 report, {label}", "8 h",
+                     f"{added:+.2f} s = {100 * added / total['none']:+.1f} % of the run (paired "
+                     f"{100 * paired / total['none']:+.1f} %; report itself {rep_s:.2f} s)",
+                     "<= 5 %", "", "", "", "", ""))
+    rows.append(("  median run without a report", "8 h", f"{total['none']:.2f} s "
+                 f"({rounds} rounds)", "", "", "", "", "", ""))
+    return out
 
 
 def child_replay(scenario: str, trace_file: str, measure: bool) -> dict:
@@ -127,14 +166,16 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--cases", nargs="+", choices=CASES, default=list(CASES))
     p.add_argument("--json", metavar="PATH")
+    p.add_argument("--rounds", type=int, default=5,
+                   help="rounds of the report case (default 5)")
     p.add_argument("--child", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.child is not None:
         kind, *rest = args.child
         if kind == "run":
-            scenario, hours, planner, trace, plot_workers = rest
+            scenario, hours, planner, trace, report = rest
             out = child_run(scenario, float(hours), None if planner == "-" else planner,
-                            None if trace == "-" else trace, plot_workers == "1")
+                            None if trace == "-" else trace, report)
         else:
             scenario, trace, measure = rest
             out = child_replay(scenario, trace, measure == "1")
@@ -144,8 +185,8 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     results: dict[str, object] = {"load_avg": os.getloadavg()}
 
-    def run(name, scenario, hours, planner, goal, plot_workers=True):
-        r = _child(["run", scenario, str(hours), planner or "-", "-", "1" if plot_workers else "0"])
+    def run(name, scenario, hours, planner, goal):
+        r = _child(["run", scenario, str(hours), planner or "-", "-", "workers"])
         rows.append((name, f"{hours:g} h", f"{r['wall_s']:.1f} s (+{r['report_s']:.2f} s report, "
                      f"{100 * r['report_s'] / r['wall_s']:.1f} %)", goal,
                      f"{r['tasks_delivered']}/{r['tasks_arrived']}", r["collisions"],
@@ -157,10 +198,7 @@ def main(argv: list[str] | None = None) -> int:
     if "paper_map1" in args.cases:
         run("paper_map1 (pp-iac)", "paper_map1", 8, None, "<= 15 s")
     if "report" in args.cases:
-        # the report's cost in one run, side by side: drawn by the warm plot workers (as
-        # `agv-des run` does) and drawn in the simulating process
-        run("paper_map1, no plot workers", "paper_map1", 8, None, "report <= 5 %", False)
-        run("paper_map1, plot workers", "paper_map1", 8, None, "report <= 5 %")
+        results["report"] = report_cost(rows, args.rounds)
     if "factory_20-sipp" in args.cases:
         run("factory_20 (pp-sipp)", "factory_20", 8, "pp-sipp", "<= 60 s")
     if "factory_20-iac" in args.cases:
@@ -168,7 +206,7 @@ def main(argv: list[str] | None = None) -> int:
     if "replay" in args.cases:
         with tempfile.TemporaryDirectory() as tmp:
             trace = os.path.join(tmp, "trace.pkl")
-            full = _child(["run", "factory_20", "8", "pp-sipp", trace, "1"])
+            full = _child(["run", "factory_20", "8", "pp-sipp", trace, "workers"])
             bare = _child(["replay", "factory_20", trace, "0"])
             meas = _child(["replay", "factory_20", trace, "1"])
         ratio = full["wall_s"] / bare["wall_s"]
@@ -181,8 +219,8 @@ def main(argv: list[str] | None = None) -> int:
                      "", "", "", "", "", f"{meas['rss_mb']:.0f} MB"))
         rows.append(("  ratio full / SUMO alone", "", f"{ratio:.2f}", "<= 2", "", "", "", "", ""))
     if "memory" in args.cases:
-        m8 = _child(["run", "factory_20", "8", "pp-sipp", "-", "1"])
-        m24 = _child(["run", "factory_20", "24", "pp-sipp", "-", "1"])
+        m8 = _child(["run", "factory_20", "8", "pp-sipp", "-", "workers"])
+        m24 = _child(["run", "factory_20", "24", "pp-sipp", "-", "workers"])
         results["memory"] = {"8h_rss_mb": m8["rss_mb"], "24h_rss_mb": m24["rss_mb"],
                              "8h_rss_sim_mb": m8["rss_sim_mb"],
                              "24h_rss_sim_mb": m24["rss_sim_mb"], "8h": m8, "24h": m24}

@@ -86,6 +86,7 @@ class _Layout:
 _PREPARED: dict[bytes, _Layout] = {}
 #: how many pictures found their layout prepared (the workers report it)
 prepared_used = 0
+_PREPARED_KINDS: set[str] = set()
 
 
 def _key(kind: str, layout: Mapping[str, Any]) -> bytes:
@@ -127,6 +128,7 @@ def prepare(kind: str, layout: Mapping[str, Any]) -> None:
     its ``*_layout`` function returns) so that the picture with the same fixed inputs only
     draws its data."""
     _PREPARED[_key(kind, layout)] = _render(_BUILDERS[kind](**layout))
+    _PREPARED_KINDS.add(kind)
 
 
 def forget() -> None:
@@ -481,13 +483,29 @@ _BUILDERS: dict[str, Callable[..., _Layout]] = {
 }
 
 
-def warm_up() -> None:
-    """Draw one tiny picture of every kind and throw it away.
+def import_matplotlib() -> None:
+    """Import what the pictures use (a plotting worker does it before any picture)."""
+    import matplotlib.backends.backend_agg  # noqa: F401
+    import matplotlib.collections  # noqa: F401
+    import matplotlib.colors  # noqa: F401
+    import matplotlib.figure  # noqa: F401
+    import matplotlib.image  # noqa: F401
+    import matplotlib.ticker  # noqa: F401
+
+
+def prepared_kinds() -> set[str]:
+    """The picture kinds rendered ahead in this process (:func:`prepare`)."""
+    return set(_PREPARED_KINDS)
+
+
+def warm_up(skip: set[str] | frozenset[str] = frozenset()) -> None:
+    """Draw one tiny picture of every kind not in ``skip`` and throw it away.
 
     What a process pays once, before its first real picture: matplotlib's import, the font
     look-up of each size and weight used, the colour maps, the spline and the PNG writer
     (measured: the first routes picture takes 0.5 s, the next 0.15 s). Used by the warm
-    plotting workers (:mod:`reports.workers`).
+    plotting workers (:mod:`reports.workers`) for the kinds they did not prepare (a
+    prepared layout has done the same).
     """
     import tempfile
 
@@ -500,9 +518,14 @@ def warm_up() -> None:
                 for a in (0, 1)]
     hourly = [{"hour": 0, "tasks_completed": 3, "lead_time_p50_s": 60.0, "lead_time_p95_s": 90.0}]
     with tempfile.TemporaryDirectory(prefix="agv-des-warm-") as tmp:
-        routes_png(os.path.join(tmp, "r.png"), routes, blocked, title="warm", **sites)
-        congestion_png(os.path.join(tmp, "c.png"), {(0, 0): 3, (1, 0): 1}, blocked,
-                       title="warm", **sites)
-        soc_png(os.path.join(tmp, "s.png"), series, title="warm")
-        states_png(os.path.join(tmp, "v.png"), vehicles, title="warm")
-        hourly_png(os.path.join(tmp, "h.png"), hourly, title="warm")
+        if "routes_png" not in skip:
+            routes_png(os.path.join(tmp, "r.png"), routes, blocked, title="warm", **sites)
+        if "congestion_png" not in skip:
+            congestion_png(os.path.join(tmp, "c.png"), {(0, 0): 3, (1, 0): 1}, blocked,
+                           title="warm", **sites)
+        if "soc_png" not in skip:
+            soc_png(os.path.join(tmp, "s.png"), series, title="warm")
+        if "states_png" not in skip:
+            states_png(os.path.join(tmp, "v.png"), vehicles, title="warm")
+        if "hourly_png" not in skip:
+            hourly_png(os.path.join(tmp, "h.png"), hourly, title="warm")

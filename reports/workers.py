@@ -3,9 +3,11 @@
 Why: matplotlib's import alone costs about 0.3 s, and drawing the five pictures with it
 loaded another 0.35 s; on a short shift (``paper_map1``, 8 h in about 6 s) that is a tenth of
 the run. A simulation is one busy thread (SimPy and libsumo share it), so the machine's second
-core sits idle while the shift runs. :class:`PlotWorkers` starts plotting processes when the
-run starts; each imports matplotlib and draws one throw-away picture of every kind
-(:func:`reports.plots.warm_up`: fonts, colour maps, the PNG writer), then waits. At shift end
+core sits idle while the shift runs. :class:`PlotWorkers` starts a plotting process when the
+run starts; it imports matplotlib, renders the fixed parts of the run's pictures (below),
+draws a throw-away picture of every other kind (:func:`reports.plots.warm_up`: fonts,
+colour maps, the PNG writer) and then forks the second worker, which inherits all of it for
+the price of a fork. At shift end
 :func:`reports.write_report` hands them the pictures and writes the CSV files while they
 draw; the two workers share the pictures, so drawing takes about half as long as in one
 process, and nothing of matplotlib is imported by the simulating process. Before that,
@@ -21,9 +23,13 @@ Design choices:
 
 - **spawn, not fork.** A forked child would inherit the parent's threads' locks (numba,
   libsumo); a spawned one is a clean interpreter importing only ``reports``.
-- **Staggered warm-up.** Worker ``k`` waits for worker ``k - 1`` to be warm before it imports
-  matplotlib, so on two cores the warm-ups never compete with the simulation for the core it
-  runs on.
+- **One warm-up, then a fork.** Work on the second core is not free: a busy loop there
+  slows the simulation by about an eighth of its own length (measured: 3 s of it cost a
+  paper_map1 shift 0.35-0.39 s, shared caches and memory). Two workers warming up each
+  (2.5-3 s in all) cost as much as drawing in-process saved; one warm-up (0.7 s: imports
+  and layouts) and a fork of the warm process (copy-on-write, matplotlib and the layouts
+  shared) cost a quarter of that. The fork is safe: the first worker is a spawned
+  interpreter with no threads.
 - **SIGINT ignored in the workers** (set in the parent around the start, so it holds from the
   child's first instruction): a Ctrl-C stops the simulation, whose partial report is then
   still drawn by the workers, and no worker prints a ``KeyboardInterrupt`` traceback.
@@ -79,59 +85,103 @@ def _call(job: PlotJob) -> str:
     return fn(path, *args, **kwargs)
 
 
-def _serve(conn: multiprocessing.connection.Connection, after: Any, ready: Any) -> None:
-    """A worker's main loop: warm up, say ``("ready",)``, then draw each job received and
-    answer ``("done", path, seconds, drawn on a prepared layout)`` or ``("error", text)``; ``("prepare", kind, layout)``
-    renders a layout ahead (:func:`reports.plots.prepare`) and ``("forget",)`` drops those
-    not used, both unanswered; ``None`` ends it."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        if after is not None:
-            after.wait(timeout=JOB_TIMEOUT_S)  # the previous worker is warm (or gave up)
-        t0 = time.perf_counter()
-        try:
-            from reports import plots
+def _serve(conns: list, warm: bool = True) -> None:
+    """The first worker: import, then serve ``conns[0]``; on ``("fork",)`` warm up what was
+    not prepared and fork one worker per further pipe (they inherit the warm interpreter and
+    the prepared layouts).
 
-            plots.warm_up()
-            # what is alive now (matplotlib, its caches) lives as long as the worker: out of
-            # the cyclic collector's sight, so its passes only walk the pictures' objects
-            gc.collect()
-            gc.freeze()
-        finally:
-            ready.set()
-        conn.send(("ready", time.perf_counter() - t0))
-        while True:
-            job = conn.recv()
-            if job is None:
-                return
-            if job[0] == "prepare":
-                try:
-                    plots.prepare(job[1], job[2])
-                except Exception:  # noqa: BLE001 - the picture then builds it itself
-                    log.warning("plot worker: preparing %s failed:\n%s", job[1],
-                                traceback.format_exc(limit=4))
-                continue
-            if job[0] == "forget":
-                plots.forget()
-                continue
+    Messages in: a job (answered ``("done", path, seconds, drawn on a prepared layout)`` or
+    ``("error", text)``), ``("prepare", kind, layout)`` (:func:`reports.plots.prepare`),
+    ``("forget",)`` (drop unused layouts), ``("fork",)``, ``None`` (end). Each worker first
+    says ``("ready", seconds to get ready, pid)``.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    t0 = time.perf_counter()
+    try:
+        from reports import plots
+
+        plots.import_matplotlib()
+        # what is alive now (matplotlib, its caches) lives as long as the worker: out of the
+        # cyclic collector's sight (and unshared pages after a fork stay shared)
+        gc.collect()
+        gc.freeze()
+        conn = conns[0]
+        conn.send(("ready", time.perf_counter() - t0, os.getpid()))
+        _loop(conn, plots, conns[1:], warm)
+    except (EOFError, BrokenPipeError, ConnectionResetError, KeyboardInterrupt):
+        return  # the parent has gone or closed the pipe
+
+
+def _loop(conn, plots, forks: list, warm: bool) -> None:
+    while True:
+        job = conn.recv()
+        if job is None:
+            return
+        kind = job[0]
+        if kind == "prepare":
+            try:
+                plots.prepare(job[1], job[2])
+            except Exception:  # noqa: BLE001 - the picture then builds it itself
+                log.warning("plot worker: preparing %s failed:\n%s", job[1],
+                            traceback.format_exc(limit=4))
+        elif kind == "forget":
+            plots.forget()
+        elif kind == "fork":
+            if warm:
+                plots.warm_up(skip=plots.prepared_kinds())
+                warm = False
+            signal.signal(signal.SIGCHLD, signal.SIG_IGN)  # forked workers reap themselves
+            while forks:
+                t0 = time.perf_counter()
+                mine = forks.pop(0)
+                if os.fork() == 0:  # the new worker: serve its own pipe only
+                    conn.close()
+                    for other in forks:
+                        other.close()
+                    signal.signal(signal.SIGCHLD, signal.SIG_DFL)
+                    mine.send(("ready", time.perf_counter() - t0, os.getpid()))
+                    conn, forks = mine, []
+                    break
+                mine.close()
+        else:
             try:
                 t, used = time.perf_counter(), plots.prepared_used
                 path = _call(job)
                 conn.send(("done", path, time.perf_counter() - t, plots.prepared_used > used))
             except Exception:  # noqa: BLE001 - reported to the parent, which redraws it
                 conn.send(("error", traceback.format_exc(limit=4)))
-    except (EOFError, BrokenPipeError, ConnectionResetError, KeyboardInterrupt):
-        return  # the parent has gone or closed the pipe
+
+
+def _wait_gone(pid: int, timeout: float) -> None:
+    """Wait for a process that is not our child to end; kill it after ``timeout``."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return
+        if _zombie(pid):
+            return
+        time.sleep(0.01)
+    try:
+        os.kill(pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+
+
+def _zombie(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] == "Z"
+    except (OSError, IndexError):
+        return False
 
 
 class _Worker:
-    def __init__(self, ctx, after, index: int) -> None:
-        self.conn, child = ctx.Pipe()
-        self.ready_event = ctx.Event()
-        self.process = ctx.Process(target=_serve, args=(child, after, self.ready_event),
-                                   name=f"agv-des-plot-{index}", daemon=True)
-        self.process.start()
-        child.close()
+    def __init__(self, conn, process=None) -> None:
+        self.conn = conn
+        self.process = process  # the first worker only; the others are its forks
+        self.pid: int | None = None if process is None else process.pid
         self.warm = False
         self.job: int | None = None  # index of the job it is drawing
         self.since = 0.0
@@ -155,18 +205,22 @@ class PlotWorkers:
         #: worker took and whether its layout was prepared), ``warm_up_s`` (each worker's
         #: warm-up, once known)
         self.stats: dict[str, Any] = {"warm_up_s": []}
+        self._forked = True  # nothing to fork (reset below when there are workers)
         if n == 0:
             return
         ctx = multiprocessing.get_context("spawn")
+        pipes = [ctx.Pipe() for _ in range(n)]
+        process = ctx.Process(target=_serve, args=([child for _, child in pipes],),
+                              name="agv-des-plot", daemon=True)
         old = signal.signal(signal.SIGINT, signal.SIG_IGN)  # inherited by the children
         try:
-            after = None
-            for k in range(n):
-                w = _Worker(ctx, after, k)
-                self._workers.append(w)
-                after = w.ready_event
+            process.start()
         finally:
             signal.signal(signal.SIGINT, old)
+        for k, (mine, child) in enumerate(pipes):
+            child.close()  # the worker's end: EOF here once no process holds it
+            self._workers.append(_Worker(mine, process if k == 0 else None))
+        self._forked = n == 1
 
     def __len__(self) -> int:
         return sum(1 for w in self._workers if w.alive)
@@ -192,6 +246,7 @@ class PlotWorkers:
         done: dict[int, str] = {}
         failed: list[int] = []
         queue = list(range(len(jobs)))
+        self._fork()
         live = [w for w in self._workers if w.alive]
         for w in list(live):  # take the "ready" of workers that warmed up since the last call
             while not w.warm and w.conn.poll(0):
@@ -200,8 +255,7 @@ class PlotWorkers:
                     live.remove(w)
                     break
                 if msg[0] == "ready":
-                    w.warm = True
-                    self.stats["warm_up_s"].append(msg[1])
+                    self._ready(w, msg)
         self._hand_out(live, jobs, queue)
         if then is not None:
             more = list(then())
@@ -232,9 +286,8 @@ class PlotWorkers:
                         live.remove(w)
                         continue
                     if msg[0] == "ready":
-                        w.warm = True
+                        self._ready(w, msg)
                         w.since = now  # a job sent during the warm-up starts now
-                        self.stats["warm_up_s"].append(msg[1])
                     elif w.job is not None:
                         if msg[0] == "done":
                             done[w.job] = msg[1]
@@ -265,20 +318,39 @@ class PlotWorkers:
         self.stats.update(wait_s=time.perf_counter() - t_wait, drawn_here=len(failed))
         return [done[i] for i in range(len(jobs))]
 
+    def _ready(self, w: _Worker, msg: tuple) -> None:
+        w.warm, w.pid = True, msg[2]
+        self.stats["warm_up_s"].append(msg[1])
+
+    def _fork(self) -> None:
+        """Ask the first worker, once, to warm up the rest and fork the others."""
+        if self._forked or not self._workers:
+            return
+        self._forked = True
+        first = self._workers[0]
+        if not first.alive:
+            return
+        try:
+            first.conn.send(("fork",))
+        except (OSError, ValueError):
+            self._kill(first)
+
     def prepare(self, layouts: Sequence[tuple[str, dict]]) -> None:
         """Have every worker render these picture layouts (``(plot function name, what its
         ``*_layout`` function returns)``) as soon as it is warm: the pictures with the same
         fixed parts then only draw their data. Nothing is answered; a failure only costs
-        the time saved."""
+        the time saved. The first worker renders them, then forks the others, which inherit
+        them: call it once, when the run starts (a later call reaches the forks too)."""
         for w in self._workers:
-            if not w.alive:
-                continue
+            if not w.alive or (not self._forked and w is not self._workers[0]):
+                continue  # not forked yet: they will inherit the first worker's layouts
             for kind, layout in layouts:
                 try:
                     w.conn.send(("prepare", kind, layout))
                 except (OSError, ValueError):
                     self._kill(w)
                     break
+        self._fork()
 
     def _hand_out(self, live: list[_Worker], jobs: Sequence[PlotJob], queue: list[int]) -> None:
         """Give the next job to each worker that is free; workers still warming up get one
@@ -309,9 +381,15 @@ class PlotWorkers:
     @staticmethod
     def _kill(w: _Worker) -> None:
         w.alive = False
-        if w.process.is_alive():
-            w.process.kill()
-        w.process.join(timeout=5)
+        if w.process is not None:
+            if w.process.is_alive():
+                w.process.kill()
+            w.process.join(timeout=5)
+        elif w.pid is not None:
+            try:
+                os.kill(w.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
         w.conn.close()
 
     def close(self) -> None:
@@ -325,9 +403,12 @@ class PlotWorkers:
             except (OSError, ValueError):
                 pass
         for w in self._workers:
-            w.process.join(timeout=5)
-            if w.process.is_alive():
-                w.process.kill()
+            if w.process is not None:
                 w.process.join(timeout=5)
+                if w.process.is_alive():
+                    w.process.kill()
+                    w.process.join(timeout=5)
+            elif w.pid is not None:  # a fork: it ends on the message (or its pipe closing)
+                _wait_gone(w.pid, 5.0)
             w.conn.close()
         self._workers = []

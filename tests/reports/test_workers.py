@@ -47,7 +47,18 @@ def in_process(tmp_path_factory):
 
 
 def _pids(w: PlotWorkers) -> list[int]:
-    return [x.process.pid for x in w._workers if x.alive]
+    return [x.pid for x in w._workers if x.alive and x.pid is not None]
+
+
+def _gone(pid: int, timeout: float = 10.0) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return True
+        time.sleep(0.05)
+    return False
 
 
 def test_workers_draw_the_same_bytes_as_the_calling_process(workers, in_process, tmp_path):
@@ -135,15 +146,18 @@ def test_unknown_plot_names_are_refused(workers, tmp_path):
 
 def test_workers_ignore_ctrl_c_and_end_with_close(tmp_path, in_process):
     w = PlotWorkers(2)
-    procs = [x.process for x in w._workers]
-    for p in procs:
-        os.kill(p.pid, signal.SIGINT)  # as a Ctrl-C at the terminal reaches the whole group
+    write_report(_log(), tmp_path / "first", workers=w, **SITES)  # both up (one forked)
+    pids = _pids(w)
+    assert len(pids) == 2 and len(set(pids)) == 2
+    for pid in pids:
+        os.kill(pid, signal.SIGINT)  # as a Ctrl-C at the terminal reaches the whole group
     time.sleep(0.3)
-    write_report(_log(), tmp_path, workers=w, **SITES)
-    assert len(w) == 2 and _files(tmp_path) == in_process
+    write_report(_log(), tmp_path / "again", workers=w, **SITES)
+    assert len(w) == 2 and _files(tmp_path / "again") == in_process
+    assert sorted(os.path.basename(p) for p in w.stats["pictures"]) == sorted(PLOT_FILES)
     w.close()
     w.close()  # idempotent
-    assert not any(p.is_alive() for p in procs)
+    assert all(_gone(pid) for pid in pids)
 
 
 def test_no_workers_draws_here(tmp_path, in_process):
