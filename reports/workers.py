@@ -220,7 +220,7 @@ class PlotWorkers:
         for k, (mine, child) in enumerate(pipes):
             child.close()  # the worker's end: EOF here once no process holds it
             self._workers.append(_Worker(mine, process if k == 0 else None))
-        self._forked = n == 1
+        self._forked = False  # "fork" also warms up the first worker: sent with one, too
 
     def __len__(self) -> int:
         return sum(1 for w in self._workers if w.alive)
@@ -241,7 +241,7 @@ class PlotWorkers:
         Pictures a worker cannot deliver are drawn here.
         """
         jobs = list(jobs)
-        pictures: dict[str, float] = {}
+        pictures: dict[str, dict] = {}
         self.stats.update(wait_s=0.0, drawn_here=0, pictures=pictures)
         done: dict[int, str] = {}
         failed: list[int] = []
