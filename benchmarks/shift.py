@@ -103,34 +103,50 @@ def child_run(scenario: str, hours: float, planner: str | None, trace_file: str 
 def report_cost(rows: list, rounds: int) -> dict:
     """What the report adds to a whole ``paper_map1`` 8 h run: ``rounds`` rounds of three
     runs (no report; report drawn in the simulating process; report drawn by the plot
-    workers, as ``agv-des run``), the order rotated each round. Cost = median total wall of
-    a variant minus the median of the no-report runs: it includes what the workers' work on
-    the second core costs the simulation, not only the time spent after the shift."""
-    import statistics
-
+    workers, as ``agv-des run``), the order rotated each round; see :func:`summarise_report`."""
     variants = ("none", "here", "workers")
     runs: dict[str, list[dict]] = {v: [] for v in variants}
     for k in range(rounds):
         for v in variants[k % 3:] + variants[:k % 3]:
             runs[v].append(_child(["run", "paper_map1", "8", "-", "-", v]))
-    total = {v: statistics.median(r["wall_s"] + r["report_s"] for r in runs[v]) for v in variants}
-    out: dict[str, object] = {"rounds": rounds, "median_total_s": total, "runs": runs}
+    out = summarise_report(runs)
     for v, label in (("here", "drawn in the simulating process"),
                      ("workers", "plot workers (agv-des run)")):
-        added = total[v] - total["none"]
-        rep_s = statistics.median(r["report_s"] for r in runs[v])
-        # the same difference within each round (the machine's state is shared by a round)
-        paired = statistics.median(a["wall_s"] + a["report_s"] - b["wall_s"] - b["report_s"]
-                                   for a, b in zip(runs[v], runs["none"]))
-        out[v] = {"added_s": added, "added_pct": 100 * added / total["none"],
-                  "paired_added_s": paired, "paired_added_pct": 100 * paired / total["none"],
-                  "report_s_median": rep_s}
+        r = out[v]
         rows.append((f"paper_map1 report, {label}", "8 h",
-                     f"{added:+.2f} s = {100 * added / total['none']:+.1f} % of the run (paired "
-                     f"{100 * paired / total['none']:+.1f} %; report itself {rep_s:.2f} s)",
+                     f"{r['added_s']:+.2f} s = {r['added_pct']:+.1f} % of the run (paired "
+                     f"{r['paired_added_pct']:+.1f} %; report itself {r['report_s_median']:.2f} s)",
                      "<= 5 %", "", "", "", "", ""))
-    rows.append(("  median run without a report", "8 h", f"{total['none']:.2f} s "
-                 f"({rounds} rounds)", "", "", "", "", "", ""))
+    rows.append(("  median run without a report", "8 h", f"{out['reference_s']:.2f} s "
+                 f"({2 * rounds} runs)", "", "", "", "", "", ""))
+    return out
+
+
+def summarise_report(runs: dict[str, list[dict]]) -> dict:
+    """The report's cost from the runs of :func:`report_cost`.
+
+    Reference: the median simulation time of the runs without plot workers (``none`` and
+    ``here`` simulate identically; both count, twice the samples on a noisy machine). Cost of
+    a variant = median total wall (simulation + report) minus the reference; it includes
+    what the workers' work on the second core costs the simulation, not only the time spent
+    after the shift. ``paired``: the same difference within each round (a round's runs share
+    the machine's state), median over rounds.
+    """
+    import statistics
+
+    alone = [r["wall_s"] for v in ("none", "here") for r in runs[v]]
+    ref = statistics.median(alone)
+    out: dict[str, object] = {"rounds": len(runs["none"]), "reference_s": ref, "runs": runs}
+    for v in ("here", "workers"):
+        total = [r["wall_s"] + r["report_s"] for r in runs[v]]
+        added = statistics.median(total) - ref
+        paired = statistics.median(
+            t - (a["wall_s"] + b["wall_s"]) / 2
+            for t, a, b in zip(total, runs["none"], runs["here"]))
+        out[v] = {"added_s": added, "added_pct": 100 * added / ref,
+                  "paired_added_s": paired, "paired_added_pct": 100 * paired / ref,
+                  "report_s_median": statistics.median(r["report_s"] for r in runs[v]),
+                  "sim_s_median": statistics.median(r["wall_s"] for r in runs[v])}
     return out
 
 
