@@ -426,6 +426,12 @@ def _ignore_sigint() -> None:
 # ----------------------------------------------------------------------------------------
 # executors
 # ----------------------------------------------------------------------------------------
+#: modules the fork server of the local runs imports ahead (pure Python and numpy; no threads)
+PRELOAD = ("numpy", "reports", "reports.plots", "matplotlib.backends.backend_agg",
+           "matplotlib.figure", "matplotlib.collections", "matplotlib.colors",
+           "matplotlib.image", "matplotlib.ticker")
+
+
 def _pool_child(conn, fn: Callable[[RunTask], RunResult], task: RunTask) -> None:
     """A local worker: one run, its result sent back, then the process ends."""
     _ignore_sigint()
@@ -452,6 +458,11 @@ class _PoolRunner:
     def __init__(self, workers: int, fn: Callable[[RunTask], RunResult] | None = None) -> None:
         methods = multiprocessing.get_all_start_methods()
         self.ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+        if "forkserver" in methods:
+            # imported once by the fork server, inherited by every run's process: a run's
+            # report then skips matplotlib's import (factory_20, 8 h: 0.33-0.40 s instead of
+            # 0.75-0.91 s). No simulation module: libsumo stays out of the server.
+            self.ctx.set_forkserver_preload(list(PRELOAD))
         self.workers = max(1, workers)
         self.fn = fn or execute_run
         self.running: dict[object, tuple[multiprocessing.process.BaseProcess, RunTask]] = {}

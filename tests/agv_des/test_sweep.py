@@ -337,3 +337,26 @@ def test_a_worker_process_that_dies_is_a_failed_run_and_the_others_go_on():
     assert results[2] == f"stand-in run {RUN_IDS[0][:-1]}2"
     assert results[1] == "a worker process died (exit code 3); rerun the sweep to retry"
     assert not runner.running
+
+
+def _modules_loaded(task):
+    import sys as _sys
+
+    loaded = [m for m in ("matplotlib.figure", "reports.plots", "libsumo") if m in _sys.modules]
+    return sweep_mod._failure(task, sweep_mod.AgvDesError(",".join(loaded)))
+
+
+def test_run_processes_start_with_matplotlib_but_not_libsumo_loaded():
+    """The fork server preloads what a run's report draws with (its import is paid once per
+    sweep, not per run) and nothing of the simulation."""
+    from agv_des.scenario import load_scenario
+
+    plan = sweep_mod.plan_sweep(load_scenario(SCEN / "paper_avoidance.toml"), fleets=[1],
+                                seeds=1, hours=0.05, params=[("fleet.initial_soc_pct", ["50"])])
+    runner = sweep_mod._PoolRunner(1, fn=_modules_loaded)
+    try:
+        (result,) = list(runner.results([sweep_mod.RunTask(s, plan.scenario(s))
+                                         for s in plan.runs]))
+    finally:
+        runner.close()
+    assert result.error == "matplotlib.figure,reports.plots"
