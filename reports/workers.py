@@ -34,8 +34,10 @@ Design choices:
   child's first instruction): a Ctrl-C stops the simulation, whose partial report is then
   still drawn by the workers, and no worker prints a ``KeyboardInterrupt`` traceback.
 - **One picture per worker at a time,** most expensive first (the caller's order): the first
-  idle worker takes the next picture, so a worker still warming up takes none.
-- **Always a report.** If a worker dies, hangs past :data:`JOB_TIMEOUT_S`, or a picture fails
+  idle worker takes the next picture; a worker still warming up takes one only when no
+  worker is warm yet.
+- **Always a report.** If a worker dies, hangs past :data:`JOB_TIMEOUT_S` on a picture (or
+  past :data:`WARM_UP_TIMEOUT_S` getting warm while one waits), or a picture fails
   in it, that picture is drawn in the calling process instead (an error there is raised as it
   would be without workers), and a broken worker is not used again.
 - **One core:** no workers (:func:`default_worker_count`); the pictures are drawn in the
@@ -56,13 +58,18 @@ import time
 import traceback
 from typing import Any, Callable, Sequence
 
-__all__ = ["PlotWorkers", "PlotJob", "JOB_TIMEOUT_S", "default_worker_count"]
+__all__ = ["PlotWorkers", "PlotJob", "JOB_TIMEOUT_S", "WARM_UP_TIMEOUT_S",
+           "default_worker_count"]
 
 log = logging.getLogger(__name__)
 
 #: longest a worker may take over one picture before it is given up on (the 24 h factory
 #: pictures take well under a second)
 JOB_TIMEOUT_S = 120.0
+
+#: longest a worker may take to get warm while a picture waits for it (a fresh matplotlib
+#: builds its font cache on first import)
+WARM_UP_TIMEOUT_S = 300.0
 
 #: (plot function name in :mod:`reports.plots`, output path, positional args, keyword args)
 PlotJob = tuple[str, str, tuple, dict]
@@ -92,8 +99,9 @@ def _serve(conns: list, warm: bool = True) -> None:
 
     Messages in: a job (answered ``("done", path, seconds, drawn on a prepared layout)`` or
     ``("error", text)``), ``("prepare", kind, layout)`` (:func:`reports.plots.prepare`),
-    ``("forget",)`` (drop unused layouts), ``("fork",)``, ``None`` (end). Each worker first
-    says ``("ready", seconds to get ready, pid)``.
+    ``("forget",)`` (drop unused layouts), ``("fork",)``, ``None`` (end). Each worker says
+    ``("ready", seconds to get ready, pid)`` once warm: the first after the ``fork`` step,
+    the forks at once.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     t0 = time.perf_counter()
@@ -105,14 +113,12 @@ def _serve(conns: list, warm: bool = True) -> None:
         # cyclic collector's sight (and unshared pages after a fork stay shared)
         gc.collect()
         gc.freeze()
-        conn = conns[0]
-        conn.send(("ready", time.perf_counter() - t0, os.getpid()))
-        _loop(conn, plots, conns[1:], warm)
+        _loop(conns[0], plots, conns[1:], warm, t0)
     except (EOFError, BrokenPipeError, ConnectionResetError, KeyboardInterrupt):
         return  # the parent has gone or closed the pipe
 
 
-def _loop(conn, plots, forks: list, warm: bool) -> None:
+def _loop(conn, plots, forks: list, warm: bool, t0: float) -> None:
     while True:
         job = conn.recv()
         if job is None:
@@ -132,17 +138,19 @@ def _loop(conn, plots, forks: list, warm: bool) -> None:
                 warm = False
             signal.signal(signal.SIGCHLD, signal.SIG_IGN)  # forked workers reap themselves
             while forks:
-                t0 = time.perf_counter()
+                t_fork = time.perf_counter()
                 mine = forks.pop(0)
                 if os.fork() == 0:  # the new worker: serve its own pipe only
                     conn.close()
                     for other in forks:
                         other.close()
                     signal.signal(signal.SIGCHLD, signal.SIG_DFL)
-                    mine.send(("ready", time.perf_counter() - t0, os.getpid()))
+                    mine.send(("ready", time.perf_counter() - t_fork, os.getpid()))
                     conn, forks = mine, []
                     break
                 mine.close()
+            else:  # the first worker: ready once warm (a job's time limit starts then)
+                conn.send(("ready", time.perf_counter() - t0, os.getpid()))
         else:
             try:
                 t, used = time.perf_counter(), plots.prepared_used
@@ -297,9 +305,10 @@ class PlotWorkers:
                                         jobs[w.job][1], msg[1])
                             failed.append(w.job)
                         w.job = None
-                elif w.job is not None and now - w.since > JOB_TIMEOUT_S:
+                elif w.job is not None and now - w.since > (JOB_TIMEOUT_S if w.warm
+                                                             else WARM_UP_TIMEOUT_S):
                     log.warning("plot worker took over %.0f s on %s; drawing it here",
-                                JOB_TIMEOUT_S, jobs[w.job][1])
+                                now - w.since, jobs[w.job][1])
                     failed.append(w.job)
                     w.job = None
                     self._kill(w)
