@@ -43,6 +43,8 @@ import time
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from _output import print_table, write_json  # noqa: E402 - beside this script
+
 CASES = ("paper_map1", "report", "factory_20-sipp", "factory_20-iac", "replay", "memory")
 
 
@@ -250,14 +252,9 @@ def main(argv: list[str] | None = None) -> int:
 
     head = ("case", "shift", "wall", "goal", "delivered", "collisions", "min sep m",
             "planner", "peak RSS")
-    widths = [max(len(str(r[i])) for r in rows + [head]) for i in range(len(head))]
-    for r in [head] + rows:
-        print("  ".join(str(c).ljust(w) for c, w in zip(r, widths)))
+    print_table(head, rows)
     print(f"load average at start: {results['load_avg']}")
-    if args.json:
-        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
-        with open(args.json, "w") as fh:
-            json.dump(results, fh, indent=2)
+    write_json(args.json, results)
     return 0
 
 

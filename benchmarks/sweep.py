@@ -25,7 +25,6 @@ ratio = sweep wall / (total single-run time / cores); goal <= 2.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import pathlib
 import statistics
@@ -35,6 +34,8 @@ import time
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from _output import print_table, write_json  # noqa: E402 - beside this script
 
 
 def _sweep(scenario, fleets, seeds, hours, out, *, workers, scheduler=None) -> dict:
@@ -111,11 +112,9 @@ def main(argv: list[str] | None = None) -> int:
     rows.append((f"ratio sweep / (single total / {cores} cores)", "", "", f"{ratio:.2f}", "",
                  "<= 2"))
     head = ("case", "runs", "workers", "wall", "sum of run times", "goal")
-    widths = [max(len(str(r[i])) for r in rows + [head]) for i in range(len(head))]
     print(f"{scenario.name}: fleet {args.fleet} x {args.seeds} seeds x {args.hours:g} h; "
           f"single-run times from the {args.reference} runs")
-    for r in [head] + rows:
-        print("  ".join(str(c).ljust(w) for c, w in zip(r, widths)))
+    print_table(head, rows)
     print("mean run time by fleet size: " + ", ".join(
         f"{k}: {v:.1f} s" for k, v in (serial or par)["mean_run_s_by_fleet"].items()))
     failed = (serial["failed"] if serial else []) + par["failed"]
@@ -123,10 +122,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"runs not complete: {', '.join(failed)}")
     print(f"recommended fleet size: {par['recommended']}")
     print(f"load average at start: {results['load_avg_start']}, at end: {results['load_avg_end']}")
-    if args.json:
-        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
-        with open(args.json, "w") as fh:
-            json.dump(results, fh, indent=2)
+    write_json(args.json, results)
     return 0
 
 

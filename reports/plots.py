@@ -61,11 +61,9 @@ def _figure(w_in: float, h_in: float):
 
 
 def _save(fig, path: str) -> str:
-    buf = io.BytesIO()
-    # no "Software" stamp: the same log gives the same bytes whatever matplotlib wrote them
-    # compress_level 3 instead of Pillow's 6: a quarter less encoding time, files ~10 % larger
-    fig.canvas.print_png(buf, metadata={"Software": None}, pil_kwargs={"compress_level": 3})
-    return write_bytes_atomic(path, buf.getvalue())
+    """Draw the whole figure and write it (what ``print_png`` does)."""
+    fig.canvas.draw()
+    return _write_png(np.asarray(fig.canvas.buffer_rgba()), path)
 
 
 @dataclass
@@ -139,10 +137,9 @@ def forget() -> None:
 def _finish(lay: _Layout, path: str, *, new_axes: Sequence = ()) -> str:
     """Draw the data and the layers above it over the background (a full draw when the
     layout was not rendered ahead: the same pixels, see the tests); write the PNG."""
-    canvas = lay.fig.canvas
     if lay.background is None:
-        canvas.draw()
-        return _write_png(np.asarray(canvas.buffer_rgba()), path)
+        return _save(lay.fig, path)
+    canvas = lay.fig.canvas
     canvas.restore_region(lay.background)
     renderer = canvas.get_renderer()
     for ax, _ in lay.layers:
@@ -160,7 +157,8 @@ def _write_png(rgba: np.ndarray, path: str) -> str:
     from matplotlib.image import imsave
 
     buf = io.BytesIO()
-    # as print_png does: same encoder, no "Software" stamp, compression level 3
+    # no "Software" stamp: the same log gives the same bytes whatever matplotlib wrote them;
+    # compress_level 3 instead of Pillow's 6: a quarter less encoding time, files ~10 % larger
     imsave(buf, rgba, format="png", metadata={"Software": None},
            pil_kwargs={"compress_level": 3})
     return write_bytes_atomic(path, buf.getvalue())
@@ -268,13 +266,18 @@ def _legend_room(n: int) -> float:
     return 1.1 if n <= 12 else 1.8
 
 
+def _map_sites(blocked, stations, chargers) -> dict:
+    """The map and sites as layout inputs: plain, comparable values."""
+    return dict(blocked=np.asarray(blocked, dtype=bool), stations=dict(stations),
+                chargers={k: tuple(map(tuple, v)) for k, v in chargers.items()})
+
+
 def routes_layout(blocked: np.ndarray, *, stations: Mapping[str, Cell],
                   chargers: Mapping[str, Sequence[Cell]], depots: Mapping[str, Cell],
                   title: str, agvs: int) -> dict:
     """The fixed inputs of :func:`routes_png` (``agvs``: how many AGVs have routes)."""
-    return dict(blocked=np.asarray(blocked, dtype=bool), stations=dict(stations),
-                chargers={k: tuple(map(tuple, v)) for k, v in chargers.items()},
-                depots=dict(depots), title=title, legend_room=_legend_room(agvs))
+    return dict(_map_sites(blocked, stations, chargers), depots=dict(depots), title=title,
+                legend_room=_legend_room(agvs))
 
 
 def _routes_build(blocked, stations, chargers, depots, title, legend_room) -> _Layout:
@@ -312,8 +315,7 @@ def congestion_layout(blocked: np.ndarray, *, stations: Mapping[str, Cell],
                       chargers: Mapping[str, Sequence[Cell]], depots: Mapping[str, Cell],
                       title: str) -> dict:
     """The fixed inputs of :func:`congestion_png` (depots are not drawn on it)."""
-    return dict(blocked=np.asarray(blocked, dtype=bool), stations=dict(stations),
-                chargers={k: tuple(map(tuple, v)) for k, v in chargers.items()}, title=title)
+    return dict(_map_sites(blocked, stations, chargers), title=title)
 
 
 HEAT_Z = 0.5  # the heat image over the map image (0), below the axes (1.5) and sites

@@ -123,10 +123,7 @@ def _write_report(log_: RunLog, out_dir: str | os.PathLike[str], *,
     t0 = time.perf_counter()
     out_dir = os.fspath(out_dir)
     mask = None if blocked is None else _blocked(blocked)
-    st = {str(k): _cell(v, f"stations[{k!r}]") for k, v in (stations or {}).items()}
-    dp = {str(k): _cell(v, f"depots[{k!r}]") for k, v in (depots or {}).items()}
-    ch = None if chargers is None else {str(k): _cells(v, f"chargers[{k!r}]")
-                                        for k, v in chargers.items()}
+    st, ch, dp = _site_args(stations, chargers, depots)
     tables: Tables | None = None
     paths: list[str] = []
 
@@ -174,16 +171,29 @@ def _write_report(log_: RunLog, out_dir: str | os.PathLike[str], *,
     return paths
 
 
-def _title(log_: RunLog) -> str:
-    return _run_title(log_.scenario, log_.seed, log_.fleet_size, log_.shift_hours)
+def _site_args(stations: Mapping[str, Cell] | None,
+               chargers: Mapping[str, Sequence[Cell] | Cell] | None,
+               depots: Mapping[str, Cell] | None):
+    """The sites as the pictures take them (checked); chargers stay ``None`` if not given."""
+    st = {str(k): _cell(v, f"stations[{k!r}]") for k, v in (stations or {}).items()}
+    dp = {str(k): _cell(v, f"depots[{k!r}]") for k, v in (depots or {}).items()}
+    ch = None if chargers is None else {str(k): _cells(v, f"chargers[{k!r}]")
+                                        for k, v in chargers.items()}
+    return st, ch, dp
 
 
-def _run_title(scenario: str, seed: int, fleet_size: int, hours: float) -> str:
-    return f"{scenario} seed {seed}, {fleet_size} AGVs, {hours:g} h"
+def _titles(scenario: str, seed: int, fleet_size: int, hours: float,
+            pitch_m: float | None) -> dict[str, str]:
+    """Picture file -> its title (the prepared layouts are matched on them)."""
+    name = f"{scenario} seed {seed}, {fleet_size} AGVs, {hours:g} h"
+    cell = f", 1 cell = {pitch_m:g} m" if pitch_m else ""
+    return {"routes.png": f"Routes: {name}{cell}", "congestion.png": f"Congestion: {name}",
+            "soc.png": f"State of charge: {name}", "states.png": f"Time per state: {name}",
+            "hourly.png": f"Hourly throughput: {name}"}
 
 
-def _cell_title(pitch_m: float | None) -> str:
-    return f", 1 cell = {pitch_m:g} m" if pitch_m else ""
+def _log_titles(log_: RunLog, pitch_m: float | None = None) -> dict[str, str]:
+    return _titles(log_.scenario, log_.seed, log_.fleet_size, log_.shift_hours, pitch_m)
 
 
 def prepare_report(workers: PlotWorkers, *, scenario: str, seed: int, agvs: Sequence[int],
@@ -201,22 +211,19 @@ def prepare_report(workers: PlotWorkers, *, scenario: str, seed: int, agvs: Sequ
     if not len(workers):
         return
     mask = None if blocked is None else _blocked(blocked)
-    st = {str(k): _cell(v, f"stations[{k!r}]") for k, v in (stations or {}).items()}
-    dp = {str(k): _cell(v, f"depots[{k!r}]") for k, v in (depots or {}).items()}
-    ch = {str(k): _cells(v, f"chargers[{k!r}]") for k, v in (chargers or {}).items()}
+    st, ch, dp = _site_args(stations, chargers, depots)
     agvs = sorted(int(a) for a in agvs)
-    name = _run_title(scenario, seed, len(agvs), hours)
+    title = _titles(scenario, seed, len(agvs), hours, pitch_m)
     layouts = []
     if mask is not None:
-        sites = dict(stations=st, chargers=ch, depots=dp)
-        layouts += [("routes_png", plots.routes_layout(
-                        mask, **sites, title=f"Routes: {name}{_cell_title(pitch_m)}",
-                        agvs=len(agvs))),
+        sites = dict(stations=st, chargers=ch or {}, depots=dp)
+        layouts += [("routes_png", plots.routes_layout(mask, **sites, title=title["routes.png"],
+                                                       agvs=len(agvs))),
                     ("congestion_png", plots.congestion_layout(
-                        mask, **sites, title=f"Congestion: {name}"))]
-    layouts += [("soc_png", plots.soc_layout(title=f"State of charge: {name}", agvs=len(agvs),
+                        mask, **sites, title=title["congestion.png"]))]
+    layouts += [("soc_png", plots.soc_layout(title=title["soc.png"], agvs=len(agvs),
                                              hours=hours)),
-                ("states_png", plots.states_layout(agvs, title=f"Time per state: {name}"))]
+                ("states_png", plots.states_layout(agvs, title=title["states.png"]))]
     workers.prepare(layouts)
 
 
@@ -226,21 +233,18 @@ def _map_jobs(log_: RunLog, out_dir: str, mask: np.ndarray | None, pitch_m: floa
     """(file, job) of the map pictures (none without the map), the costliest first."""
     if mask is None:
         return []
-    name, cell = _title(log_), _cell_title(pitch_m)
+    title = _log_titles(log_, pitch_m)
     sites = dict(stations=dict(stations), chargers=dict(chargers), depots=dict(depots))
-    return [("routes.png", ("routes_png", os.path.join(out_dir, "routes.png"),
-                            (dict(log_.routes), mask), dict(sites, title=f"Routes: {name}{cell}"))),
-            ("congestion.png", ("congestion_png", os.path.join(out_dir, "congestion.png"),
-                                (dict(log_.cell_visits), mask),
-                                dict(sites, title=f"Congestion: {name}")))]
+    return [(f, (fn, os.path.join(out_dir, f), (data, mask), dict(sites, title=title[f])))
+            for f, fn, data in (("routes.png", "routes_png", dict(log_.routes)),
+                                ("congestion.png", "congestion_png", dict(log_.cell_visits)))]
 
 
 def _chart_jobs(log_: RunLog, tables: Tables, out_dir: str) -> list[tuple[str, PlotJob]]:
     """(file, job) of the pictures drawn from the tables."""
-    name = _title(log_)
-    return [(f, (fn, os.path.join(out_dir, f), (data,), {"title": f"{title}: {name}", **extra}))
-            for f, fn, data, title, extra in (
-                ("soc.png", "soc_png", tables.series, "State of charge",
-                 {"hours": log_.shift_hours}),
-                ("states.png", "states_png", tables.vehicles, "Time per state", {}),
-                ("hourly.png", "hourly_png", tables.hourly, "Hourly throughput", {}))]
+    title = _log_titles(log_)
+    return [(f, (fn, os.path.join(out_dir, f), (data,), {"title": title[f], **extra}))
+            for f, fn, data, extra in (
+                ("soc.png", "soc_png", tables.series, {"hours": log_.shift_hours}),
+                ("states.png", "states_png", tables.vehicles, {}),
+                ("hourly.png", "hourly_png", tables.hourly, {}))]
