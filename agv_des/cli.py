@@ -39,16 +39,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _expected_errors() -> tuple[type[BaseException], ...]:
+    """The exception roots of our packages: an error of one of them is one line, exit 2."""
     from agv_des.errors import AgvDesError
+    from networks.errors import NetworksError
     from planner.errors import PlannerError
+    from reports.errors import ReportsError
 
-    bases: list[type[BaseException]] = [AgvDesError, PlannerError]
-    for mod in ("networks.errors", "reports.errors"):
-        try:
-            bases.append(importlib.import_module(mod).Error)
-        except (ImportError, AttributeError):
-            pass
-    return tuple(bases)
+    return (AgvDesError, PlannerError, NetworksError, ReportsError)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -40,7 +40,7 @@ import time
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from agv_des.mapf_io import read_scen  # noqa: E402
+from agv_des.commands.mapf_io import read_scen  # noqa: E402
 from planner.distance import distance_field  # noqa: E402
 from planner.grid import Grid, read_map  # noqa: E402
 from planner.prioritized import Agent, prioritized_plan  # noqa: E402

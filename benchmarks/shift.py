@@ -62,8 +62,8 @@ def child_run(scenario: str, hours: float, planner: str | None, trace_file: str 
     """One run in this process; ``report``: ``workers`` (as ``agv-des run``), ``here`` (drawn
     in this process) or ``none`` (no report at all: the reference of the report's cost)."""
     from agv_des.commands.run import report_inputs
-    from agv_des.scenario import load_scenario
-    from agv_des.simulation import World
+    from agv_des.config import load_scenario
+    from agv_des.sim import World
     from reports import prepare_report, write_report
     from reports.workers import PlotWorkers
 
@@ -153,8 +153,8 @@ def summarise_report(runs: dict[str, list[dict]]) -> dict:
 
 
 def child_replay(scenario: str, trace_file: str, measure: bool) -> dict:
-    from agv_des.scenario import load_scenario
-    from agv_des.simulation import start_sumo
+    from agv_des.config import load_scenario
+    from agv_des.sim import start_sumo
 
     sc = load_scenario(ROOT / "scenarios" / f"{scenario}.toml")
     with open(trace_file, "rb") as fh:

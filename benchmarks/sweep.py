@@ -64,7 +64,7 @@ def _sweep(scenario, fleets, seeds, hours, out, *, workers, scheduler=None) -> d
 
 
 def main(argv: list[str] | None = None) -> int:
-    from agv_des.scenario import load_scenario
+    from agv_des.config import load_scenario
     from agv_des.sweep import default_workers, parse_fleet
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])

@@ -62,6 +62,7 @@ __all__ = [
     "build_network",
     "verify_network",
     "netconvert_binary",
+    "sumo_binary",
     "run_netconvert",
     "sumo_gui_command",
     "NETCONVERT_OPTIONS",
@@ -108,7 +109,10 @@ def _sumo_home() -> str:
     return os.fspath(sumo.SUMO_HOME)
 
 
-def _binary(name: str) -> str:
+@functools.cache
+def sumo_binary(name: str) -> str:
+    """Path of a SUMO binary (``netconvert``, ``sumo``, ``sumo-gui``) in the ``eclipse-sumo``
+    package: the one locator every part of the product uses (resolved once per process)."""
     exe = name + (".exe" if os.name == "nt" else "")
     path = os.path.join(_sumo_home(), "bin", exe)
     if not (os.path.isfile(path) and os.access(path, os.X_OK)):
@@ -120,7 +124,7 @@ def _binary(name: str) -> str:
 @functools.cache
 def netconvert_binary() -> str:
     """Path of netconvert in the ``eclipse-sumo`` package (resolved once per process)."""
-    return _binary("netconvert")
+    return sumo_binary("netconvert")
 
 
 def sumo_gui_command(net_file: str | os.PathLike[str], add_file: str | os.PathLike[str]) -> str:

@@ -1,6 +1,6 @@
-"""Errors raised by :mod:`networks`. All derive from :class:`Error`.
+"""Errors raised by :mod:`networks`. All derive from :class:`NetworksError`.
 
-``agv_des.cli`` catches :class:`Error` and prints it as one line with exit code 2.
+``agv_des.cli`` catches :class:`NetworksError` and prints it as one line with exit code 2.
 """
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ from __future__ import annotations
 import os
 
 __all__ = [
-    "Error",
+    "NetworksError",
     "SumoNotFoundError",
     "NetconvertError",
     "NetworkMismatchError",
@@ -19,15 +19,15 @@ __all__ = [
 ]
 
 
-class Error(Exception):
+class NetworksError(Exception):
     """Base class of every error this package raises on purpose."""
 
 
-class SumoNotFoundError(Error):
+class SumoNotFoundError(NetworksError):
     """A SUMO binary is missing; the message names the ``eclipse-sumo`` package."""
 
 
-class NetconvertError(Error):
+class NetconvertError(NetworksError):
     """netconvert exited with a non-zero code.
 
     ``returncode`` is its exit code, ``stderr_tail`` the last lines of its stderr (also in the
@@ -43,15 +43,15 @@ class NetconvertError(Error):
         super().__init__(f"netconvert failed with exit code {returncode}: {tail}")
 
 
-class NetworkMismatchError(Error):
+class NetworkMismatchError(NetworksError):
     """The network netconvert wrote is not the grid's (counts or lengths differ)."""
 
 
-class EmptyNetworkError(Error):
+class EmptyNetworkError(NetworksError):
     """A grid has no free cell, or no two adjacent free cells, so there is nothing to drive on."""
 
 
-class SitesError(Error):
+class SitesError(NetworksError):
     """A site (station, charger, depot) is malformed or not on a free cell.
 
     Prints as ``source: key: message`` when ``source`` is given, e.g.
@@ -68,9 +68,9 @@ class SitesError(Error):
         super().__init__(f"{where}{what}{message}")
 
 
-class VehicleTypeError(Error, ValueError):
+class VehicleTypeError(NetworksError, ValueError):
     """An AGV type parameter is out of range; the message names the field."""
 
 
-class IdError(Error, ValueError):
+class IdError(NetworksError, ValueError):
     """A string is not a node or edge id of this package, or a path is not a chain of moves."""

@@ -4,7 +4,7 @@ This package imports nothing else of the project: the simulator fills a :class:`
 and calls :func:`write_report`. ``reports/README.md`` describes every file and column.
 """
 
-from reports.errors import Error, ReportError
+from reports.errors import ReportsError, ReportError
 from reports.log import (ChargeRecord, ConflictRecord, RunLog, SocSample, StateSpan,
                          TaskRecord, VehicleRecord, STATES)
 from reports.report import PLOT_FILES, prepare_report, write_report
@@ -13,7 +13,7 @@ from reports.shift import (CSV_FILES, WALL_COLUMNS, build_tables, summary_row, t
 from reports.states import CATEGORIES
 
 __all__ = [
-    "CATEGORIES", "CSV_FILES", "ChargeRecord", "ConflictRecord", "Error", "PLOT_FILES",
+    "CATEGORIES", "CSV_FILES", "ChargeRecord", "ConflictRecord", "ReportsError", "PLOT_FILES",
     "ReportError", "RunLog", "SocSample", "StateSpan", "STATES", "TaskRecord", "VehicleRecord",
     "WALL_COLUMNS", "build_tables", "prepare_report", "summary_row", "task_rows", "vehicle_rows",
     "write_report",

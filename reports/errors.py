@@ -1,11 +1,11 @@
-"""Errors of the reports package; :class:`Error` is the base."""
+"""Errors of the reports package; :class:`ReportsError` is the base."""
 
-__all__ = ["Error", "ReportError"]
+__all__ = ["ReportsError", "ReportError"]
 
 
-class Error(Exception):
+class ReportsError(Exception):
     """Base class of the errors this package raises."""
 
 
-class ReportError(Error):
+class ReportError(ReportsError):
     """A report could not be computed or written."""

@@ -18,17 +18,16 @@ import json
 import sys
 
 from agv_des.commands._args import nonneg_int, positive_float, positive_int
-from agv_des.mapf_io import check_scen, read_scen, write_solution
+from agv_des.commands.mapf_io import check_scen, read_scen, write_solution
 from agv_des.errors import UsageError
 from planner import read_map
 from planner.prioritized import Agent, prioritized_plan
 from planner.reservations import ReservationTable
+from planner.registry import FLEET_PLANNERS, single_agent
 from planner.validate import validate
 
-__all__ = ["add_parser", "run", "PLANNERS"]
+__all__ = ["add_parser", "run"]
 
-#: CLI planner name -> Best-traj of :func:`planner.prioritized.prioritized_plan`.
-PLANNERS = {"pp-sipp": "sipp", "pp-astar": "astar", "pp-iac": "iac"}
 _RETRIES = 100_000   # bounded in practice by --time-limit
 
 
@@ -38,7 +37,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("scen", help="MovingAI .scen file (agent i = row i)")
     p.add_argument("--agents", type=positive_int, required=True, metavar="K",
                    help="plan the first K rows")
-    p.add_argument("--planner", choices=tuple(PLANNERS), default="pp-sipp",
+    p.add_argument("--planner", choices=tuple(FLEET_PLANNERS), default="pp-sipp",
                    help="single-AGV planner inside prioritized planning (default pp-sipp)")
     p.add_argument("--connectivity", type=int, choices=(4, 8), default=4,
                    help="moves per step (default 4, the benchmark's)")
@@ -64,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
     table = ReservationTable(grid, dt_steps=args.dt_steps)
     lower_bound = sum(int(table.step_distances(a.goal, args.connectivity)[grid.index(a.start)])
                       for a in agents if a.start != a.goal)
-    res = prioritized_plan(grid, agents, reservations=table, planner=PLANNERS[args.planner],
+    res = prioritized_plan(grid, agents, reservations=table, planner=single_agent(args.planner),
                            connectivity=args.connectivity, priority=args.priority,
                            restarts=0 if args.priority == "battery" else _RETRIES, seed=0,
                            time_limit=args.time_limit, commit=False)

@@ -6,10 +6,15 @@ import argparse
 import os
 
 from agv_des.commands._args import positive_float
-from networks import build_network, read_sites
+from agv_des.config import LayoutSpec, load_sites
+from agv_des.config.sites import network_sites
+from networks import build_network
 from networks.errors import SitesError
 from networks.sites import sites_path_for
 from planner import read_map
+
+#: The scenarios' default cell pitch (``layout.pitch_m``), so ``net`` draws what ``run`` drives.
+DEFAULT_PITCH_M = LayoutSpec.__dataclass_fields__["pitch_m"].default
 
 __all__ = ["add_parser", "run", "DEFAULT_OUT"]
 
@@ -21,8 +26,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        description="Build DIR/<name>.net.xml and DIR/<name>.add.xml from a "
                                    "MovingAI map and the <name>.sites.toml beside it.")
     p.add_argument("map", help="MovingAI .map file")
-    p.add_argument("--pitch", type=positive_float, default=1.0, metavar="M",
-                   help="cell size in metres (default 1.0)")
+    p.add_argument("--pitch", type=positive_float, default=DEFAULT_PITCH_M, metavar="M",
+                   help=f"cell size in metres (default {DEFAULT_PITCH_M:g}, as in the scenarios)")
     p.add_argument("--connectivity", type=int, choices=(4, 8), default=4,
                    help="4: orthogonal moves; 8: also diagonals (default 4)")
     p.add_argument("--out", default=DEFAULT_OUT, metavar="DIR",
@@ -35,11 +40,9 @@ def run(args: argparse.Namespace) -> int:
     sites_file = sites_path_for(args.map)
     sites = None
     if os.path.exists(sites_file):
-        sites = read_sites(sites_file)
-        try:
-            sites.check(grid)
-        except SitesError as exc:
-            raise SitesError(exc.reason, key=exc.key, source=sites_file) from None
+        # the scenario loader's own sites reader: net and run accept the same files
+        checked = load_sites(sites_file, grid, connectivity=args.connectivity)
+        sites = network_sites(checked.stations, checked.chargers, checked.depots)
     try:
         net = build_network(grid, connectivity=args.connectivity, out_dir=args.out, sites=sites)
     except SitesError as exc:  # a site on a cell without a free neighbour

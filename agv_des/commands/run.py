@@ -9,10 +9,10 @@ import sys
 
 from agv_des.commands._args import nonneg_int, positive_float
 from agv_des.errors import UsageError
+from planner.registry import FLEET_PLANNERS
 
 __all__ = ["add_parser", "run", "default_out_dir", "report_inputs"]
 
-PLANNERS = ("pp-iac", "pp-sipp", "pp-astar")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -21,7 +21,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", metavar="DIR", help="report folder (default runs/<scenario>-<seed>)")
     p.add_argument("--seed", type=nonneg_int, help="override the scenario's seed")
     p.add_argument("--hours", type=positive_float, help="shift length in hours (may be fractional)")
-    p.add_argument("--planner", choices=PLANNERS, help="override the scenario's planner")
+    p.add_argument("--planner", choices=tuple(FLEET_PLANNERS), help="override the scenario's planner")
     p.add_argument("--gui", action="store_true", help="watch the run in sumo-gui (needs a display)")
     p.set_defaults(handler=run)
 
@@ -44,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
     or the watchdog ended a run that made no progress (the partial report is written and
     ``shift_summary.csv`` says ``complete=false`` and why).
     """
-    from agv_des.scenario import load_scenario
+    from agv_des.config import load_scenario
     from reports.workers import PlotWorkers
 
     if args.gui and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
@@ -57,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace, *, scenario, workers) -> int:
-    from agv_des.simulation import StopRequest, run_shift
+    from agv_des.sim import StopRequest, run_shift
     from reports import prepare_report, write_report
 
     overrides = {k: v for k, v in (("seed", args.seed), ("hours", args.hours),

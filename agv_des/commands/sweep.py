@@ -67,7 +67,7 @@ def _on_sigterm(signum: int, frame: object) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from agv_des.scenario import load_scenario
+    from agv_des.config import load_scenario
     from agv_des.sweep import Sweep, parse_fleet, parse_param_values, plan_sweep, rule_text
 
     fleets = parse_fleet(args.fleet)

@@ -2,7 +2,7 @@ import math
 
 import pytest
 
-from agv_des.battery import Battery, charge_energy_wh, charge_time_h
+from agv_des.sim.battery import Battery, charge_energy_wh, charge_time_h
 
 
 def _integrate(soc0, hours, cap, p, taper, n=200_000):

@@ -5,7 +5,7 @@ import pathlib
 import pytest
 
 from agv_des.cli import main
-from agv_des.mapf_io import parse_scen
+from agv_des.commands.mapf_io import parse_scen
 from agv_des.errors import ScenarioError
 from planner.grid import read_map
 from planner.prioritized import Agent

@@ -20,7 +20,7 @@ def test_net_writes_files_and_prints_counts(capsys, tmp_path):
     assert cli.main(["net", str(MAPS / "factory1.map"), "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     assert (tmp_path / "factory1.net.xml").is_file() and (tmp_path / "factory1.add.xml").is_file()
-    assert "factory1: 495 nodes, 1642 edges, 1642.0 m of lanes (4-connected, pitch 1 m" in out
+    assert "factory1: 495 nodes, 1642 edges, 2627.2 m of lanes (4-connected, pitch 1.6 m" in out
     assert "6 stations, 3 charging points, 4 depots" in out
     assert f"-n {tmp_path / 'factory1.net.xml'} -a {tmp_path / 'factory1.add.xml'}" in out
     assert "sumo-gui" in out
@@ -59,8 +59,73 @@ def test_map_without_free_cell_is_one_line_exit_2(capsys, tmp_path):
 
 def test_bad_sites_file_names_file_and_key(capsys, tmp_path):
     (tmp_path / "shop.map").write_text("type octile\nheight 2\nwidth 3\nmap\n...\n.@.\n")
-    (tmp_path / "shop.sites.toml").write_text("[stations]\nS1 = [1, 1]\n")
+    (tmp_path / "shop.sites.toml").write_text("[stations]\nS1 = [1, 1]\n[depots]\nD1 = [0, 0]\n"
+                                              "[chargers.C1]\ncells = [[2, 0]]\n")
     assert cli.main(["net", str(tmp_path / "shop.map"), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
-    assert err == (f"agv-des: error: {tmp_path / 'shop.sites.toml'}: stations.S1: cell (1, 1) "
-                   f"is on an obstacle of map shop\n")
+    assert err == (f"agv-des: error: {tmp_path / 'shop.sites.toml'}:2: stations.S1: expected a "
+                   f"free cell, got [1, 1], an obstacle of shop\n")
+
+
+GOOD_SITES = ("[stations]\nS1 = [0, 0]\nS2 = [4, 0]\n[depots]\nD1 = [2, 0]\n"
+              "[chargers.C1]\ncells = [[0, 2]]\ntaper_above_pct = 85\n")
+BAD_SITES = [
+    ("[stations]\nS1 = [0, 0]\nS2 = [1]\n[depots]\nD1 = [2, 0]\n[chargers.C1]\ncells = [[0, 2]]\n",
+     ":3: stations.S2: expected a cell"),
+    ("[stations]\nS1 = [0, 0]\nS2 = [4, 0]\n[depots]\nS1 = [2, 0]\n[chargers.C1]\ncells = [[0, 2]]\n",
+     ":5: depots.S1: duplicate name"),
+    ("[stations]\nS1 = [0, 0]\nS2 = [4, 0]\n[depots]\nD1 = [2, 0]\n[chargers.C1]\ncells = [[0, 2]]\n"
+     "power_kw = -3\n", ":8: chargers.C1.power_kw: expected a number"),
+    ("[stations]\nS1 = [0, 0]\nS2 = [4, 0]\n[depots]\nD1 = [2, 0]\n[chargers.C1]\ncell = [[0, 2]]\n",
+     ":7: chargers.C1.cell: unknown key"),
+    ("[stations]\nS1 = [0, 0]\nS2 = [1, 1]\n[depots]\nD1 = [2, 0]\n[chargers.C1]\ncells = [[0, 2]]\n",
+     ":3: stations.S2: expected a free cell"),
+    ("[robots]\nR = [1, 1]\n", ":1: robots: unknown table"),
+    ("[stations\n", ":1: invalid TOML"),
+]
+HALL = "type octile\nheight 3\nwidth 5\nmap\n.....\n.@.@.\n.....\n"
+SCENARIO = """[layout]
+map = "hall.map"
+[fleet]
+count = 1
+[tasks]
+[[tasks.flow]]
+from = "S1"
+to = "S2"
+rate_per_h = 10
+[shift]
+hours = 0.01
+"""
+
+
+def _both(tmp_path, sites: str) -> tuple[tuple[int, str], tuple[int, str]]:
+    """(exit code, stderr) of ``net`` and of ``run`` on the same map and sites file."""
+    (tmp_path / "hall.map").write_text(HALL)
+    (tmp_path / "hall.sites.toml").write_text(sites)
+    (tmp_path / "s.toml").write_text(SCENARIO)
+    import contextlib
+    import io
+
+    out = []
+    for args in (["net", str(tmp_path / "hall.map"), "--out", str(tmp_path / "n")],
+                 ["run", str(tmp_path / "s.toml"), "--out", str(tmp_path / "r")]):
+        err = io.StringIO()
+        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+            code = cli.main(args)
+        out.append((code, err.getvalue()))
+    return out[0], out[1]
+
+
+@pytest.mark.slow
+def test_net_and_run_accept_the_same_sites_file(tmp_path):
+    net, run = _both(tmp_path, GOOD_SITES)
+    assert net == (0, "") and run == (0, "")
+
+
+@pytest.mark.parametrize("sites, words", BAD_SITES)
+def test_net_and_run_reject_the_same_sites_files_with_the_same_line(tmp_path, sites, words):
+    (net_code, net_err), (run_code, run_err) = _both(tmp_path, sites)
+    assert net_code == run_code == 2
+    where = str(tmp_path / "hall.sites.toml") + words
+    for err in (net_err, run_err):
+        assert err.count("\n") == 1 and where in err, err

@@ -12,9 +12,9 @@ import time
 
 import pytest
 
-import agv_des.traffic as traffic_mod
+import agv_des.sim.traffic as traffic_mod
 from agv_des.cli import main
-from agv_des.simulation import WATCHDOG_S
+from agv_des.sim import WATCHDOG_S
 from reports import PLOT_FILES
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
@@ -62,7 +62,7 @@ def test_signal_mid_run_writes_the_partial_report(tmp_path, sig, code, group):
 def test_sumo_failure_ends_the_run_with_a_partial_report(tmp_path, capsys, monkeypatch):
     import libsumo
 
-    from agv_des.sumo_bridge import SumoBridge
+    from agv_des.sumo.bridge import SumoBridge
 
     calls = {"n": 0}
     real = SumoBridge._apply
@@ -104,8 +104,8 @@ FIXTURES = pathlib.Path(__file__).resolve().parent / "fixtures"
 
 
 def test_corridor_deadlock_in_a_simulated_shift_is_detected_and_resolved(tmp_path):
-    from agv_des.scenario import load_scenario
-    from agv_des.simulation import World
+    from agv_des.config import load_scenario
+    from agv_des.sim import World
 
     from .test_simulation import check_invariants
 
@@ -124,8 +124,8 @@ def test_corridor_deadlock_in_a_simulated_shift_is_detected_and_resolved(tmp_pat
 
 
 def test_breakdowns_stop_agvs_requeue_tasks_and_keep_the_invariants(tmp_path):
-    from agv_des.scenario import load_scenario
-    from agv_des.simulation import run_shift
+    from agv_des.config import load_scenario
+    from agv_des.sim import run_shift
 
     from .test_simulation import check_invariants
 
@@ -197,8 +197,8 @@ def test_fuzzed_scenarios_never_give_a_traceback(tmp_path_factory):
 def test_soak_24h_factory_20(tmp_path):
     """A full day of the what-if workhorse: no collision, no teleport, tasks conserved, SoC
     within [0, 100] at every sample (memory is measured by benchmarks/shift.py)."""
-    from agv_des.scenario import load_scenario
-    from agv_des.simulation import run_shift
+    from agv_des.config import load_scenario
+    from agv_des.sim import run_shift
 
     from .test_simulation import check_invariants
 

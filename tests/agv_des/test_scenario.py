@@ -16,9 +16,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from agv_des._tomlpos import TomlPositions, dotted, parse_dotted
+from agv_des.config.tomlpos import TomlPositions, dotted, parse_dotted
 from agv_des.errors import AgvDesError, ScenarioError, UsageError
-from agv_des.scenario import (FleetSpec, FlowSpec, InvalidField, PolicySpec, TaskSpec,
+from agv_des.config import (FleetSpec, FlowSpec, InvalidField, PolicySpec, TaskSpec,
                               UniformSoc, load_scenario, parse_param, parse_scenario, schema_keys)
 from planner.distance import distance_field
 from planner.errors import MapFormatError
@@ -549,7 +549,7 @@ def test_override_errors_say_so(monkeypatch):
     p = pathlib.Path("scenarios") / "paper_map1.toml"
     s = load_scenario(p)
     cases = [
-        (dict(planner="astar"), 'planner.name: expected one of "pp-iac", "pp-sipp", got "astar" '
+        (dict(planner="astar"), 'planner.name: expected one of "pp-iac", "pp-sipp", "pp-astar", got "astar" '
                                 "(from an override)"),
         (dict(hours=-1), "shift.hours: expected a number in (0, 720] (h), got -1 (from an override)"),
         (dict(params={"fleet.sped_mps": "1"}),

@@ -11,8 +11,8 @@ import sys
 import pytest
 
 from agv_des.cli import main
-from agv_des.scenario import load_scenario
-from agv_des.simulation import World, run_shift, task_stream
+from agv_des.config import load_scenario
+from agv_des.sim import World, run_shift, task_stream
 from reports import PLOT_FILES, write_report
 from reports.shift import WALL_COLUMNS
 from reports.workers import default_worker_count
@@ -189,7 +189,7 @@ def test_cli_run_errors(tmp_path, capsys, monkeypatch):
 def test_reinserted_vehicles_keep_the_invariants_and_their_odometer(tmp_path, monkeypatch):
     """SUMO's per-vehicle history is dropped by re-inserting standing vehicles (flat memory);
     with a tiny limit it happens on almost every leg, and nothing else may change."""
-    import agv_des.sumo_bridge as bridge
+    import agv_des.sumo.bridge as bridge
 
     monkeypatch.setattr(bridge, "HISTORY_EDGES", 20)
     scenario = load_scenario(SCEN / "paper_map1.toml")

@@ -20,6 +20,7 @@ import time
 import pytest
 
 from agv_des import cli, sweep as sweep_mod
+from agv_des.sweep import runners
 from agv_des.sweep import (SWEEP_WALL_COLUMNS, mean_ci, parse_fleet, parse_param_values,
                            recommend, summarize, t_quantile)
 
@@ -296,7 +297,7 @@ def test_recommendation_rule_on_a_hand_made_table():
      "--scheduler tcp://127.0.0.1:9: cannot reach the Dask scheduler"),
 ])
 def test_bad_input_is_one_line_and_exit_2(extra, message, tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(sweep_mod, "CONNECT_TIMEOUT_S", 1.0)
+    monkeypatch.setattr(runners, "CONNECT_TIMEOUT_S", 1.0)
     argv = ["sweep", *TINY[:3], "--param", "fleet.initial_soc_pct=50", *extra,
             "--out", str(tmp_path / "o")]
     assert cli.main(argv) == 2
@@ -319,16 +320,16 @@ def _quick_or_die(task):
 
     if task.spec.seed == 1:
         os._exit(3)
-    return sweep_mod._failure(task, sweep_mod.AgvDesError(f"stand-in run {task.spec.run_id}"))
+    return runners._failure(task, runners.AgvDesError(f"stand-in run {task.spec.run_id}"))
 
 
 def test_a_worker_process_that_dies_is_a_failed_run_and_the_others_go_on():
-    from agv_des.scenario import load_scenario
+    from agv_des.config import load_scenario
 
     plan = sweep_mod.plan_sweep(load_scenario(SCEN / "paper_avoidance.toml"), fleets=[1],
                                 seeds=3, hours=0.05, params=[("fleet.initial_soc_pct", ["50"])])
     tasks = [sweep_mod.RunTask(s, plan.scenario(s)) for s in plan.runs]
-    runner = sweep_mod._PoolRunner(2, fn=_quick_or_die)
+    runner = runners._PoolRunner(2, fn=_quick_or_die)
     try:
         results = {r.spec.seed: r.error for r in runner.results(tasks)}
     finally:
@@ -343,17 +344,17 @@ def _modules_loaded(task):
     import sys as _sys
 
     loaded = [m for m in ("matplotlib.figure", "reports.plots", "libsumo") if m in _sys.modules]
-    return sweep_mod._failure(task, sweep_mod.AgvDesError(",".join(loaded)))
+    return runners._failure(task, runners.AgvDesError(",".join(loaded)))
 
 
 def test_run_processes_start_with_matplotlib_but_not_libsumo_loaded():
     """The fork server preloads what a run's report draws with (its import is paid once per
     sweep, not per run) and nothing of the simulation."""
-    from agv_des.scenario import load_scenario
+    from agv_des.config import load_scenario
 
     plan = sweep_mod.plan_sweep(load_scenario(SCEN / "paper_avoidance.toml"), fleets=[1],
                                 seeds=1, hours=0.05, params=[("fleet.initial_soc_pct", ["50"])])
-    runner = sweep_mod._PoolRunner(1, fn=_modules_loaded)
+    runner = runners._PoolRunner(1, fn=_modules_loaded)
     try:
         (result,) = list(runner.results([sweep_mod.RunTask(s, plan.scenario(s))
                                          for s in plan.runs]))

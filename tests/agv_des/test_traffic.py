@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import simpy
 
-from agv_des.traffic import DEADLOCK_AFTER, Traffic
+from agv_des.sim.traffic import DEADLOCK_AFTER, Traffic
 from planner.grid import Grid
 from planner.reservations import Plan
 from planner.validate import validate

@@ -13,7 +13,9 @@ import time
 import numpy as np
 import pytest
 
-from networks import build_network, read_sites
+from agv_des.config import load_sites
+from agv_des.config.sites import network_sites
+from networks import build_network
 from networks.sites import sites_path_for
 from planner import read_map
 from tests.networks.conftest import MAPS, WAREHOUSE
@@ -43,7 +45,10 @@ def test_factory_and_warehouse_maps_build(tmp_path, connectivity):
         if path == WAREHOUSE:
             assert (grid.width, grid.height) == (161, 63)
         sites_file = sites_path_for(path)
-        sites = read_sites(sites_file) if path.parent == MAPS else None
+        sites = None
+        if path.parent == MAPS:
+            checked = load_sites(sites_file, grid, connectivity=connectivity)
+            sites = network_sites(checked.stations, checked.chargers, checked.depots)
         net = build_network(grid, connectivity=connectivity, out_dir=tmp_path, sites=sites,
                             cache=False)
         nodes, edges, connections, length = _expected(grid, connectivity)

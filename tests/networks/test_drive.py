@@ -108,7 +108,7 @@ def test_a_wait_is_a_stop_at_the_end_of_the_incoming_edge(make_net):
 
 def test_sumo_loads_the_sites_and_stops_at_a_station_by_id(make_net):
     grid = Grid.from_strings(["....", ".@@.", "...."], name="hall")
-    sites = Sites(stations={"S1": (3, 1)}, chargers={"C1": ChargerSite(cells=((0, 2),))},
+    sites = Sites(stations={"S1": (3, 1)}, chargers={"C1": ChargerSite(cells=((0, 2),), power_kw=0.6, efficiency=0.92)},
                   depots={"D1": (1, 0)})
     net = make_net(grid, sites=sites)
     with sumo_session(net) as sumo:

@@ -6,7 +6,7 @@ import sys
 import pytest
 
 from networks import build, build_network
-from networks.errors import Error, NetconvertError, SumoNotFoundError
+from networks.errors import NetworksError, NetconvertError, SumoNotFoundError
 from planner import Grid
 
 GRID = Grid.from_strings(["..", ".."], name="two")
@@ -16,9 +16,11 @@ GRID = Grid.from_strings(["..", ".."], name="two")
 def fresh_resolution():
     build._sumo_home.cache_clear()
     build.netconvert_binary.cache_clear()
+    build.sumo_binary.cache_clear()
     yield
     build._sumo_home.cache_clear()
     build.netconvert_binary.cache_clear()
+    build.sumo_binary.cache_clear()
 
 
 def test_binary_is_resolved_once_from_the_eclipse_sumo_package(fresh_resolution):
@@ -46,7 +48,7 @@ def test_failing_netconvert_shows_its_message_on_one_line(tmp_path):
         build.run_netconvert(["--node-files", str(tmp_path / "none.nod.xml"),
                               "--output-file", str(tmp_path / "x.net.xml")])
     err = info.value
-    assert err.returncode != 0 and isinstance(err, Error)
+    assert err.returncode != 0 and isinstance(err, NetworksError)
     assert "Could not open nodes-file" in err.stderr_tail
     assert "Could not open nodes-file" in str(err) and "\n" not in str(err)
     assert err.command[0] == build.netconvert_binary()

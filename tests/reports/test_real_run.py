@@ -13,8 +13,8 @@ import sys
 
 import pytest
 
-from agv_des.scenario import load_scenario
-from agv_des.simulation import run_shift
+from agv_des.config import load_scenario
+from agv_des.sim import run_shift
 from reports import CATEGORIES, PLOT_FILES, prepare_report, write_report
 from reports.shift import CSV_FILES, WALL_COLUMNS
 from reports.workers import PlotWorkers

@@ -16,7 +16,7 @@ afford the oldest open task, the AGV queues for the charger that frees soonest (
 then nearest), charges to ``resume_above_pct`` without interruption, then is free again.
 
 Energy: driving is booked from SUMO's odometer at every leg end and SoC sample, at the empty
-or loaded rate; the idle draw runs all the time (:mod:`agv_des.battery`).
+or loaded rate; the idle draw runs all the time (:mod:`agv_des.sim.battery`).
 
 Breakdowns (optional ``[breakdowns]``): each AGV fails after an exponential time with mean
 ``mtbf_h`` (its own generator) and is repaired after an exponential time with mean
@@ -33,15 +33,13 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Callable, Generator
+from typing import Callable, Generator
 
 import simpy
 
-from agv_des.battery import Battery
+from agv_des.sim.battery import Battery
+from agv_des.sim.services import AgvServices
 from reports.log import ChargeRecord, ConflictRecord, StateSpan, TaskRecord
-
-if TYPE_CHECKING:  # pragma: no cover
-    from agv_des.simulation import World
 
 __all__ = ["Agv"]
 
@@ -83,7 +81,7 @@ class _TaskAbandoned(Exception):
 class Agv:
     """State and behaviour of AGV ``idx`` (numbered from 1, as in the paper)."""
 
-    def __init__(self, world: "World", idx: int, depot: str, depot_cell: Cell, battery: Battery) -> None:
+    def __init__(self, world: AgvServices, idx: int, depot: str, depot_cell: Cell, battery: Battery) -> None:
         self.world = world
         self.env = world.env
         self.idx = idx
@@ -128,7 +126,7 @@ class Agv:
 
     def book_energy(self) -> None:
         """Book driving energy from SUMO's odometer and the idle draw up to now."""
-        odo = self.world.mover.distance_m(self.idx)
+        odo = self.world.odometer_m(self.idx)
         d = max(odo - self.odometer_booked, 0.0)
         self.odometer_booked = odo
         fleet = self.world.fleet

@@ -4,7 +4,7 @@ Open tasks wait in one first-come-first-served queue. Two moments assign work:
 
 * a task arrives while AGVs are idle: the rule picks one of the idle AGVs that can afford
   the task (finish it and still reach a charger with the reserve, see
-  :meth:`agv_des.agv.Agv.can_afford`):
+  :meth:`agv_des.sim.agv.Agv.can_afford`):
 
   - ``nearest``: the shortest path (exact grid distance) from the AGV to the pickup station;
   - ``fcfs``: the AGV that has been idle longest;
@@ -21,37 +21,33 @@ reproducible.
 from __future__ import annotations
 
 from collections import deque
-from typing import TYPE_CHECKING
 
+from agv_des.config.specs import DISPATCH_RULES as RULES
+from agv_des.sim.services import DispatchedAgv as Agv
+from agv_des.sim.services import DispatchServices
 from reports.log import TaskRecord
-
-if TYPE_CHECKING:  # pragma: no cover
-    from agv_des.agv import Agv
-    from agv_des.simulation import World
 
 __all__ = ["Dispatcher", "RULES"]
 
-RULES = ("nearest", "fcfs", "battery")
-
 
 class Dispatcher:
-    def __init__(self, world: "World", rule: str) -> None:
+    def __init__(self, world: DispatchServices, rule: str) -> None:
         if rule not in RULES:
             raise ValueError(f"dispatch rule: expected one of {', '.join(RULES)}, got {rule!r}")
         self.world = world
         self.rule = rule
         self.open: deque[TaskRecord] = deque()
-        self.idle: list["Agv"] = []
+        self.idle: list[Agv] = []
 
     def add_task(self, task: TaskRecord) -> None:
         self.open.append(task)
         self._assign()
 
-    def agv_idle(self, agv: "Agv") -> None:
+    def agv_idle(self, agv: Agv) -> None:
         self.idle.append(agv)
         self._assign()
 
-    def task_for(self, agv: "Agv") -> TaskRecord | str | None:
+    def task_for(self, agv: Agv) -> TaskRecord | str | None:
         """The oldest open task ``agv`` can afford, ``"charge"`` if it can afford none."""
         for task in self.open:
             if agv.can_afford(task):
@@ -64,7 +60,7 @@ class Dispatcher:
         self.open.appendleft(task)
         self._assign()
 
-    def withdraw(self, agv: "Agv") -> None:
+    def withdraw(self, agv: Agv) -> None:
         if agv in self.idle:
             self.idle.remove(agv)
 
@@ -87,7 +83,7 @@ class Dispatcher:
                 if not agv.can_afford(oldest) and agv.soc < self.world.policy.resume_above_pct:
                     self._wake(agv, "charge")
 
-    def _choose(self, task: TaskRecord, able: list["Agv"]) -> "Agv":
+    def _choose(self, task: TaskRecord, able: list[Agv]) -> Agv:
         if self.rule == "nearest":
             pickup = self.world.stations[task.origin]
             return min(able, key=lambda a: (self.world.distance_m(a.cell, pickup), a.idx))
@@ -95,7 +91,7 @@ class Dispatcher:
             return min(able, key=lambda a: (a.idle_since, a.idx))
         return min(able, key=lambda a: (-a.soc, a.idx))
 
-    def _wake(self, agv: "Agv", what: TaskRecord | str) -> None:
+    def _wake(self, agv: Agv, what: TaskRecord | str) -> None:
         self.idle.remove(agv)
         if isinstance(what, TaskRecord):
             what.assigned_s = self.world.env.now

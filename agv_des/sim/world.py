@@ -1,16 +1,10 @@
-"""One simulated shift: SimPy drives the logic, SUMO moves the vehicles, on one clock.
+"""The world of one shift: what the SimPy processes share, and the processes that are not AGVs.
 
-``run_shift(scenario, ...) -> RunLog``:
-
-1. the SUMO network of the scenario's map is built (cached) by :mod:`networks`;
-2. SUMO starts through :mod:`agv_des.sumo_bridge`; every AGV is inserted at its depot;
-3. SimPy processes: task arrivals, one process per AGV (:mod:`agv_des.agv`), the dispatcher
-   (:mod:`agv_des.dispatch`), the SoC sampler, and the *stepper*, which advances SUMO one
-   step (``sumo.step_s``) at a time while any AGV moves, turns SUMO's arrivals into SimPy
-   events within that step, and sleeps while nothing moves (SUMO then catches up in one call
-   when the next vehicle departs);
-4. at the end of the shift every AGV's open state is closed, energy booked, and the log
-   handed to :mod:`reports`.
+:class:`World` holds the clock (SimPy), SUMO (:mod:`agv_des.sumo`), the traffic planner
+(:mod:`agv_des.sim.traffic`), the dispatcher, the resources, the log, and the processes of
+arrivals, the SUMO stepper, the SoC sampler and the watchdog; every AGV is one
+:class:`~agv_des.sim.agv.Agv` process that sees the world only through
+:class:`~agv_des.sim.services.AgvServices`.
 
 Randomness: one ``numpy.random.SeedSequence(seed)`` is spawned into independent children
 for the task stream (one child per flow), initial SoC draws, and the planner. The task
@@ -22,7 +16,6 @@ from __future__ import annotations
 
 import logging
 import math
-import os
 import signal
 import time
 from typing import Callable
@@ -30,21 +23,23 @@ from typing import Callable
 import numpy as np
 import simpy
 
-from agv_des.agv import Agv
-from agv_des.battery import Battery
-from agv_des.dispatch import Dispatcher
 from agv_des.errors import SimulationError
-from agv_des.sumo_bridge import SumoBridge
-from agv_des.traffic import Route, Traffic
-from networks import AgvType, ChargerSite, Sites, build_network
-from networks.ids import edge_id
+from agv_des.sim.agv import Agv
+from agv_des.sim.arrivals import task_stream
+from agv_des.sim.battery import Battery
+from agv_des.sim.dispatch import Dispatcher
+from agv_des.sim.stop import StopRequest
+from agv_des.sim.traffic import Route, Traffic
+from agv_des.sumo.start import start_sumo
+from agv_des.version import package_version
+from planner.registry import single_agent
 from planner.astar import astar
 from planner.distance import distance_field
 from planner.errors import PlannerError
 from planner.grid import Cell
 from reports.log import ConflictRecord, RunLog, SocSample, TaskRecord, VehicleRecord
 
-__all__ = ["StopRequest", "World", "WATCHDOG_S", "run_shift", "start_sumo", "task_stream"]
+__all__ = ["World", "WATCHDOG_S", "SOC_SAMPLE_S"]
 
 log = logging.getLogger(__name__)
 
@@ -52,72 +47,6 @@ SOC_SAMPLE_S = 60.0  #: interval of soc_trace samples (s)
 #: The watchdog ends a run after this many simulated seconds without progress (no arrival,
 #: no load or unload finished, no charging) while tasks are open or AGVs wait for a route.
 WATCHDOG_S = 30 * 60.0
-
-
-class StopRequest:
-    """A flag a signal handler sets (the CLI installs the handlers); the run then stops at
-    the next event and writes its partial report. Usable as the handler itself."""
-
-    def __init__(self) -> None:
-        self.signum: int | None = None
-
-    def __call__(self, signum: int, frame: object = None) -> None:
-        self.signum = signum
-
-
-def task_stream(scenario, seed: int, horizon_s: float) -> list[tuple[float, str, str]]:
-    """All task arrivals ``(time_s, from, to)`` up to ``horizon_s``, sorted by time.
-
-    Poisson flows draw from one child generator each (``SeedSequence(seed).spawn``), so the
-    stream depends only on the seed and the flows; a schedule is taken as it is.
-    """
-    tasks = scenario.tasks
-    out: list[tuple[float, int, str, str]] = []
-    flows = tuple(tasks.flows)
-    root = np.random.SeedSequence([int(seed), 1])
-    for i, (flow, child) in enumerate(zip(flows, root.spawn(len(flows)))):
-        rng = np.random.default_rng(child)
-        rate_s = flow.rate_per_h / 3600.0
-        if rate_s <= 0:
-            continue
-        t = 0.0
-        while True:
-            t += float(rng.exponential(1.0 / rate_s))
-            if t >= horizon_s:
-                break
-            out.append((t, i, flow.origin, flow.destination))
-    for j, item in enumerate(tasks.schedule):
-        if item.time_s < horizon_s:
-            out.append((float(item.time_s), len(flows) + j, item.origin, item.destination))
-    out.sort(key=lambda e: (e[0], e[1]))
-    return [(t, a, b) for t, _, a, b in out]
-
-
-def start_sumo(scenario, out_dir: str, *, gui: bool = False, seed: int = 0,
-               measure: bool = True) -> SumoBridge:
-    """Build (or reuse) the scenario's SUMO network in ``out_dir/net`` and start SUMO on it."""
-    f = scenario.fleet
-    grid = scenario.grid
-    vtype = AgvType(length_m=f.length_m, width_m=f.width_m, max_speed_mps=f.speed_mps,
-                    accel_mps2=f.accel_mps2, decel_mps2=f.decel_mps2)
-    sites = Sites(stations=dict(scenario.stations), depots=dict(scenario.depots),
-                  chargers={n: ChargerSite(cells=tuple(map(tuple, c.cells)), power_kw=c.power_kw,
-                                           efficiency=c.efficiency)
-                            for n, c in scenario.chargers.items()})
-    net = build_network(grid, connectivity=scenario.connectivity,
-                        out_dir=os.path.join(out_dir, "net"), sites=sites, vtype=vtype, cache=True)
-    nbr, _ = grid.neighbor_table(scenario.connectivity)
-    edges: dict[tuple[Cell, Cell], str] = {}
-    for i in range(nbr.shape[0]):
-        a = grid.cell(i)
-        for j in nbr[i]:
-            if j >= 0:
-                b = grid.cell(int(j))
-                edges[(a, b)] = edge_id(a, b)
-    return SumoBridge(net_file=str(net.net_file), add_file=str(net.add_file), edges=edges,
-                      pitch_m=grid.pitch, length_m=f.length_m, vtype_id=net.vtype_id,
-                      step_s=scenario.sumo.step_s, gui=gui, seed=seed, measure=measure,
-                      max_speed_mps=f.speed_mps)
 
 
 class World:
@@ -165,7 +94,7 @@ class World:
         self.env = simpy.Environment()
         self.log = RunLog(scenario=scenario.name, seed=self.seed, fleet_size=self.fleet.count,
                           shift_hours=self.hours, warmup_hours=scenario.shift.warmup_h,
-                          scenario_hash=scenario.hash, version=_version(),
+                          scenario_hash=scenario.hash, version=package_version(),
                           planner=self.planner_name, soc_sample_s=SOC_SAMPLE_S)
         ss = np.random.SeedSequence([self.seed, 0])
         soc_seq, plan_seq, fault_seq = ss.spawn(3)
@@ -179,14 +108,14 @@ class World:
 
         self.traffic = Traffic(self.env, self.grid, connectivity=scenario.connectivity,
                                dt_steps=scenario.dt_steps, step_s=scenario.plan_step_s,
-                               planner=_planner_key(self.planner_name),
+                               planner=single_agent(self.planner_name),
                                planner_options=scenario.planner.options(self.planner_name),
                                seed=int(plan_seq.generate_state(1)[0] % (2**31)),
                                on_plan=self._on_plan, on_conflict=self._on_conflict,
                                blockers=self._blockers, on_aside=self._move_aside)
         self.dispatcher = Dispatcher(self, self.policy.dispatch)
         self.mover = start_sumo(scenario, out_dir, gui=gui, seed=self.seed)
-        socs = _initial_socs(self.fleet, np.random.default_rng(soc_seq))
+        socs = self.fleet.initial_socs(np.random.default_rng(soc_seq))
         self.agvs: list[Agv] = []
         depot_names = list(self.fleet.depots)
         for i in range(self.fleet.count):
@@ -216,6 +145,10 @@ class World:
             field = distance_field(self.grid, b, connectivity=self.scenario.connectivity)
             self._distance_cache[b] = field
         return float(field[a[1], a[0]]) * self.grid.pitch
+
+    def odometer_m(self, agv: int) -> float:
+        """Metres AGV ``agv`` has driven in SUMO."""
+        return self.mover.distance_m(agv)
 
     def nearest_charger_m(self, cell: Cell) -> float:
         return min(self.distance_m(cell, p) for c in self.chargers.values() for p in c.cells)
@@ -449,38 +382,3 @@ class World:
         self.mover.close()
 
 
-def _initial_socs(fleet, rng: np.random.Generator) -> list[float]:
-    spec = fleet.initial_soc_pct
-    if isinstance(spec, (int, float)):
-        return [float(spec)] * fleet.count
-    if isinstance(spec, (tuple, list)):
-        return [float(s) for s in spec]
-    return [float(rng.uniform(spec.low, spec.high)) for _ in range(fleet.count)]
-
-
-def _planner_key(name: str) -> str:
-    return {"pp-iac": "iac", "pp-sipp": "sipp", "pp-astar": "astar"}.get(name, name)
-
-
-def _version() -> str:
-    try:
-        from importlib.metadata import version
-
-        return version("agv-des")
-    except Exception:  # not installed (running from a source tree)
-        return "0+unknown"
-
-
-def run_shift(scenario, *, seed: int | None = None, hours: float | None = None,
-              out_dir: str = "runs", planner: str | None = None, gui: bool = False,
-              progress: Callable[[float, int], None] | None = None,
-              stop: StopRequest | None = None) -> RunLog:
-    """Simulate one shift of ``scenario``; returns the run log (reports are written by the
-    caller). A run stopped early has ``complete = False`` and the reason in the log."""
-    world = World(scenario, seed=scenario.seed if seed is None else seed,
-                  hours=scenario.shift.hours if hours is None else hours, out_dir=out_dir,
-                  planner=planner, gui=gui, progress=progress, stop=stop)
-    try:
-        return world.run()
-    finally:
-        world.close()

@@ -37,14 +37,13 @@ import functools
 import heapq
 import logging
 import math
-import os
-import shutil
 from dataclasses import dataclass, field
 from typing import Protocol, Sequence
 
 import numpy as np
 
 from agv_des.errors import SimulationError
+from networks.build import sumo_binary
 
 __all__ = ["Mover", "SumoBridge", "veh_id"]
 
@@ -69,7 +68,7 @@ def veh_id(agv: int) -> str:
 
 
 class Mover(Protocol):
-    """What the SimPy side (:class:`agv_des.simulation.World`) uses of whatever moves the
+    """What the SimPy side (:class:`agv_des.sim.World`) uses of whatever moves the
     vehicles; :class:`SumoBridge` is the implementation."""
 
     step_s: float
@@ -170,13 +169,13 @@ class SumoBridge:
         if gui:
             import traci  # sumo-gui needs a socket connection; libsumo has no GUI
 
-            binary = _sumo_binary("sumo-gui")
+            binary = sumo_binary("sumo-gui")
             traci.start([binary, "--start", "--quit-on-end"] + args)
             self._traci = traci
         else:
             import libsumo
 
-            libsumo.start([_sumo_binary("sumo")] + args)
+            libsumo.start([sumo_binary("sumo")] + args)
             self._traci = libsumo
         # libsumo's raw step skips traci's step-listener bookkeeping (none are used here)
         self._sim_step = (self._traci.simulation.step if self._traci.__name__ == "libsumo"
@@ -509,20 +508,3 @@ class SumoBridge:
 def _lower_inf(n: int) -> np.ndarray:
     """n x n: inf on and below the diagonal, 0 above (each pair counted once)."""
     return np.where(np.triu(np.ones((n, n), dtype=bool), k=1), 0.0, np.inf)
-
-
-def _sumo_binary(name: str) -> str:
-    """Path of the ``sumo`` / ``sumo-gui`` binary from the eclipse-sumo package."""
-    try:
-        import sumo
-
-        path = os.path.join(sumo.SUMO_HOME, "bin", name)
-        if os.path.exists(path):
-            return path
-    except ImportError:
-        pass
-    found = shutil.which(name)
-    if found:
-        return found
-    raise SimulationError(f"cannot find the '{name}' binary: install the eclipse-sumo package "
-                          "(pip install eclipse-sumo)")

@@ -1,0 +1,189 @@
+"""The validated, frozen :class:`Scenario` and its content hash."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+
+from agv_des.config.checks import FrozenMap, InvalidField, _show
+from agv_des.config.specs import (BreakdownSpec, ChargerSpec, FleetSpec, LayoutSpec, PlannerSpec,
+                                  PolicySpec, ShiftSpec, SumoSpec, TaskSpec)
+from agv_des.config.tomlpos import TomlPositions
+from agv_des.errors import AgvDesError
+from planner.grid import Cell, Grid
+
+__all__ = ["Scenario"]
+
+#: Bumped when the meaning of the hashed content changes.
+HASH_FORMAT = 1
+
+# ----------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class _State:
+    """What :meth:`Scenario.with_overrides` needs to rebuild: the document and file texts."""
+
+    raw: dict
+    positions: TomlPositions
+    base_dir: str
+    files: dict
+    overridden: frozenset
+    #: the loader's rebuild function (scenario, [(key, value), ...], params) -> Scenario
+    rebuild: Callable[..., "Scenario"] | None = None
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class Scenario:
+    """A validated scenario. Build it with :func:`load_scenario` or :func:`parse_scenario`.
+
+    Mappings are in file order: ``stations`` and ``depots`` map names to cells, ``chargers``
+    names to :class:`ChargerSpec`. AGV ``i`` (0-based) starts at depot ``start_depots[i]``.
+    ``content_hash`` (SHA-256 hex) covers every value that affects the results, including
+    the map's cells, the sites and the schedule rows, but not the seed, the name, the
+    description, file names or ``sumo.gui``: replications of one scenario share it.
+    """
+
+    path: Path
+    name: str
+    seed: int
+    description: str
+    layout: LayoutSpec
+    map_path: Path
+    sites_path: Path
+    grid: Grid
+    stations: Mapping[str, Cell]
+    chargers: Mapping[str, ChargerSpec]
+    depots: Mapping[str, Cell]
+    fleet: FleetSpec
+    tasks: TaskSpec
+    schedule_path: Path | None
+    policy: PolicySpec
+    planner: PlannerSpec
+    shift: ShiftSpec
+    sumo: SumoSpec
+    breakdowns: BreakdownSpec | None
+    start_depots: tuple[str, ...]
+    content_hash: str = ""
+    _state: _State | None = field(default=None, compare=False)
+
+    def __post_init__(self) -> None:
+        for name in ("stations", "chargers", "depots"):
+            object.__setattr__(self, name, FrozenMap(getattr(self, name)))
+        object.__setattr__(self, "start_depots", tuple(self.start_depots))
+        if len(self.start_depots) != self.fleet.count or \
+                any(d not in self.depots for d in self.start_depots):
+            raise InvalidField(("start_depots",), f"expected {self.fleet.count} depot names, got "
+                                                  f"{_show(self.start_depots)}", owner="Scenario")
+        if not self.content_hash:
+            object.__setattr__(self, "content_hash", _content_hash(self))
+
+    def __repr__(self) -> str:
+        return (f"Scenario(name={self.name!r}, path={str(self.path)!r}, fleet={self.fleet.count}, "
+                f"planner={self.planner.name!r}, seed={self.seed})")
+
+    # -- derived ----------------------------------------------------------------------
+    @property
+    def pitch_m(self) -> float:
+        return self.layout.pitch_m
+
+    @property
+    def connectivity(self) -> int:
+        return self.layout.connectivity
+
+    @property
+    def step_s(self) -> float:
+        """The planner's time step: seconds to drive one cell, pitch / v."""
+        return self.layout.pitch_m / self.fleet.speed_mps
+
+    @property
+    def plan_step_s(self) -> float:
+        """Alias of :attr:`step_s`."""
+        return self.step_s
+
+    @property
+    def hash(self) -> str:
+        """Alias of :attr:`content_hash`."""
+        return self.content_hash
+
+    @property
+    def dt_s(self) -> float:
+        """Eq. 2: the safety time interval dt = (l + r) / v in seconds."""
+        return (self.fleet.length_m + self.fleet.buffer_m) / self.fleet.speed_mps
+
+    @property
+    def dt_steps(self) -> int:
+        """dt in planner steps, ceil(dt / step), at least 1."""
+        return max(1, math.ceil(self.dt_s / self.step_s - 1e-9))
+
+    @property
+    def start_cells(self) -> tuple[Cell, ...]:
+        """The depot cell of each AGV."""
+        return tuple(self.depots[d] for d in self.start_depots)
+
+    @property
+    def shift_s(self) -> float:
+        return self.shift.hours * 3600.0
+
+    @property
+    def warmup_s(self) -> float:
+        return self.shift.warmup_h * 3600.0
+
+    # -- what-ifs ---------------------------------------------------------------------
+    def with_overrides(self, *, seed: int | None = None, hours: float | None = None,
+                       planner: str | None = None, fleet_count: int | None = None,
+                       gui: bool | None = None,
+                       params: Mapping[str, object] | Iterable[str] | None = None) -> "Scenario":
+        """A new, fully re-validated scenario with some values replaced.
+
+        ``params`` maps dotted keys (``fleet.speed_mps``, ``tasks.flow[0].rate_per_h``) to
+        values; a string value is read as a TOML value (``1.2``, ``true``, ``[40, 50]``,
+        ``{low = 20, high = 60}``), or taken as a plain string when it is not one
+        (``fcfs``). An iterable of ``"KEY=VALUE"`` strings works too. Errors name the key and
+        say the value came from an override.
+        """
+        items: list[tuple[str, object]] = []
+        for key, value in (("scenario.seed", seed), ("shift.hours", hours),
+                           ("planner.name", planner), ("fleet.count", fleet_count),
+                           ("sumo.gui", gui)):
+            if value is not None:
+                items.append((key, value))
+        if self._state is None or self._state.rebuild is None:
+            raise AgvDesError("with_overrides: this scenario was not built by load_scenario")
+        return self._state.rebuild(self, items, params)
+
+
+# ----------------------------------------------------------------------------------------
+# hash
+# ----------------------------------------------------------------------------------------
+def _plain(obj: object) -> object:
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: _plain(getattr(obj, f.name)) for f in fields(obj)}
+    if isinstance(obj, Mapping):
+        return [[k, _plain(v)] for k, v in obj.items()]
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v) for v in obj]
+    return obj
+
+
+def _content_hash(s: Scenario) -> str:
+    blocked = np.ascontiguousarray(s.grid.blocked, dtype=bool)
+    doc = {
+        "format": HASH_FORMAT,
+        "grid": [s.grid.width, s.grid.height, hashlib.sha256(np.packbits(blocked)).hexdigest()],
+        "layout": {"pitch_m": s.layout.pitch_m, "connectivity": s.layout.connectivity},
+        "stations": _plain(s.stations), "chargers": _plain(s.chargers),
+        "depots": _plain(s.depots), "start_depots": list(s.start_depots),
+        "fleet": _plain(s.fleet),
+        "tasks": [[k, _plain(getattr(s.tasks, k))] for k in
+                  ("load_s", "unload_s", "flows", "due_s", "schedule")],
+        "policy": _plain(s.policy), "planner": _plain(s.planner), "shift": _plain(s.shift),
+        "sumo": {"step_s": s.sumo.step_s}, "breakdowns": _plain(s.breakdowns),
+    }
+    text = json.dumps(doc, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(text.encode()).hexdigest()

@@ -1,0 +1,378 @@
+"""The scenario's specs, one frozen dataclass per TOML table, each validated in ``__post_init__``.
+
+Paper symbols: ``fleet.length_m`` is l, ``fleet.buffer_m`` is r and ``fleet.speed_mps`` is v of
+Eq. 2, dt = (l + r) / v.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from agv_des.config.checks import (NAME_RE, InvalidField, _Bool, _Cells, _Check, _Choice, _f,
+                                   _fmt, _from_mapping, _Int, _is_int, _is_real, _Names, _Num,
+                                   _Optional, _Path, _PCT, _show, _Spec, _SpecList, _Str)
+from planner.grid import Cell
+from planner.registry import FLEET_PLANNERS, uses_colony
+
+__all__ = [
+    "BreakdownSpec", "ChargerSpec", "FleetSpec", "FlowSpec", "LayoutSpec", "PlannerSpec",
+    "PolicySpec", "ScheduledTask", "ShiftSpec", "SumoSpec", "TaskSpec", "UniformSoc",
+    "DISPATCH_RULES", "PARK_RULES", "PLANNERS", "schema_keys",
+]
+
+#: The dispatch rules :class:`agv_des.sim.dispatch.Dispatcher` implements (the one table).
+DISPATCH_RULES = ("nearest", "fcfs", "battery")
+PARK_RULES = ("depot",)
+#: Fleet planner names, from the one registry :data:`planner.registry.FLEET_PLANNERS`.
+PLANNERS = tuple(FLEET_PLANNERS)
+_SCENARIO_NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}\Z")
+
+# ----------------------------------------------------------------------------------------
+# the specs, one per TOML table
+# ----------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class _Meta(_Spec):
+    """``[scenario]``."""
+
+    name: str | None = _f(_Optional(_Str("a name of letters, digits, '_', '-' and '.' (at most "
+                                         "64, starting with a letter or digit)",
+                                         _SCENARIO_NAME_RE)), None)
+    seed: int = _f(_Int(0, 2**63 - 1), 0)
+    description: str = _f(_Str(), "")
+
+
+class _Connectivity(_Check):
+    expect = "4 or 8"
+
+    def __call__(self, value: object) -> int:
+        if not _is_int(value) or int(value) not in (4, 8):  # type: ignore[arg-type]
+            raise self.fail(value)
+        return int(value)  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True)
+class LayoutSpec(_Spec):
+    """``[layout]``: the map, its sites file, the cell pitch and the move rule."""
+
+    map: str = _f(_Path("a MovingAI .map file"))
+    sites: str | None = _f(_Optional(_Path("a sites .toml file")), None)
+    pitch_m: float = _f(_Num(0, 100, lo_open=True, unit="m"), 1.6)
+    connectivity: int = _f(_Connectivity(), 4)
+
+
+@dataclass(frozen=True)
+class ChargerSpec(_Spec):
+    """A charger: one cell per charging point, its power and efficiency.
+
+    Charging power is ``power_kw`` up to ``taper_above_pct`` of SoC, then falls linearly to
+    0 at 100 %; ``efficiency`` is the share of grid energy that reaches the battery.
+    """
+
+    name: str = _f(_Str("a charger name", NAME_RE), toml=False)
+    cells: tuple[Cell, ...] = _f(_Cells())
+    power_kw: float = _f(_Num(0, 1000, lo_open=True, unit="kW"), 0.6)
+    efficiency: float = _f(_Num(0, 1, lo_open=True), 0.92)
+    taper_above_pct: float = _f(_PCT, 80.0)
+
+    @property
+    def points(self) -> int:
+        """Number of charging points (one AGV each)."""
+        return len(self.cells)
+
+
+@dataclass(frozen=True)
+class UniformSoc(_Spec):
+    """Initial SoC drawn per AGV, uniformly in [low, high] %, by the simulation's seeded RNG."""
+
+    low: float = _f(_PCT)
+    high: float = _f(_PCT)
+
+    def _validate(self) -> None:
+        if self.high < self.low:
+            raise self._bad("high", f"expected at least low ({_fmt(self.low)} %), "
+                                    f"got {_fmt(self.high)}")
+
+
+class _Soc(_Check):
+    expect = "a percentage from 0 to 100, an array of them (one per AGV) or a table {low, high}"
+
+    def __call__(self, value: object) -> float | tuple[float, ...] | UniformSoc:
+        if isinstance(value, UniformSoc):
+            return value
+        if isinstance(value, Mapping):
+            return _from_mapping(UniformSoc, value)
+        if isinstance(value, (list, tuple)):
+            if not value:
+                raise self.fail(value)
+            out = []
+            for i, v in enumerate(value):
+                try:
+                    out.append(_PCT(v))
+                except InvalidField as exc:
+                    raise exc.within(i) from None
+            return tuple(out)
+        if not _is_real(value):
+            raise self.fail(value)
+        return _PCT(value)
+
+
+@dataclass(frozen=True)
+class FleetSpec(_Spec):
+    """``[fleet]``: how many AGVs, their batteries, bodies, kinematics and consumption.
+
+    ``length_m`` is l and ``buffer_m`` is r of Eq. 2; ``speed_mps`` is v. In a loaded
+    :class:`Scenario`, ``depots`` is resolved: exactly ``count`` names, the depot of each AGV.
+    """
+
+    count: int = _f(_Int(1))
+    initial_soc_pct: float | tuple[float, ...] | UniformSoc = _f(_Soc(), 100.0)
+    capacity_wh: float = _f(_Num(0, 1e6, lo_open=True, unit="Wh"), 960.0)
+    speed_mps: float = _f(_Num(0, 10, lo_open=True, unit="m/s"), 1.0)
+    length_m: float = _f(_Num(0, 20, lo_open=True, unit="m"), 1.0)
+    width_m: float = _f(_Num(0, 10, lo_open=True, unit="m"), 0.7)
+    buffer_m: float = _f(_Num(0, 20, unit="m"), 0.5)
+    accel_mps2: float = _f(_Num(0, 20, lo_open=True, unit="m/s^2"), 0.5)
+    decel_mps2: float = _f(_Num(0, 20, lo_open=True, unit="m/s^2"), 0.8)
+    wh_per_m_empty: float = _f(_Num(0, 100, unit="Wh/m"), 0.025)
+    wh_per_m_loaded: float = _f(_Num(0, 100, unit="Wh/m"), 0.04)
+    idle_w: float = _f(_Num(0, 1e5, unit="W"), 35.0)
+    depots: tuple[str, ...] | None = _f(_Optional(_Names()), None)
+
+    def _validate(self) -> None:
+        soc = self.initial_soc_pct
+        if isinstance(soc, tuple) and len(soc) != self.count:
+            raise self._bad("initial_soc_pct", f"expected {self.count} numbers (one per AGV, "
+                                               f"fleet.count = {self.count}), got {len(soc)}")
+        if self.wh_per_m_loaded < self.wh_per_m_empty:
+            raise self._bad("wh_per_m_loaded", f"expected at least wh_per_m_empty "
+                                               f"({_fmt(self.wh_per_m_empty)} Wh/m), got "
+                                               f"{_fmt(self.wh_per_m_loaded)}")
+
+    def initial_socs(self, rng: np.random.Generator | None = None) -> tuple[float, ...]:
+        """SoC in % of each AGV at the start; a :class:`UniformSoc` draws from ``rng``."""
+        soc = self.initial_soc_pct
+        if isinstance(soc, UniformSoc):
+            if rng is None:
+                raise TypeError("initial_socs: a uniform initial SoC needs the simulation's rng")
+            return tuple(float(v) for v in rng.uniform(soc.low, soc.high, size=self.count))
+        if isinstance(soc, tuple):
+            return soc
+        return (soc,) * self.count
+
+
+@dataclass(frozen=True)
+class FlowSpec(_Spec):
+    """``[[tasks.flow]]``: Poisson task arrivals from station ``from_`` to station ``to``."""
+
+    from_: str = _f(_Str("a station name", NAME_RE), key="from")
+    to: str = _f(_Str("a station name", NAME_RE))
+    rate_per_h: float = _f(_Num(0, 10000, lo_open=True, unit="tasks per hour"))
+    priority: int = _f(_Int(0, 100), 0)
+
+    def _validate(self) -> None:
+        if self.to == self.from_:
+            raise self._bad("to", f"expected a station other than from ({self.from_}), "
+                                  f"got {_show(self.to)}")
+
+    @property
+    def origin(self) -> str:
+        """Alias of ``from_``."""
+        return self.from_
+
+    @property
+    def destination(self) -> str:
+        """Alias of ``to``."""
+        return self.to
+
+
+@dataclass(frozen=True)
+class ScheduledTask(_Spec):
+    """One row of a schedule CSV: a task from ``from_`` to ``to`` created at ``time_s``."""
+
+    time_s: float = _f(_Num(0, unit="s"), toml=False)
+    from_: str = _f(_Str("a station name", NAME_RE), key="from", toml=False)
+    to: str = _f(_Str("a station name", NAME_RE), toml=False)
+    priority: int = _f(_Int(0, 100), 0, toml=False)
+
+    origin = FlowSpec.origin
+    destination = FlowSpec.destination
+
+
+@dataclass(frozen=True)
+class TaskSpec(_Spec):
+    """``[tasks]``: handling times and either Poisson ``flows`` or a schedule CSV.
+
+    ``schedule_file`` is the CSV path as written (TOML key ``schedule``); the loader puts its
+    checked rows in ``schedule``, in time order. With flows, ``schedule`` is empty.
+    """
+
+    load_s: float = _f(_Num(0, 86400, unit="s"), 20.0)
+    unload_s: float = _f(_Num(0, 86400, unit="s"), 20.0)
+    flows: tuple[FlowSpec, ...] = _f(_SpecList(FlowSpec, "an array of tables [[tasks.flow]]"), (),
+                                     key="flow")
+    schedule_file: str | None = _f(_Optional(_Path("a CSV file with columns time_s,from,to")),
+                                   None, key="schedule")
+    due_s: float | None = _f(_Optional(_Num(0, 1e7, lo_open=True, unit="s")), None)
+    schedule: tuple[ScheduledTask, ...] = _f(_SpecList(ScheduledTask, "scheduled tasks"), (),
+                                             toml=False)
+
+    def _validate(self) -> None:
+        if self.flows and (self.schedule_file is not None or self.schedule):
+            raise self._bad("schedule", "expected either [[tasks.flow]] or schedule, got both")
+        if not self.flows and self.schedule_file is None and not self.schedule:
+            raise InvalidField((), "expected [[tasks.flow]] tables or schedule = \"file.csv\", "
+                                   "found neither", owner=type(self).__name__)
+        seen: dict[tuple[str, str], int] = {}
+        for i, flow in enumerate(self.flows):
+            pair = (flow.from_, flow.to)
+            if pair in seen:
+                raise InvalidField(("flow", i), f"duplicate flow {flow.from_} -> {flow.to} (also "
+                                                f"tasks.flow[{seen[pair]}]); add up the rates",
+                                   owner=type(self).__name__)
+            seen[pair] = i
+
+    @property
+    def kind(self) -> str:
+        """``"poisson"`` or ``"schedule"``."""
+        return "poisson" if self.flows else "schedule"
+
+
+class _AgvNumbers(_Check):
+    expect = "an array of distinct AGV numbers (1 is the first AGV)"
+
+    def __call__(self, value: object) -> tuple[int, ...]:
+        if not isinstance(value, (list, tuple)):
+            raise self.fail(value)
+        out: list[int] = []
+        for i, v in enumerate(value):
+            if not _is_int(v) or int(v) < 1:  # type: ignore[arg-type]
+                raise InvalidField((i,), f"expected an AGV number of at least 1, got {_show(v)}")
+            if int(v) in out:  # type: ignore[arg-type]
+                raise InvalidField((i,), f"expected distinct AGV numbers, got {int(v)} twice")
+            out.append(int(v))  # type: ignore[arg-type]
+        return tuple(out)
+
+
+@dataclass(frozen=True)
+class PolicySpec(_Spec):
+    """``[policy]``: dispatch rule, charging thresholds, task reserve, parking, urgent AGVs.
+
+    ``urgent_agvs`` (1-based AGV numbers) are always planned first, ahead of the battery
+    order (the explicit override of Section 4.2).
+    """
+
+    dispatch: str = _f(_Choice(DISPATCH_RULES), "nearest")
+    charge_below_pct: float = _f(_Num(0, 100, hi_open=True, unit="%"), 20.0)
+    resume_above_pct: float = _f(_Num(0, 100, lo_open=True, hi_open=True, unit="%"), 80.0)
+    reserve_pct: float = _f(_Num(0, 100, hi_open=True, unit="%"), 10.0)
+    park: str = _f(_Choice(PARK_RULES), "depot")
+    urgent_agvs: tuple[int, ...] = _f(_AgvNumbers(), ())
+
+    def _validate(self) -> None:
+        if self.resume_above_pct <= self.charge_below_pct:
+            raise self._bad("resume_above_pct", f"expected more than charge_below_pct "
+                                                f"({_fmt(self.charge_below_pct)} %), got "
+                                                f"{_fmt(self.resume_above_pct)}")
+        if self.reserve_pct >= self.resume_above_pct:
+            raise self._bad("reserve_pct", f"expected less than resume_above_pct "
+                                           f"({_fmt(self.resume_above_pct)} %), got "
+                                           f"{_fmt(self.reserve_pct)}")
+
+
+@dataclass(frozen=True)
+class PlannerSpec(_Spec):
+    """``[planner]``: prioritized planning over IAC (``pp-iac``), SIPP (``pp-sipp``) or
+    space-time A* (``pp-astar``), the names of :data:`planner.registry.FLEET_PLANNERS`.
+
+    ``ants`` m, ``iterations`` K, ``alpha`` (pheromone weight), ``beta`` (heuristic weight)
+    and ``rho`` (evaporation) are the colony's (Eq. 7-10); ``max_attempts`` bounds the
+    re-plans of pp-iac's conflict loop (Section 2.2): these five only matter for pp-iac.
+    ``restarts`` bounds the retries of a failed batch with another priority order
+    (``planner.prioritized.prioritized_plan``). ``seed_offset`` picks the planner's random
+    stream independently of the task stream.
+    """
+
+    name: str = _f(_Choice(PLANNERS), "pp-iac")
+    ants: int = _f(_Int(1, 10000), 20)
+    iterations: int = _f(_Int(1, 100000), 30)
+    alpha: float = _f(_Num(0, 100), 1.0)
+    beta: float = _f(_Num(0, 100), 7.0)
+    rho: float = _f(_Num(0, 1, lo_open=True, hi_open=True), 0.3)
+    max_attempts: int = _f(_Int(1, 1000), 5)
+    restarts: int = _f(_Int(0, 1000), 2)
+    seed_offset: int = _f(_Int(0, 2**32 - 1), 0)
+
+    def options(self, name: str | None = None) -> dict[str, object]:
+        """Keyword options of ``prioritized_plan`` for planner ``name`` (default ``self.name``).
+
+        ``restarts`` for both planners; the colony options (ants, iterations, alpha, beta,
+        rho) and ``attempts`` (``max_attempts``: conflict-resolution rounds of
+        :func:`planner.pp_iac.pp_iac`) for pp-iac only.
+        """
+        name = self.name if name is None else name
+        out: dict[str, object] = {"restarts": self.restarts}
+        if uses_colony(name):
+            out.update(ants=self.ants, iterations=self.iterations, alpha=self.alpha,
+                       beta=self.beta, rho=self.rho, attempts=self.max_attempts)
+        return out
+
+
+@dataclass(frozen=True)
+class ShiftSpec(_Spec):
+    """``[shift]``: simulated hours (fractional allowed) and the warm-up not counted in KPIs."""
+
+    hours: float = _f(_Num(0, 720, lo_open=True, unit="h"), 8.0)
+    warmup_h: float = _f(_Num(0, 720, unit="h"), 0.0)
+
+    def _validate(self) -> None:
+        if self.warmup_h >= self.hours:
+            raise self._bad("warmup_h", f"expected less than hours ({_fmt(self.hours)} h), "
+                                        f"got {_fmt(self.warmup_h)}")
+
+
+@dataclass(frozen=True)
+class SumoSpec(_Spec):
+    """``[sumo]``: SUMO's step length and whether to open sumo-gui."""
+
+    step_s: float = _f(_Num(0, 1, lo_open=True, unit="s"), 0.1)
+    gui: bool = _f(_Bool(), False)
+
+
+@dataclass(frozen=True)
+class BreakdownSpec(_Spec):
+    """``[breakdowns]``: per-AGV failures every ``mtbf_h`` on average, repairs ``mttr_min``."""
+
+    mtbf_h: float = _f(_Num(0, 1e6, lo_open=True, unit="h"))
+    mttr_min: float = _f(_Num(0, 1e6, lo_open=True, unit="min"))
+
+
+#: TOML table -> spec class, in validation order. ``chargers`` is name -> ChargerSpec keys.
+_TABLES: dict[str, type[_Spec] | None] = {
+    "scenario": _Meta, "layout": LayoutSpec, "fleet": FleetSpec, "tasks": TaskSpec,
+    "policy": PolicySpec, "planner": PlannerSpec, "shift": ShiftSpec, "sumo": SumoSpec,
+    "breakdowns": BreakdownSpec, "chargers": None,
+}
+
+
+def schema_keys() -> list[str]:
+    """Every dotted key of the scenario format (``chargers.<name>`` for charger keys)."""
+    out = []
+    for table, cls in _TABLES.items():
+        if cls is None:
+            out += [f"chargers.<name>.{k}" for k in ChargerSpec.toml_fields()]
+            continue
+        for k, f in cls.toml_fields().items():
+            out.append(f"{table}.{k}")
+            if cls is FleetSpec and k == "initial_soc_pct":
+                out += [f"fleet.initial_soc_pct.{s}" for s in UniformSoc.toml_fields()]
+            if cls is TaskSpec and k == "flow":
+                out += [f"tasks.flow.{s}" for s in FlowSpec.toml_fields()]
+    return out
+
+
+# ----------------------------------------------------------------------------------------
+# the scenario

@@ -1,0 +1,35 @@
+"""The task stream of a shift: Poisson flows or a schedule, from the seed alone."""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["task_stream"]
+
+
+def task_stream(scenario, seed: int, horizon_s: float) -> list[tuple[float, str, str]]:
+    """All task arrivals ``(time_s, from, to)`` up to ``horizon_s``, sorted by time.
+
+    Poisson flows draw from one child generator each (``SeedSequence(seed).spawn``), so the
+    stream depends only on the seed and the flows; a schedule is taken as it is.
+    """
+    tasks = scenario.tasks
+    out: list[tuple[float, int, str, str]] = []
+    flows = tuple(tasks.flows)
+    root = np.random.SeedSequence([int(seed), 1])
+    for i, (flow, child) in enumerate(zip(flows, root.spawn(len(flows)))):
+        rng = np.random.default_rng(child)
+        rate_s = flow.rate_per_h / 3600.0
+        if rate_s <= 0:
+            continue
+        t = 0.0
+        while True:
+            t += float(rng.exponential(1.0 / rate_s))
+            if t >= horizon_s:
+                break
+            out.append((t, i, flow.origin, flow.destination))
+    for j, item in enumerate(tasks.schedule):
+        if item.time_s < horizon_s:
+            out.append((float(item.time_s), len(flows) + j, item.origin, item.destination))
+    out.sort(key=lambda e: (e[0], e[1]))
+    return [(t, a, b) for t, _, a, b in out]

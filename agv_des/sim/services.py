@@ -1,0 +1,101 @@
+"""The narrow interfaces between the processes of a shift.
+
+An AGV process (:class:`~agv_des.sim.agv.Agv`) sees the world only through
+:class:`AgvServices`; the dispatcher sees the world through :class:`DispatchServices` and the
+AGVs through :class:`DispatchedAgv`. :class:`~agv_des.sim.world.World` implements the first two.
+These are structural types (``typing.Protocol``): nothing here imports the world or the AGV,
+so the modules of :mod:`agv_des.sim` import each other in one direction only
+(world -> agv, dispatch -> services).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol
+
+import simpy
+
+from planner.grid import Cell
+from reports.log import RunLog, TaskRecord
+
+__all__ = ["AgvServices", "DispatchServices", "DispatchedAgv", "TaskSource", "RouteSource"]
+
+
+class DispatchedAgv(Protocol):
+    """What the dispatcher reads of an AGV."""
+
+    idx: int
+    cell: Cell
+    idle_since: float
+    wake: simpy.Event | None
+
+    @property
+    def soc(self) -> float: ...
+
+    def can_afford(self, task: TaskRecord) -> bool: ...
+
+
+class TaskSource(Protocol):
+    """The dispatcher as an AGV sees it."""
+
+    def task_for(self, agv: Any) -> TaskRecord | str | None: ...
+
+    def agv_idle(self, agv: Any) -> None: ...
+
+    def withdraw(self, agv: Any) -> None: ...
+
+    def requeue(self, task: TaskRecord) -> None: ...
+
+
+class RouteSource(Protocol):
+    """The traffic planner as an AGV sees it: a route request is an event."""
+
+    step_s: float
+
+    def request(self, agv: int, goal: Cell, *, battery: float, urgent: bool) -> simpy.Event: ...
+
+
+class DispatchServices(Protocol):
+    """What the dispatcher reads of the world."""
+
+    env: simpy.Environment
+    policy: Any
+    stations: dict[str, Cell]
+
+    def distance_m(self, a: Cell, b: Cell) -> float: ...
+
+
+class AgvServices(DispatchServices, Protocol):
+    """Everything an AGV process may use: the clock, specs, sites, resources, routes, log."""
+
+    log: RunLog
+    fleet: Any
+    chargers: dict[str, Any]
+    station_res: dict[str, simpy.Resource]
+    load_s: float
+    unload_s: float
+    retry_s: float
+    max_charge_s: float
+    dispatcher: TaskSource
+    traffic: RouteSource
+
+    def odometer_m(self, agv: int) -> float: ...
+
+    def nearest_charger_m(self, cell: Cell) -> float: ...
+
+    def is_site(self, cell: Cell) -> bool: ...
+
+    def is_urgent(self, agv: Any) -> bool: ...
+
+    def choose_charger(self, agv: Any) -> tuple[str, simpy.Resource]: ...
+
+    def take_charging_point(self, charger: str) -> tuple[int, Cell]: ...
+
+    def release_charging_point(self, charger: str, idx: int) -> None: ...
+
+    def drive(self, agv: int, route: Any) -> None: ...
+
+    def note_progress(self) -> None: ...
+
+    def repair_time_s(self, agv: int) -> float: ...
+
+    def schedule_failure(self, agv: Any) -> None: ...

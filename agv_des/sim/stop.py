@@ -1,0 +1,16 @@
+"""A stop request: the flag a signal handler sets and every long loop of a run looks at."""
+
+from __future__ import annotations
+
+__all__ = ["StopRequest"]
+
+
+class StopRequest:
+    """A flag a signal handler sets (the CLI installs the handlers); the run then stops at
+    the next event and writes its partial report. Usable as the handler itself."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+
+    def __call__(self, signum: int, frame: object = None) -> None:
+        self.signum = signum

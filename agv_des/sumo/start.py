@@ -1,0 +1,37 @@
+"""Starting SUMO for a scenario: its network built (cached) by :mod:`networks`, then the bridge."""
+
+from __future__ import annotations
+
+import os
+
+from agv_des.config.sites import network_sites
+from agv_des.sumo.bridge import SumoBridge
+from networks import AgvType, build_network
+from networks.ids import edge_id
+from planner.grid import Cell
+
+__all__ = ["start_sumo"]
+
+
+def start_sumo(scenario, out_dir: str, *, gui: bool = False, seed: int = 0,
+               measure: bool = True) -> SumoBridge:
+    """Build (or reuse) the scenario's SUMO network in ``out_dir/net`` and start SUMO on it."""
+    f = scenario.fleet
+    grid = scenario.grid
+    vtype = AgvType(length_m=f.length_m, width_m=f.width_m, max_speed_mps=f.speed_mps,
+                    accel_mps2=f.accel_mps2, decel_mps2=f.decel_mps2)
+    sites = network_sites(scenario.stations, scenario.chargers, scenario.depots)
+    net = build_network(grid, connectivity=scenario.connectivity,
+                        out_dir=os.path.join(out_dir, "net"), sites=sites, vtype=vtype, cache=True)
+    nbr, _ = grid.neighbor_table(scenario.connectivity)
+    edges: dict[tuple[Cell, Cell], str] = {}
+    for i in range(nbr.shape[0]):
+        a = grid.cell(i)
+        for j in nbr[i]:
+            if j >= 0:
+                b = grid.cell(int(j))
+                edges[(a, b)] = edge_id(a, b)
+    return SumoBridge(net_file=str(net.net_file), add_file=str(net.add_file), edges=edges,
+                      pitch_m=grid.pitch, length_m=f.length_m, vtype_id=net.vtype_id,
+                      step_s=scenario.sumo.step_s, gui=gui, seed=seed, measure=measure,
+                      max_speed_mps=f.speed_mps)

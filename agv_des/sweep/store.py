@@ -1,0 +1,257 @@
+"""A sweep in its output folder: stored runs, resume, running the rest, the summary.
+
+* Each finished run is stored at once: its report and its ``sweep.csv`` row
+  (``sweep_row.json``) go to ``DIR/runs/<run id>/`` (written beside it, then renamed into
+  place), then ``DIR/sweep.csv`` is rewritten from all stored rows in plan order. The file
+  therefore never depends on completion order or on the number of workers.
+* **Resume**: a run is done when ``DIR/runs/<run id>/shift_summary.csv`` exists and its
+  ``scenario_hash``, ``version`` and ``seed`` match what the plan would run now. A rerun of
+  the same command skips done runs and retries runs that raised (they have no summary).
+* :meth:`Sweep.finish` writes ``DIR/sweep_summary.csv`` (per parameter values and fleet
+  size: mean and Student-t 95 % confidence interval over seeds), ``DIR/sweep_plot.png`` and
+  ``DIR/sweep_recommendation.txt``, and returns the recommendations
+  (:func:`agv_des.sweep.stats.recommend`).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import os
+import shutil
+from collections.abc import Callable
+from pathlib import Path
+
+from agv_des.errors import AgvDesError, UsageError
+from agv_des.sweep.plan import RunSpec, SweepPlan, default_workers
+from agv_des.sweep.runners import RunResult, RunTask, _DaskRunner, _plain_row, _PoolRunner
+from agv_des.sweep.stats import (Recommendation, _combo, _num, recommend, rule_text,
+                                 summarize)
+from reports.shift import WALL_COLUMNS, write_csv, write_text_atomic
+from reports.sweep_plot import plot_sweep
+
+__all__ = ["Sweep", "SWEEP_WALL_COLUMNS", "ROW_FILE", "SWEEP_CSV", "SUMMARY_CSV", "PLOT_PNG",
+           "RECOMMENDATION_TXT"]
+
+log = logging.getLogger(__name__)
+
+#: Machine-dependent columns of ``sweep.csv``: excluded when comparing sweeps.
+SWEEP_WALL_COLUMNS = tuple(WALL_COLUMNS) + ("run_wall_seconds",)
+ROW_FILE = "sweep_row.json"
+SUMMARY_FILE = "shift_summary.csv"
+SWEEP_CSV = "sweep.csv"
+SUMMARY_CSV = "sweep_summary.csv"
+PLOT_PNG = "sweep_plot.png"
+RECOMMENDATION_TXT = "sweep_recommendation.txt"
+
+
+class Sweep:
+    """A planned sweep in its output folder ``out_dir``: what is done, run the rest, summarise.
+
+    Holds an exclusive lock on ``out_dir/.sweep.lock`` (POSIX) while it exists, so two
+    sweeps never write one folder; :meth:`close` releases it.
+    """
+
+    def __init__(self, plan: SweepPlan, out_dir: str | os.PathLike[str]) -> None:
+        self.plan = plan
+        self.out = Path(out_dir)
+        self.runs_dir = self.out / "runs"
+        self.runs_dir.mkdir(parents=True, exist_ok=True)
+        self._lock = self._acquire_lock()
+        for stale in self.runs_dir.glob(".tmp-*"):  # left by a sweep that was killed
+            shutil.rmtree(stale, ignore_errors=True)
+        self.rows: dict[str, dict] = {}
+        self.done: set[str] = set()
+        for spec in plan.runs:
+            row = self._stored_row(spec)
+            if row is not None:
+                self.rows[spec.run_id] = row
+                if self._is_done(spec, row):
+                    self.done.add(spec.run_id)
+        self.failed: list[RunResult] = []
+
+    def _acquire_lock(self):
+        try:
+            import fcntl
+        except ImportError:  # pragma: no cover - not POSIX
+            return None
+        fh = open(self.out / ".sweep.lock", "a+")
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            fh.close()
+            raise UsageError(f"--out {self.out}: another sweep is writing this folder") from None
+        return fh
+
+    def close(self) -> None:
+        if self._lock is not None:
+            self._lock.close()
+            self._lock = None
+
+    def __enter__(self) -> "Sweep":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- the store ------------------------------------------------------------------------
+    def _stored_row(self, spec: RunSpec) -> dict | None:
+        try:
+            row = json.loads((self.runs_dir / spec.run_id / ROW_FILE).read_text("utf-8"))
+        except (OSError, ValueError):
+            return None
+        return row if isinstance(row, dict) and row.get("run") == spec.run_id else None
+
+    def _is_done(self, spec: RunSpec, row: dict) -> bool:
+        """The resume key: the run's summary exists with the planned hash, version and seed."""
+        try:
+            with open(self.runs_dir / spec.run_id / SUMMARY_FILE, newline="",
+                      encoding="utf-8") as fh:
+                summary = next(csv.DictReader(fh))
+        except (OSError, StopIteration, csv.Error):
+            return False
+        return (summary.get("scenario_hash") == self.plan.scenario(spec).hash
+                and summary.get("version") == self.plan.version
+                and summary.get("seed") == str(spec.seed)
+                and row.get("scenario_hash") == summary.get("scenario_hash"))
+
+    def _store(self, result: RunResult) -> None:
+        spec = result.spec
+        final = self.runs_dir / spec.run_id
+        tmp = self.runs_dir / f".tmp-{spec.run_id}"
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir(parents=True)
+        for rel, data in result.files.items():
+            path = (tmp / rel).resolve()
+            if tmp.resolve() not in path.parents:
+                raise AgvDesError(f"run {spec.run_id}: report file outside its folder: {rel}")
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_bytes(data)
+        if result.detail:
+            (tmp / "error.txt").write_text(result.detail, encoding="utf-8")
+        row = _plain_row(result.row)
+        (tmp / ROW_FILE).write_text(json.dumps(row, indent=1) + "\n", encoding="utf-8")
+        if final.exists():
+            shutil.rmtree(final)
+        os.replace(tmp, final)
+        self.rows[spec.run_id] = json.loads(json.dumps(row))
+        if result.error is None:
+            self.done.add(spec.run_id)
+        self.write_sweep_csv()
+
+    def columns(self) -> list[str]:
+        """``sweep.csv`` columns: run, params, fleet_size, seed, then the rows' own keys."""
+        lead = ["run", *self.plan.param_keys, "fleet_size", "seed"]
+        ordered = [r for r in (self.rows.get(s.run_id) for s in self.plan.runs) if r]
+        keys: dict[str, None] = dict.fromkeys(lead)
+        for r in ordered:  # rows with a report first: their order is the summary's
+            if "throughput_per_hour" in r:
+                keys.update(dict.fromkeys(r))
+        for r in ordered:
+            keys.update(dict.fromkeys(r))
+        return list(keys)
+
+    def sweep_rows(self) -> list[dict]:
+        """The stored rows in plan order (runs not run yet are absent)."""
+        return [self.rows[s.run_id] for s in self.plan.runs if s.run_id in self.rows]
+
+    def write_sweep_csv(self) -> str:
+        return write_csv(self.out / SWEEP_CSV, self.sweep_rows(), columns=self.columns())
+
+    # -- running --------------------------------------------------------------------------
+    @property
+    def todo(self) -> list[RunSpec]:
+        return [s for s in self.plan.runs if s.run_id not in self.done]
+
+    def run(self, *, workers: int | None = None, scheduler: str | None = None,
+            on_result: Callable[[RunResult], None] | None = None) -> list[RunResult]:
+        """Run every run not done yet; returns their results in completion order.
+
+        Each result is stored before ``on_result`` sees it. On an exception (Ctrl-C, or the
+        CLI's SIGTERM handler) the workers are stopped and the exception propagates: what
+        finished is kept.
+        """
+        if workers is not None and workers < 1:
+            raise UsageError(f"--workers: expected a positive integer, got {workers}")
+        self.write_sweep_csv()
+        todo = self.todo
+        if not todo:
+            return []
+        index = {s.run_id: i for i, s in enumerate(self.plan.runs)}
+        # longest first: the run time grows with the fleet size
+        todo.sort(key=lambda s: (-s.fleet, index[s.run_id]))
+        tasks = [RunTask(s, self.plan.scenario(s)) for s in todo]
+        n = workers or default_workers()
+        runner = _DaskRunner(scheduler, min(n, len(tasks))) if scheduler else \
+            _PoolRunner(min(n, len(tasks)))
+        out: list[RunResult] = []
+        try:
+            for result in runner.results(tasks):
+                self._store(result)
+                out.append(result)
+                if result.error is not None:
+                    self.failed.append(result)
+                    log.warning("run %s failed: %s", result.spec.run_id, result.error)
+                else:
+                    log.info("run %s finished", result.spec.run_id)
+                if on_result is not None:
+                    on_result(result)
+        except BaseException:
+            runner.close(abort=True)
+            raise
+        runner.close()
+        return out
+
+    # -- results --------------------------------------------------------------------------
+    def finish(self, *, within_pct: float = 2.0,
+               max_lead_p95_s: float | None = None) -> list["Recommendation"]:
+        """Write the summary, the plot and the recommendation; returns the recommendations."""
+        rows = self.sweep_rows()
+        summary = summarize(self.plan, rows)
+        recs = [recommend([r for r in summary if _combo(self.plan, r) == combo],
+                          within_pct=within_pct, max_lead_p95_s=max_lead_p95_s,
+                          seeds=len(self.plan.seeds), params=combo)
+                for combo in self.plan.combos]
+        chosen = {(r.params, r.fleet_size) for r in recs if r.fleet_size is not None}
+        for r in summary:
+            r["recommended"] = (_combo(self.plan, r), r["fleet_size"]) in chosen
+        cols = list(summary[0]) if summary else []
+        write_csv(self.out / SUMMARY_CSV, summary, columns=cols)
+        lines = [f"rule: {rule_text(within_pct, max_lead_p95_s)}"]
+        lines += [r.describe(self.plan) for r in recs]
+        write_text_atomic(self.out / RECOMMENDATION_TXT, "\n".join(lines) + "\n")
+        if any(r["runs_complete"] for r in summary):
+            plot_sweep(self._plot_series(summary, recs), self.out / PLOT_PNG,
+                       title=self._plot_title(), fleets=self.plan.fleets)
+        return recs
+
+    def _plot_series(self, summary, recs) -> list[dict]:
+        """Plain data for :func:`reports.sweep_plot.plot_sweep`: one series per parameter set."""
+        chosen = {r.params: r.fleet_size for r in recs}
+        series = []
+        for combo in self.plan.combos:
+            rows = [r for r in summary if _combo(self.plan, r) == combo and r["runs_complete"]]
+            if not rows:
+                continue
+            series.append({
+                "label": self.plan.label(combo),
+                "fleet": [int(r["fleet_size"]) for r in rows],
+                "chosen": chosen.get(combo),
+                **{m: {"mean": [_num(r, f"{m}_mean") for r in rows],
+                       "low": [_num(r, f"{m}_ci95_low") for r in rows],
+                       "high": [_num(r, f"{m}_ci95_high") for r in rows]}
+                   for m in ("throughput_per_hour", "lead_time_p95_s")},
+            })
+        return series
+
+    def _plot_title(self) -> str:
+        plan = self.plan
+        hours = plan.hours if plan.hours is not None else \
+            next(iter(plan.scenarios.values())).shift.hours
+        return (f"{plan.name}: {len(plan.seeds)} seeds x {hours:g} h "
+                f"(mean, 95 % CI; dashed: recommended)")
+
+    def paths(self) -> list[Path]:
+        return [p for p in (self.out / n for n in (SWEEP_CSV, SUMMARY_CSV, PLOT_PNG,
+                                                   RECOMMENDATION_TXT)) if p.exists()]
