@@ -6,6 +6,11 @@ are the route's cells (waits removed), with the end cells tripled so that the cu
 and ends on them along the first and last move (a clamped curve). Straight runs stay
 straight; a right-angle corner is rounded by sqrt(2)/6 of a cell towards its inside, so the
 curve stays within the cells the route uses, up to the cell corners it turns around.
+
+Where a route comes back to a cell within :data:`LOOP_STEPS` moves (a reversal ``A B A``,
+a turn around a 2 x 2 block), the spline would draw a small loop or a spike that stops short
+of the cell turned in. There the route is drawn as straight segments between the cell
+centres, and the spline resumes, clamped again, on each side of the stretch.
 """
 
 from __future__ import annotations
@@ -15,7 +20,10 @@ from typing import Sequence
 
 import numpy as np
 
-__all__ = ["smooth_route", "spline_pieces", "dedupe_waits"]
+__all__ = ["smooth_route", "spline_pieces", "dedupe_waits", "LOOP_STEPS"]
+
+#: a route back on a cell within this many moves is drawn straight over that stretch
+LOOP_STEPS = 4
 
 # uniform cubic B-spline basis: point(u) = [u^3, u^2, u, 1] @ _M @ [P0, P1, P2, P3]
 _M = np.array([[-1, 3, -3, 1], [3, -6, 3, 0], [-3, 0, 3, 0], [1, 4, 1, 0]], dtype=float) / 6.0
@@ -37,15 +45,46 @@ def dedupe_waits(cells: Sequence[Sequence[int]]) -> np.ndarray:
     return pts[keep]
 
 
-def smooth_route(cells: Sequence[Sequence[int]], *, samples: int = 4) -> np.ndarray:
-    """Points ``(m, 2)`` (x, y in cells) of the smoothed route; ``samples`` per move."""
-    pts = dedupe_waits(cells)
-    if len(pts) < 2:
-        return pts
+def _clamped(pts: np.ndarray, samples: int) -> np.ndarray:
+    """The clamped spline through control points ``pts`` (no waits), ending on its cell."""
     ctrl = np.concatenate([pts[:1], pts[:1], pts, pts[-1:], pts[-1:]])
     idx = np.arange(len(ctrl) - 3)[:, None] + np.arange(4)[None, :]          # (segments, 4)
     out = np.einsum("sk,nkd->nsd", _basis(samples), ctrl[idx]).reshape(-1, 2)
     return np.concatenate([out, pts[-1:]])
+
+
+def _straight_moves(pts: np.ndarray, rid: np.ndarray) -> np.ndarray:
+    """Per move ``m`` (from point ``m`` to ``m + 1``): is it inside a stretch where the route
+    comes back to a cell within :data:`LOOP_STEPS` moves (drawn straight)?"""
+    straight = np.zeros(max(len(pts) - 1, 0), dtype=bool)
+    for lag in range(2, LOOP_STEPS + 1):
+        if len(pts) <= lag:
+            break
+        back = np.flatnonzero(np.all(pts[lag:] == pts[:-lag], axis=1) & (rid[lag:] == rid[:-lag]))
+        for d in range(lag):
+            straight[back + d] = True
+    return straight
+
+
+def smooth_route(cells: Sequence[Sequence[int]], *, samples: int = 4) -> np.ndarray:
+    """Points ``(m, 2)`` (x, y in cells) of the smoothed route; ``samples`` per move (a
+    stretch drawn straight, see the module docstring, has its cell centres only)."""
+    pts = dedupe_waits(cells)
+    if len(pts) < 2:
+        return pts
+    straight = _straight_moves(pts, np.zeros(len(pts), dtype=np.int64))
+    if not straight.any():
+        return _clamped(pts, samples)
+    parts, start = [], 0
+    for m in range(len(straight) + 1):
+        if m == len(straight) or straight[m]:
+            if m > start:                       # the spline run ends on point m
+                parts.append(_clamped(pts[start:m + 1], samples))
+            if m < len(straight):
+                parts.append(pts[m:m + 2])      # one straight move
+            start = m + 1
+    out = [parts[0]] + [p[1:] for p in parts[1:]]  # each part starts where the last ended
+    return np.concatenate(out)
 
 
 def spline_pieces(routes: Sequence[Sequence[Sequence[int]]], *, samples: int = 3) -> np.ndarray:
@@ -53,9 +92,10 @@ def spline_pieces(routes: Sequence[Sequence[Sequence[int]]], *, samples: int = 3
 
     A cubic B-spline piece depends on four consecutive control points only, so the curves of
     all ``routes`` are the union of the pieces of their distinct 4-point windows (a window and
-    its reverse give the same piece). Returns one ``(m, 2)`` array: each piece as
-    ``samples + 1`` points followed by a NaN row (one polyline to draw). Deterministic: the
-    pieces come sorted.
+    its reverse give the same piece). The moves of a stretch drawn straight (see the module
+    docstring) are pieces too: ``samples + 1`` points evenly along the move. Returns one
+    ``(m, 2)`` array: each piece as ``samples + 1`` points followed by a NaN row (one
+    polyline to draw). Deterministic: the pieces come sorted (the curved ones first).
     """
     routes = [r for r in routes if len(r) >= 2]
     if not routes:
@@ -73,6 +113,12 @@ def spline_pieces(routes: Sequence[Sequence[Sequence[int]]], *, samples: int = 3
     n = n[n >= 2]
     if not len(n):
         return np.empty((0, 2))
+    straight = _straight_moves(flat, rid)
+    lines = np.empty((0, samples + 1, 2))
+    if straight.any():
+        flat, rid, n, lines = _split_straight(flat, rid, straight, samples)
+        if not len(n):
+            return _as_polyline(lines)
     first = np.r_[True, rid[1:] != rid[:-1]]
     last = np.r_[rid[1:] != rid[:-1], True]
     ctrl = np.repeat(flat, 1 + 2 * first + 2 * last, axis=0)   # end cells tripled
@@ -89,8 +135,40 @@ def spline_pieces(routes: Sequence[Sequence[Sequence[int]]], *, samples: int = 3
         _, idx = np.unique(np.where(flip, key_rev, key), return_index=True)
         win = np.where(flip[idx, None, None], rev[idx], win[idx])
     pts = np.einsum("sk,nkd->nsd", _basis(samples, closed=True), win)   # (pieces, samples+1, 2)
-    out = np.concatenate([pts, np.full((len(pts), 1, 2), np.nan)], axis=1)
+    return _as_polyline(np.concatenate([pts, lines]))
+
+
+def _as_polyline(pieces: np.ndarray) -> np.ndarray:
+    """``(pieces, k, 2)`` as one ``(pieces * (k + 1), 2)`` polyline, a NaN row after each."""
+    out = np.concatenate([pieces, np.full((len(pieces), 1, 2), np.nan)], axis=1)
     return out.reshape(-1, 2)
+
+
+def _split_straight(flat: np.ndarray, rid: np.ndarray, straight: np.ndarray, samples: int):
+    """Cut the routes (points ``flat`` of route ``rid``) at the moves drawn straight.
+
+    Returns the runs left for the spline as ``(points, run id, points per run)`` and the
+    straight moves as distinct ``(moves, samples + 1, 2)`` pieces (a move and its reverse
+    once)."""
+    inner = rid[1:] == rid[:-1]                 # moves within one route
+    curved = inner & ~straight
+    ends = flat[np.flatnonzero(inner & straight)[:, None] + np.arange(2)]    # (moves, 2, 2)
+    key = ends.reshape(-1, 4)
+    rev = ends[:, ::-1].reshape(-1, 4)
+    flip = (rev[:, 0] < key[:, 0]) | ((rev[:, 0] == key[:, 0]) & (rev[:, 1] < key[:, 1]))
+    moves = np.unique(np.where(flip[:, None], rev, key), axis=0).reshape(-1, 2, 2)
+    u = (np.arange(samples + 1, dtype=float) / samples)[None, :, None]
+    lines = moves[:, :1] + u * (moves[:, 1:] - moves[:, :1])
+    m = np.flatnonzero(curved)                  # each curved move: its first point ...
+    if not len(m):
+        return flat[:0], rid[:0], np.zeros(0, dtype=np.int64), lines
+    start = np.r_[True, m[1:] != m[:-1] + 1]
+    run = np.cumsum(start) - 1
+    last = np.r_[start[1:], True]               # ... and the last point of each run
+    idx = np.concatenate([m, m[last] + 1])
+    run_of = np.concatenate([run, run[last]])
+    order = np.argsort(idx, kind="stable")
+    return flat[idx[order]], run_of[order], np.bincount(run_of), lines
 
 
 def _window_key(win: np.ndarray) -> np.ndarray | None:

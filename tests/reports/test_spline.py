@@ -1,5 +1,6 @@
 """The drawing spline of reports.spline: clamped, straight where the route is, close to the
-cells, and the de-duplicated pieces draw exactly the curves of the routes."""
+cells, no loops where a route comes back to a cell, and the de-duplicated pieces draw
+exactly the curves of the routes."""
 
 import numpy as np
 import pytest
@@ -59,3 +60,45 @@ def test_waits_only_and_empty():
     assert spline_pieces([[(3, 3), (3, 3)], [(1, 1)]]).shape == (0, 2)
     assert spline_pieces([]).shape == (0, 2)
     assert len(spline_pieces([[(0, 0), (50, 0)]])) == 3 * 5  # cells far apart: the slow path
+
+
+def _crossings(pts):
+    """Proper crossings between non-adjacent segments of one polyline."""
+    a, b = pts[:-1, None, :], pts[1:, None, :]
+    c, d = pts[None, :-1, :], pts[None, 1:, :]
+
+    def side(o, p, q):
+        return (p[..., 0] - o[..., 0]) * (q[..., 1] - o[..., 1]) - (p[..., 1] - o[..., 1]) * (q[..., 0] - o[..., 0])
+
+    hit = (side(a, b, c) * side(a, b, d) < -1e-12) & (side(c, d, a) * side(c, d, b) < -1e-12)
+    i, j = np.nonzero(hit)
+    return int(np.sum(j > i + 1))
+
+
+@pytest.mark.parametrize("cells", [
+    [(0, 0), (1, 0), (1, 1), (1, 0), (0, 0)],                  # out and back twice
+    [(0, 0), (1, 0), (2, 0), (1, 0), (1, 1)],                  # reversal, then a turn
+    [(0, 1), (0, 0), (1, 0), (1, 1), (0, 1), (0, 2)],          # round a 2 x 2 block
+    [(3, 0), (2, 0), (1, 0), (0, 0), (1, 0), (2, 0), (2, 1)],  # reversal at a dead end
+])
+def test_a_route_back_on_a_cell_is_drawn_straight_without_loops(cells):
+    pts = smooth_route(cells, samples=12)
+    assert _crossings(pts) == 0
+    # the cell turned in is reached (a spline would turn a third of a cell short of it)
+    far = np.asarray(cells, dtype=float)
+    d = np.abs(pts[:, None, :] - far[None, :, :]).sum(axis=2).min(axis=0)
+    assert d.max() < 1e-9
+    pieces = spline_pieces([cells], samples=12)
+    drawn = pieces[~np.isnan(pieces[:, 0])]
+    gap = np.abs(pts[:, None, :] - drawn[None, :, :]).sum(axis=2).min(axis=1)
+    assert gap.max() < 1e-9
+
+
+def test_the_spline_resumes_clamped_after_a_straight_stretch():
+    cells = [(0, 5), (0, 4), (0, 3), (1, 3), (0, 3), (0, 2), (0, 1), (1, 1), (2, 1)]
+    pts = smooth_route(cells, samples=6)
+    # the stretch (0,3) -> (1,3) -> (0,3) is straight; elsewhere the usual rounded corner
+    assert any(np.allclose(p, (1, 3)) for p in pts)
+    nearest = np.min(np.hypot(pts[:, 0] - 0, pts[:, 1] - 1))
+    assert nearest == pytest.approx(np.sqrt(2) / 6, abs=1e-9)
+    assert np.allclose(pts[0], (0, 5)) and np.allclose(pts[-1], (2, 1))
