@@ -189,14 +189,22 @@ def _bars(x0, x1, y0, y1, *, color, label: str):
     return PolyCollection(verts, facecolors=color, edgecolors="none", linewidths=0, label=label)
 
 
-def agv_colours(agvs: Sequence[int]) -> dict[int, tuple]:
+#: line styles cycled with the ten qualitative colours, so 40 AGVs keep distinct lines
+LINE_STYLES = ("-", "--", ":", "-.")
+
+
+def agv_styles(agvs: Sequence[int]) -> dict[int, tuple[tuple, str]]:
+    """AGV -> (colour, line style): the ten ``tab10`` colours, then again with the next line
+    style (``tab20``'s light/dark pairs are too alike for neighbouring lines)."""
     from matplotlib import colormaps
 
-    n = len(agvs)
-    cmap = colormaps["tab10" if n <= 10 else "tab20" if n <= 20 else "hsv"]
-    if n <= 20:
-        return {a: cmap(i % cmap.N) for i, a in enumerate(agvs)}
-    return {a: cmap(i / n) for i, a in enumerate(agvs)}
+    cmap = colormaps["tab10"]
+    return {a: (cmap(i % 10), LINE_STYLES[(i // 10) % len(LINE_STYLES)])
+            for i, a in enumerate(agvs)}
+
+
+def agv_colours(agvs: Sequence[int]) -> dict[int, tuple]:
+    return {a: c for a, (c, _) in agv_styles(agvs).items()}
 
 
 def _legend(ax, n: int, **kw) -> None:
@@ -235,31 +243,34 @@ def _map_axes(image: np.ndarray, title: str, *, legend_room: float):
 
 
 def _sites(ax, stations: Mapping[str, Cell], chargers: Mapping[str, Sequence[Cell]],
-           depots: Mapping[str, Cell]) -> None:
-    label = dict(fontsize=SMALL, ha="left", va="bottom", clip_on=True)
+           depots: Mapping[str, Cell], *, size: float = 1.0, names: bool = True,
+           clip: bool = True) -> None:
+    """The sites as markers (``size`` scales them), named unless ``names`` is false
+    (``clip``: names cut at the axes' edge)."""
+    label = dict(fontsize=SMALL, ha="left", va="bottom", clip_on=clip)
     if stations:
         xy = np.array(list(stations.values()), dtype=float)
-        ax.scatter(xy[:, 0], xy[:, 1], marker="s", s=30, facecolor="white", edgecolor="black",
-                   linewidth=0.8, zorder=4)
-        for name, (x, y) in stations.items():
+        ax.scatter(xy[:, 0], xy[:, 1], marker="s", s=30 * size, facecolor="white",
+                   edgecolor="black", linewidth=0.8 * size, zorder=4)
+        for name, (x, y) in stations.items() if names else ():
             ax.text(x + 0.45, y - 0.45, name, fontweight="bold", zorder=5, **label)
     pts = [(name, c) for name, cells in chargers.items() for c in cells]
     if pts:
         xy = np.array([c for _, c in pts], dtype=float)
-        ax.scatter(xy[:, 0], xy[:, 1], marker="^", s=30, color="#2ca02c", edgecolor="black",
-                   linewidth=0.5, zorder=4)
-        for name, cells in chargers.items():
+        ax.scatter(xy[:, 0], xy[:, 1], marker="^", s=30 * size, color="#2ca02c",
+                   edgecolor="black", linewidth=0.5 * size, zorder=4)
+        for name, cells in chargers.items() if names else ():
             if len(cells):
                 ax.text(cells[0][0] + 0.45, cells[0][1] - 0.45, name, color="#1a6b1a",
                         fontweight="bold", zorder=5, **label)
     if depots:
         xy = np.array(list(depots.values()), dtype=float)
-        ax.scatter(xy[:, 0], xy[:, 1], marker="o", s=12, facecolor="#6baed6",
-                   edgecolor="black", linewidth=0.4, zorder=4)
-        if len(depots) <= 12:
+        ax.scatter(xy[:, 0], xy[:, 1], marker="o", s=12 * size, facecolor="#6baed6",
+                   edgecolor="black", linewidth=0.4 * size, zorder=4)
+        if names and len(depots) <= 12:
             for name, (x, y) in depots.items():
                 ax.text(x + 0.35, y + 0.35, name, color="#08519c", va="top", ha="left",
-                        fontsize=SMALL, clip_on=True, zorder=5)
+                        fontsize=SMALL, clip_on=clip, zorder=5)
 
 
 def _legend_room(n: int) -> float:
@@ -272,18 +283,73 @@ def _map_sites(blocked, stations, chargers) -> dict:
                 chargers={k: tuple(map(tuple, v)) for k, v in chargers.items()})
 
 
+#: the overview map shows at most this many AGVs (side by side in each aisle); more get a
+#: small map each
+OVERVIEW_AGVS = 6
+#: smallest gap between two AGVs' lines in one aisle of the overview (pixels)
+LANE_PX = 2.5
+
+
+def _cell_px(blocked: np.ndarray) -> float:
+    return 5.5 / max(blocked.shape) * DPI  # as _map_axes sizes the map
+
+
+def _overview(blocked: np.ndarray, agvs: int) -> bool:
+    """One map for all (few enough AGVs, and their lanes fit into a cell) or a map each."""
+    return agvs <= OVERVIEW_AGVS and max(agvs - 1, 1) * LANE_PX <= 0.6 * _cell_px(blocked)
+
+
 def routes_layout(blocked: np.ndarray, *, stations: Mapping[str, Cell],
                   chargers: Mapping[str, Sequence[Cell]], depots: Mapping[str, Cell],
-                  title: str, agvs: int) -> dict:
-    """The fixed inputs of :func:`routes_png` (``agvs``: how many AGVs have routes)."""
+                  title: str, agvs: Sequence[int]) -> dict:
+    """The fixed inputs of :func:`routes_png` (``agvs``: the AGVs shown, in order)."""
+    agvs = tuple(int(a) for a in agvs)
+    panels = None if _overview(np.asarray(blocked), len(agvs)) else tuple(f"AGV {a}" for a in agvs)
     return dict(_map_sites(blocked, stations, chargers), depots=dict(depots), title=title,
-                legend_room=_legend_room(agvs))
+                legend_room=_legend_room(len(agvs)), panels=panels)
 
 
-def _routes_build(blocked, stations, chargers, depots, title, legend_room) -> _Layout:
+def _routes_build(blocked, stations, chargers, depots, title, legend_room, panels) -> _Layout:
+    if panels is not None:
+        return _panels_build(blocked, stations, chargers, depots, title, panels)
     fig, ax = _map_axes(_map_rgba(blocked), title, legend_room=legend_room)
     _sites(ax, stations, chargers, depots)
     return _Layout(fig, {"map": ax}, [(ax, ROUTE_Z)])
+
+
+PANEL_W_IN = 12.0  # small multiples: the figure's width (the page shows it at 1:1)
+
+
+def _panels_build(blocked, stations, chargers, depots, title, panels) -> _Layout:
+    """The map once with the sites named, then a small map per AGV (its routes only)."""
+    h, w = blocked.shape
+    total = len(panels) + 1
+    cols = min(total, 4 if total <= 8 else 5 if total <= 20 else 6 if total <= 36 else 8)
+    rows = -(-total // cols)
+    gap, head, top = 0.12, 0.2, 0.35  # inches: between panels, a panel's title, the title
+    pw = (PANEL_W_IN - 0.2 - gap * (cols - 1)) / cols
+    ph = pw * h / w
+    fig = _figure(PANEL_W_IN, top + rows * (ph + head) + 0.1)
+    fw, fh = fig.get_size_inches()
+    fig.text(0.5, 1 - 0.22 / fh, title, ha="center", va="baseline", fontsize=LABEL)
+    image = _map_rgba(blocked)
+    size = min(1.0, pw / 5.5 * max(h, w) / 30)  # markers as on a 30-cell overview map
+    axes, layers = {}, []
+    for k, name in enumerate(("sites",) + tuple(panels)):
+        r, c = divmod(k, cols)
+        ax = fig.add_axes((0.1 / fw + c * (pw + gap) / fw,
+                           1 - (top + (r + 1) * (ph + head) - 0.02) / fh, pw / fw, ph / fh))
+        ax.imshow(image, interpolation="nearest", extent=(-0.5, w - 0.5, h - 0.5, -0.5))
+        ax.set_xlim(-0.5, w - 0.5)
+        ax.set_ylim(h - 0.5, -0.5)
+        ax.set_xticks([])
+        ax.set_yticks([])
+        ax.set_title("sites" if k == 0 else name, fontsize=SMALL, y=1.0, pad=2)
+        _sites(ax, stations, chargers, depots, size=max(size, 0.35), names=k == 0, clip=False)
+        axes[name] = ax
+        if k:
+            layers.append((ax, ROUTE_Z))
+    return _Layout(fig, axes, layers)
 
 
 ROUTE_Z = 3  # routes above the map and the axes, below the sites (4, 5)
@@ -291,23 +357,39 @@ ROUTE_Z = 3  # routes above the map and the axes, below the sites (4, 5)
 
 def routes_png(path: str, routes: Mapping[int, Sequence[Sequence[Cell]]], blocked: np.ndarray, *,
                stations: Mapping[str, Cell], chargers: Mapping[str, Sequence[Cell]],
-               depots: Mapping[str, Cell], title: str) -> str:
-    """Every AGV's routes in its colour, B-spline smoothed (:mod:`reports.spline`), each
-    distinct path drawn once, on the map with the sites labelled (the paper's Figure 3)."""
-    agvs = sorted(routes)
+               depots: Mapping[str, Cell], title: str,
+               agvs: Sequence[int] | None = None) -> str:
+    """Every AGV's routes, B-spline smoothed (:mod:`reports.spline`), each distinct path
+    drawn once, on the map with the sites labelled (the paper's Figure 3).
+
+    Up to :data:`OVERVIEW_AGVS` AGVs share one map, each in its colour and moved a little
+    across the aisle so that AGVs on the same aisle show side by side; more AGVs get a
+    small map each, after one with the sites named. ``agvs``: the AGVs to show (default:
+    those with routes)."""
+    agvs = sorted(set(routes) | set(agvs or ()))
     lay = _layout("routes_png", routes_layout(blocked, stations=stations, chargers=chargers,
-                                              depots=depots, title=title, agvs=len(agvs)))
-    ax = lay.axes["map"]
-    colours = agv_colours(agvs)
-    for agv in agvs:
+                                              depots=depots, title=title, agvs=agvs))
+    styles = agv_styles(agvs)
+    panels = "map" not in lay.axes
+    lane = min(0.18, 0.6 / max(len(agvs) - 1, 1))
+    for i, agv in enumerate(agvs):
         # each distinct piece of the smoothed curves once: a few thousand short pieces
         # instead of every route's full curve (8 h of routes revisit the same aisles)
-        xy = spline_pieces(routes[agv], samples=3)
-        if len(xy):
-            ax.plot(xy[:, 0], xy[:, 1], color=colours[agv], lw=1.0, alpha=0.75,
-                    label=f"AGV {agv}", solid_capstyle="round", zorder=ROUTE_Z)
-    if agvs:
-        _legend(ax, len(agvs), loc="upper left", bbox_to_anchor=(1.01, 1.0))
+        xy = spline_pieces(routes.get(agv, ()), samples=3)
+        if not len(xy):
+            continue
+        colour = styles[agv][0]
+        if panels:
+            lay.axes[f"AGV {agv}"].plot(xy[:, 0], xy[:, 1], color=colour, lw=0.9,
+                                        solid_capstyle="round", zorder=ROUTE_Z)
+            continue
+        # one shift along both axes moves a horizontal aisle's line down and a vertical
+        # one's to the right: each AGV gets its own lane
+        d = (i - (len(agvs) - 1) / 2) * lane
+        lay.axes["map"].plot(xy[:, 0] + d, xy[:, 1] + d, color=colour, lw=1.0,
+                             label=f"AGV {agv}", solid_capstyle="round", zorder=ROUTE_Z)
+    if agvs and not panels:
+        _legend(lay.axes["map"], len(agvs), loc="upper left", bbox_to_anchor=(1.01, 1.0))
     return _finish(lay, path)
 
 
@@ -369,12 +451,17 @@ def congestion_png(path: str, visits: Mapping[Cell, int], blocked: np.ndarray, *
     return _finish(lay, path, new_axes=new_axes)
 
 
-def soc_layout(*, title: str, agvs: int, hours: float) -> dict:
-    """The fixed inputs of :func:`soc_png`."""
-    return dict(title=title, wide=agvs <= 12, hours=float(hours))
+def soc_layout(*, title: str, agvs: int, hours: float,
+               thresholds: Sequence[tuple[float, str]] = ()) -> dict:
+    """The fixed inputs of :func:`soc_png` (``thresholds``: (SoC %, label) lines)."""
+    return dict(title=title, wide=agvs <= 12, hours=float(hours),
+                thresholds=tuple((float(v), str(t)) for v, t in thresholds))
 
 
-def _soc_build(title, wide, hours) -> _Layout:
+THRESHOLD_Z = 1.8  # the charging thresholds: over the grid, under the SoC lines (2)
+
+
+def _soc_build(title, wide, hours, thresholds) -> _Layout:
     fig = _figure(7.0, 3.6)
     ax = fig.add_axes((0.08, 0.13, 0.74 if wide else 0.64, 0.78))
     ax.set_xlim(0, max(hours, 1e-6))
@@ -386,23 +473,42 @@ def _soc_build(title, wide, hours) -> _Layout:
     _title(ax, title)
     ax.tick_params(labelsize=SMALL)
     ax.grid(alpha=0.3, lw=0.5)
+    for value, text in thresholds:
+        ax.axhline(value, color="#555555", lw=0.9, ls=(0, (4, 3)), zorder=THRESHOLD_Z)
+        # the label over the SoC lines (redrawn on top of them, see _Layout), on a light box
+        ax.text(0.005, value + 1.0, f"{text} {value:g} %", transform=ax.get_yaxis_transform(),
+                fontsize=SMALL, color="#333333", ha="left", va="bottom", zorder=2.5,
+                bbox=dict(facecolor="white", alpha=0.8, edgecolor="none", pad=1.0))
     return _Layout(fig, {"soc": ax}, [(ax, 2)])  # lines: z-order 2
 
 
+def soc_thresholds(charge_below_pct: float | None,
+                   resume_above_pct: float | None) -> tuple[tuple[float, str], ...]:
+    """The charging thresholds given, as :func:`soc_layout` draws them."""
+    return tuple((float(v), t) for v, t in ((charge_below_pct, "charge below"),
+                                            (resume_above_pct, "resume above"))
+                 if v is not None)
+
+
 def soc_png(path: str, series: Mapping[int, np.ndarray], *, title: str,
-            hours: float | None = None) -> str:
+            hours: float | None = None, charge_below_pct: float | None = None,
+            resume_above_pct: float | None = None) -> str:
     """SoC over the shift (``hours``: its length, the x range; default: the last sample),
-    one line per AGV."""
+    one line per AGV; the charging thresholds as dashed grey lines when given."""
     agvs = sorted(series)
     if hours is None:
         hours = max((float(a[-1, 0]) for a in series.values() if len(a)), default=0.0) / 3600.0
-    lay = _layout("soc_png", soc_layout(title=title, agvs=len(agvs), hours=hours))
+    lay = _layout("soc_png", soc_layout(title=title, agvs=len(agvs), hours=hours,
+                                        thresholds=soc_thresholds(charge_below_pct,
+                                                                  resume_above_pct)))
     ax = lay.axes["soc"]
-    colours = agv_colours(agvs)
+    styles = agv_styles(agvs)
     for agv in agvs:
         arr = series[agv]
         if len(arr):
-            ax.plot(arr[:, 0] / 3600.0, arr[:, 1], color=colours[agv], lw=1.0, label=f"AGV {agv}")
+            colour, style = styles[agv]
+            ax.plot(arr[:, 0] / 3600.0, arr[:, 1], color=colour, ls=style, lw=1.0,
+                    label=f"AGV {agv}")
     if agvs:
         _legend(ax, len(agvs), loc="upper left", bbox_to_anchor=(1.01, 1.0))
     return _finish(lay, path)
@@ -417,7 +523,7 @@ def _states_build(names, title) -> _Layout:
     n = len(names)
     fig = _figure(7.0, min(1.2 + 0.22 * n, 7.0))
     fw, fh = fig.get_size_inches()
-    ax = fig.add_axes((0.1, 0.5 / fh, 0.62, 1 - 0.85 / fh))
+    ax = fig.add_axes((0.1, 0.5 / fh, 0.6, 1 - 0.85 / fh))
     ax.set_yticks(np.arange(n), list(names))
     ax.set_ylim(max(n, 1) - 0.5, -0.5)
     ax.set_xlim(0, 100)
@@ -428,29 +534,55 @@ def _states_build(names, title) -> _Layout:
     return _Layout(fig, {"states": ax}, [(ax, 1)])  # bars: z-order 1, below the axes
 
 
+#: narrowest drawn state segment (% of the shift): a state an AGV spent a few seconds in
+#: still shows; the width comes off the AGV's widest segment, so a bar stays 100 % long
+MIN_SEGMENT_PCT = 0.6
+
+
+def _visible_widths(shares: np.ndarray) -> np.ndarray:
+    """``shares`` (AGVs x categories, %) with every non-zero share at least
+    :data:`MIN_SEGMENT_PCT` wide, the difference taken from each row's widest."""
+    widths = np.where(shares > 0, np.maximum(shares, MIN_SEGMENT_PCT), 0.0)
+    extra = widths.sum(axis=1) - shares.sum(axis=1)
+    if len(widths):
+        widest = np.argmax(widths, axis=1)
+        widths[np.arange(len(widths)), widest] -= extra
+    return widths
+
+
 def states_png(path: str, vehicles: Sequence[Mapping[str, object]], *, title: str) -> str:
-    """Per AGV, the share of the shift in each state category, as stacked bars."""
+    """Per AGV, the share of the shift in each state category, as stacked bars; the legend
+    gives the fleet's share of each. A state under :data:`MIN_SEGMENT_PCT` is drawn that
+    wide (taken from the widest state of the bar), so a few seconds still show."""
     lay = _layout("states_png", states_layout([v["agv"] for v in vehicles],  # type: ignore[misc]
                                               title=title))
     ax = lay.axes["states"]
     n = len(vehicles)
     y = np.arange(n)
+    shares = np.array([[float(v[f"{c}_pct"]) for c in CATEGORIES]  # type: ignore[arg-type]
+                       for v in vehicles]).reshape(n, len(CATEGORIES))
+    widths = _visible_widths(shares)
+    fleet = shares.mean(axis=0) if n else np.zeros(len(CATEGORIES))
     left = np.zeros(n)
-    for c in CATEGORIES:
-        vals = np.array([float(v[f"{c}_pct"]) for v in vehicles])  # type: ignore[arg-type]
+    for j, c in enumerate(CATEGORIES):
+        vals = widths[:, j]
         if vals.any():
             ax.add_collection(_bars(left, left + vals, y - 0.4, y + 0.4, color=CATEGORY_COLOURS[c],
-                                    label=c.replace("_", " ")), autolim=False)
+                                    label=f"{c.replace('_', ' ')} {fleet[j]:.1f} %"),
+                              autolim=False)
             left += vals
     if left.any():
-        ax.legend(fontsize=SMALL, frameon=False, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+        ax.legend(fontsize=SMALL, frameon=False, loc="upper left", bbox_to_anchor=(1.01, 1.0),
+                  title="fleet share", title_fontsize=SMALL, alignment="left")
     return _finish(lay, path)
 
 
 def hourly_png(path: str, hourly: Sequence[Mapping[str, object]], *, title: str) -> str:
     """Tasks completed per hour (bars) and that hour's lead time p50 and p95 (lines)."""
-    fig = _figure(7.0, 3.4)
-    ax = fig.add_axes((0.08, 0.14, 0.78, 0.76))
+    from matplotlib.ticker import MaxNLocator
+
+    fig = _figure(7.0, 3.6)
+    ax = fig.add_axes((0.08, 0.23, 0.78, 0.68))
     x = np.array([int(r["hour"]) for r in hourly])  # type: ignore[call-overload]
     done = np.array([int(r["tasks_completed"]) for r in hourly])  # type: ignore[call-overload]
     ax.add_collection(_bars(x - 0.4, x + 0.4, np.zeros(len(x)), done, color="#1f77b4",
@@ -467,15 +599,21 @@ def hourly_png(path: str, hourly: Sequence[Mapping[str, object]], *, title: str)
     ax.tick_params(labelsize=SMALL)
     _title(ax, title)
     ax2 = ax.twinx()
+    top = 0.0
     for q, style in (("p50", "-"), ("p95", "--")):
         v = np.array([float(r[f"lead_time_{q}_s"]) if r[f"lead_time_{q}_s"] is not None
                       else np.nan for r in hourly]) / 60.0
+        top = max(top, float(np.nanmax(v, initial=0.0)) if len(v) else 0.0)
         ax2.plot(x, v, style, color="#d62728", marker="o", ms=3, lw=1.2, label=f"lead time {q}")
     ax2.set_ylabel("lead time (min)", fontsize=LABEL, color="#d62728")
-    ax2.set_ylim(bottom=0)
-    _ticks(ax2.yaxis)
+    ax2.set_ylim(0, max(top, 1.0) * 1.15)
+    # four to six round values, fractions of a minute allowed: a short range keeps its ticks
+    ax2.yaxis.set_major_locator(MaxNLocator(nbins=5, steps=[1, 2, 2.5, 5, 10], min_n_ticks=4))
     ax2.tick_params(labelsize=SMALL)
-    ax2.legend(fontsize=SMALL, frameon=False, loc="upper right")
+    handles = ax.get_legend_handles_labels()[0] + ax2.get_legend_handles_labels()[0]
+    # under the axis label, out of the bars' and lines' way
+    ax2.legend(handles=handles, fontsize=SMALL, frameon=False, loc="upper center", ncol=3,
+               bbox_to_anchor=(0.5, -0.15), borderaxespad=0.0)
     return _save(fig, path)
 
 

@@ -75,6 +75,7 @@ def write_report(log_: RunLog, out_dir: str | os.PathLike[str], *,
                  stations: Mapping[str, Cell] | None = None,
                  chargers: Mapping[str, Sequence[Cell] | Cell] | None = None,
                  depots: Mapping[str, Cell] | None = None,
+                 charge_below_pct: float | None = None, resume_above_pct: float | None = None,
                  plots: bool = True, workers: PlotWorkers | None = None) -> list[str]:
     """Write the report of one run into ``out_dir``; returns the paths written, in order.
 
@@ -82,15 +83,17 @@ def write_report(log_: RunLog, out_dir: str | os.PathLike[str], *,
     routes and congestion pictures); ``pitch_m``: the cell size, shown on the map pictures;
     ``stations`` / ``depots``: name -> cell; ``chargers``: name -> its charging points' cells
     in point order (also lists chargers that had no session in ``chargers.csv``);
-    ``plots=False`` writes the CSV files and the page only; ``workers``: warm plotting
+    ``charge_below_pct`` / ``resume_above_pct``: the charging policy's thresholds, drawn on
+    ``soc.png`` and shown on the page when given; ``plots=False`` writes the CSV files and the page only; ``workers``: warm plotting
     processes (:class:`reports.workers.PlotWorkers`, started when the run started) that draw
     the pictures while the CSV files are written; without them the pictures are drawn here.
     The files are the same either way.
     """
     with _caller_heap_frozen():
         return _write_report(log_, out_dir, blocked=blocked, pitch_m=pitch_m, stations=stations,
-                             chargers=chargers, depots=depots, plots=plots,
-                             workers=workers or PlotWorkers(0))
+                             chargers=chargers, depots=depots,
+                             thresholds=_thresholds(charge_below_pct, resume_above_pct),
+                             plots=plots, workers=workers or PlotWorkers(0))
 
 
 @contextmanager
@@ -118,8 +121,8 @@ def _write_report(log_: RunLog, out_dir: str | os.PathLike[str], *,
                   blocked: np.ndarray | None, pitch_m: float | None,
                   stations: Mapping[str, Cell] | None,
                   chargers: Mapping[str, Sequence[Cell] | Cell] | None,
-                  depots: Mapping[str, Cell] | None, plots: bool,
-                  workers: PlotWorkers) -> list[str]:
+                  depots: Mapping[str, Cell] | None, thresholds: dict[str, float | None],
+                  plots: bool, workers: PlotWorkers) -> list[str]:
     t0 = time.perf_counter()
     out_dir = os.fspath(out_dir)
     mask = None if blocked is None else _blocked(blocked)
@@ -149,7 +152,7 @@ def _write_report(log_: RunLog, out_dir: str | os.PathLike[str], *,
         later: list[tuple[str, PlotJob]] = []
 
         def chart_jobs() -> list[PlotJob]:
-            later.extend(_chart_jobs(log_, tabulate(), out_dir))
+            later.extend(_chart_jobs(log_, tabulate(), out_dir, thresholds))
             return [job for _, job in later]
 
         workers.draw([job for _, job in first], then=chart_jobs, between=write_csvs)
@@ -169,6 +172,23 @@ def _write_report(log_: RunLog, out_dir: str | os.PathLike[str], *,
     log.debug("report in %.3f s (CSV files and plots %.3f s, %d plot workers)",
               time.perf_counter() - t0, t1 - t0, len(workers))
     return paths
+
+
+def _thresholds(charge_below_pct: float | None,
+                resume_above_pct: float | None) -> dict[str, float | None]:
+    """The charging thresholds, checked (each ``None`` or a per cent)."""
+    out: dict[str, float | None] = {}
+    for name, value in (("charge_below_pct", charge_below_pct),
+                        ("resume_above_pct", resume_above_pct)):
+        if value is not None:
+            try:
+                value = float(value)
+            except (TypeError, ValueError):
+                raise ReportError(f"{name}: expected a number (%), got {value!r}") from None
+            if not 0.0 <= value <= 100.0:
+                raise ReportError(f"{name}: expected a per cent from 0 to 100, got {value:g}")
+        out[name] = value
+    return out
 
 
 def _site_args(stations: Mapping[str, Cell] | None,
@@ -200,7 +220,9 @@ def prepare_report(workers: PlotWorkers, *, scenario: str, seed: int, agvs: Sequ
                    hours: float, blocked: np.ndarray | None = None, pitch_m: float | None = None,
                    stations: Mapping[str, Cell] | None = None,
                    chargers: Mapping[str, Sequence[Cell] | Cell] | None = None,
-                   depots: Mapping[str, Cell] | None = None) -> None:
+                   depots: Mapping[str, Cell] | None = None,
+                   charge_below_pct: float | None = None,
+                   resume_above_pct: float | None = None) -> None:
     """Have the plot workers render the fixed parts of this run's pictures now (the map,
     the sites, the axes, the titles), while the run goes on; call it when the run starts,
     with what :func:`write_report` will get at its end (``agvs``: the AGV ids). A picture
@@ -218,11 +240,13 @@ def prepare_report(workers: PlotWorkers, *, scenario: str, seed: int, agvs: Sequ
     if mask is not None:
         sites = dict(stations=st, chargers=ch or {}, depots=dp)
         layouts += [("routes_png", plots.routes_layout(mask, **sites, title=title["routes.png"],
-                                                       agvs=len(agvs))),
+                                                       agvs=agvs)),
                     ("congestion_png", plots.congestion_layout(
                         mask, **sites, title=title["congestion.png"]))]
-    layouts += [("soc_png", plots.soc_layout(title=title["soc.png"], agvs=len(agvs),
-                                             hours=hours)),
+    layouts += [("soc_png", plots.soc_layout(
+                    title=title["soc.png"], agvs=len(agvs), hours=hours,
+                    thresholds=plots.soc_thresholds(**_thresholds(charge_below_pct,
+                                                                   resume_above_pct)))),
                 ("states_png", plots.states_layout(agvs, title=title["states.png"]))]
     workers.prepare(layouts)
 
@@ -235,16 +259,20 @@ def _map_jobs(log_: RunLog, out_dir: str, mask: np.ndarray | None, pitch_m: floa
         return []
     title = _log_titles(log_, pitch_m)
     sites = dict(stations=dict(stations), chargers=dict(chargers), depots=dict(depots))
-    return [(f, (fn, os.path.join(out_dir, f), (data, mask), dict(sites, title=title[f])))
-            for f, fn, data in (("routes.png", "routes_png", dict(log_.routes)),
-                                ("congestion.png", "congestion_png", dict(log_.cell_visits)))]
+    agvs = sorted(v.agv for v in log_.vehicles)  # every AGV, also one that never moved
+    return [(f, (fn, os.path.join(out_dir, f), (data, mask), dict(sites, title=title[f], **extra)))
+            for f, fn, data, extra in (
+                ("routes.png", "routes_png", dict(log_.routes), {"agvs": agvs}),
+                ("congestion.png", "congestion_png", dict(log_.cell_visits), {}))]
 
 
-def _chart_jobs(log_: RunLog, tables: Tables, out_dir: str) -> list[tuple[str, PlotJob]]:
+def _chart_jobs(log_: RunLog, tables: Tables, out_dir: str,
+                thresholds: Mapping[str, float | None]) -> list[tuple[str, PlotJob]]:
     """(file, job) of the pictures drawn from the tables."""
     title = _log_titles(log_)
     return [(f, (fn, os.path.join(out_dir, f), (data,), {"title": title[f], **extra}))
             for f, fn, data, extra in (
-                ("soc.png", "soc_png", tables.series, {"hours": log_.shift_hours}),
+                ("soc.png", "soc_png", tables.series, {"hours": log_.shift_hours,
+                                                       **thresholds}),
                 ("states.png", "states_png", tables.vehicles, {}),
                 ("hourly.png", "hourly_png", tables.hourly, {}))]

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import reports.workers as workers_mod
-from reports import PLOT_FILES, prepare_report, write_report
+from reports import PLOT_FILES, ReportError, prepare_report, write_report
 from reports.workers import PlotWorkers
 from tests.reports.test_shift_kpis import CHARGERS, toy
 
@@ -167,3 +167,26 @@ def test_no_workers_draws_here(tmp_path, in_process):
     assert _files(tmp_path) == in_process
     with pytest.raises(ValueError, match="workers: expected >= 0"):
         PlotWorkers(-1)
+
+
+def test_small_maps_per_agv_and_thresholds_drawn_ahead_give_the_same_bytes(tmp_path):
+    """Many AGVs: a small map each (every map a layer over the prepared background), and the
+    charging thresholds on soc.png: pixel for pixel one full draw."""
+    log = _log()
+    log.routes = {a: [[(0, a), (1, a), (2, a), (2, a + 1)], [(2, a + 1), (3, a + 1), (2, a + 1)]]
+                  for a in range(1, 9)}
+    log.fleet_size = 8  # as the titles say (AGVs 3-8 only drive: no records of their own)
+    kw = dict(SITES, charge_below_pct=25.0, resume_above_pct=80.0)
+    write_report(log, tmp_path / "here", **kw)
+    with PlotWorkers(2) as w:
+        prepare_report(w, scenario=log.scenario, seed=log.seed, agvs=range(1, 9),
+                       hours=log.shift_hours, **kw)
+        write_report(log, tmp_path / "workers", workers=w, **kw)
+        used = _prepared(w)
+    assert used["routes.png"] and used["soc.png"]
+    assert _files(tmp_path / "workers") == _files(tmp_path / "here")
+
+
+def test_thresholds_are_checked(tmp_path):
+    with pytest.raises(ReportError, match="resume_above_pct: expected a per cent"):
+        write_report(_log(), tmp_path, plots=False, resume_above_pct=180)
