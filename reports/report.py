@@ -44,7 +44,8 @@ PLOT_FILES = {
 _HTML_VEHICLE_COLUMNS = (("agv", "tasks_done", "utilisation_pct")
                          + tuple(f"{c}_pct" for c in CATEGORIES)
                          + ("distance_loaded_m", "distance_empty_m", "energy_consumed_wh",
-                            "energy_charged_wh", "wh_per_task", "soc_min_pct"))
+                            "energy_charged_wh", "wh_per_task", "soc_min_pct",
+                            "charge_sessions"))
 
 
 def _cell(value: object, what: str) -> Cell:
@@ -164,10 +165,14 @@ def _write_report(log_: RunLog, out_dir: str | os.PathLike[str], *,
         write_csvs()
     tables = tabulate()
     t1 = time.perf_counter()
+    # a stations table when the tables have one (``stations.csv``, added by its own module)
+    station_rows = getattr(tables, "stations", None)
     page = report_html(tables.summary, vehicles=tables.vehicles,
                        vehicle_columns=_HTML_VEHICLE_COLUMNS, chargers=tables.chargers,
                        charger_columns=CHARGER_COLUMNS, images=images, files=list(CSV_FILES),
-                       note=note)
+                       note=note, stations=station_rows,
+                       station_columns=CSV_FILES.get("stations.csv", ("", None))[1],
+                       policy=thresholds)
     paths.append(write_text_atomic(os.path.join(out_dir, "report.html"), page))
     log.debug("report in %.3f s (CSV files and plots %.3f s, %d plot workers)",
               time.perf_counter() - t0, t1 - t0, len(workers))

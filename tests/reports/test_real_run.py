@@ -136,7 +136,11 @@ def test_plots_exist_and_the_page_shows_them(run):
     shown = set(re.findall(r'<img src="([^"]+)"', page))
     assert shown == set(PLOT_FILES)
     assert "http://" not in page and "https://" not in page  # offline
-    assert "throughput_per_hour" in page
+    assert "Throughput" in page and log_hash(out) in page  # the headline, the identity
+
+
+def log_hash(out) -> str:
+    return _rows(out / "shift_summary.csv")[0]["scenario_hash"]
 
 
 def test_same_log_same_bytes(run, tmp_path):
