@@ -18,6 +18,8 @@ import math
 from html import escape
 from typing import Mapping, Sequence
 
+from reports.states import CATEGORIES
+
 __all__ = ["report_html", "human", "label"]
 
 _CSS = """
@@ -239,9 +241,7 @@ def _kv(title: str, rows: Sequence[tuple[str, object]]) -> str:
 
 def _groups(summary: Mapping[str, object], extra: Mapping[str, object]) -> str:
     values = {**summary, **{k: v for k, v in extra.items() if v is not None}}
-    categories = [k for k in summary if k.endswith("_pct") and k not in
-                  {c for _, cols in _GROUPS for c in cols}
-                  and k[: -len("_pct")] in _category_names(summary)]
+    categories = [f"{c}_pct" for c in CATEGORIES if f"{c}_pct" in summary]
     shown: set[str] = set(_IDENTITY)
     parts = []
     for title, cols in _GROUPS:
@@ -257,12 +257,6 @@ def _groups(summary: Mapping[str, object], extra: Mapping[str, object]) -> str:
     if other:
         parts.append(_kv("Other", other))
     return '<div class="groups">' + "".join(parts) + "</div>"
-
-
-def _category_names(summary: Mapping[str, object]) -> set[str]:
-    from reports.states import CATEGORIES  # the report's own state categories
-
-    return set(CATEGORIES)
 
 
 def _grid(rows: Sequence[Mapping[str, object]], columns: Sequence[str], *,
