@@ -61,7 +61,6 @@ def child_run(scenario: str, hours: float, planner: str | None, trace_file: str 
               report: str = "workers") -> dict:
     """One run in this process; ``report``: ``workers`` (as ``agv-des run``), ``here`` (drawn
     in this process) or ``none`` (no report at all: the reference of the report's cost)."""
-    from agv_des.commands.run import report_inputs
     from agv_des.config import load_scenario
     from agv_des.sim import World
     from reports import prepare_report, write_report
@@ -76,7 +75,7 @@ def child_run(scenario: str, hours: float, planner: str | None, trace_file: str 
         plot_workers = report == "workers"
         with PlotWorkers(None if plot_workers else 0) as workers:
             prepare_report(workers, scenario=sc.name, seed=sc.seed,
-                           agvs=range(1, sc.fleet.count + 1), hours=hours, **report_inputs(sc))
+                           agvs=range(1, sc.fleet.count + 1), hours=hours, **sc.report_inputs())
             world = World(sc, seed=sc.seed, hours=hours, out_dir=out, planner=planner,
                           trace=trace)
             try:
@@ -87,7 +86,7 @@ def child_run(scenario: str, hours: float, planner: str | None, trace_file: str 
             rss_sim = _rss_mb()  # peak of the simulation itself, before the report is drawn
             t1 = time.perf_counter()
             if report != "none":
-                write_report(log, out, workers=workers, **report_inputs(sc))
+                write_report(log, out, workers=workers, **sc.report_inputs())
             t_report = time.perf_counter() - t1
     if trace_file:
         with open(trace_file, "wb") as fh:

@@ -11,7 +11,7 @@ from agv_des.commands._args import nonneg_int, positive_float
 from agv_des.errors import UsageError
 from planner.registry import FLEET_PLANNERS
 
-__all__ = ["add_parser", "run", "default_out_dir", "report_inputs"]
+__all__ = ["add_parser", "run", "default_out_dir"]
 
 
 
@@ -24,13 +24,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--planner", choices=tuple(FLEET_PLANNERS), help="override the scenario's planner")
     p.add_argument("--gui", action="store_true", help="watch the run in sumo-gui (needs a display)")
     p.set_defaults(handler=run)
-
-
-def report_inputs(scenario) -> dict:
-    """The map and sites ``reports.write_report`` draws the route and congestion plots on."""
-    return dict(blocked=scenario.grid.blocked, pitch_m=scenario.grid.pitch,
-                stations=dict(scenario.stations), depots=dict(scenario.depots),
-                chargers={n: tuple(map(tuple, c.cells)) for n, c in scenario.chargers.items()})
 
 
 def default_out_dir(name: str, seed: int) -> str:
@@ -67,13 +60,13 @@ def _run(args: argparse.Namespace, *, scenario, workers) -> int:
     out = args.out or default_out_dir(scenario.name, scenario.seed)
     prepare_report(workers, scenario=scenario.name, seed=scenario.seed,
                    agvs=range(1, scenario.fleet.count + 1), hours=scenario.shift.hours,
-                   **report_inputs(scenario))
+                   **scenario.report_inputs())
     stop = StopRequest()
     previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         with _Progress(scenario.shift.hours * 3600.0) as bar:
             log = run_shift(scenario, out_dir=out, gui=args.gui, progress=bar.update, stop=stop)
-        paths = write_report(log, out, workers=workers, **report_inputs(scenario))
+        paths = write_report(log, out, workers=workers, **scenario.report_inputs())
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)

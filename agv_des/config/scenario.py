@@ -134,6 +134,15 @@ class Scenario:
     def warmup_s(self) -> float:
         return self.shift.warmup_h * 3600.0
 
+    def report_inputs(self) -> dict:
+        """What :func:`reports.write_report` draws on: the map, the sites and the charging
+        thresholds (``agv-des run`` and the sweep's runs pass the same)."""
+        return dict(blocked=self.grid.blocked, pitch_m=self.grid.pitch,
+                    stations=dict(self.stations), depots=dict(self.depots),
+                    chargers={n: tuple(map(tuple, c.cells)) for n, c in self.chargers.items()},
+                    charge_below_pct=self.policy.charge_below_pct,
+                    resume_above_pct=self.policy.resume_above_pct)
+
     # -- what-ifs ---------------------------------------------------------------------
     def with_overrides(self, *, seed: int | None = None, hours: float | None = None,
                        planner: str | None = None, fleet_count: int | None = None,

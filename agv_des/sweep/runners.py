@@ -77,10 +77,11 @@ _ONE_SIMULATION = threading.Lock()
 
 def write_run_report(run_log, out_dir: str, scenario) -> list[str]:
     """Write one run's report (``scenario`` is the run's): the one place the sweep calls
-    :func:`reports.write_report`, so its options are set here."""
+    :func:`reports.write_report`, so its options are set here: the same map, sites and
+    thresholds as ``agv-des run``, so every run folder holds the full report."""
     from reports import write_report
 
-    return write_report(run_log, out_dir)
+    return write_report(run_log, out_dir, **scenario.report_inputs())
 
 
 def _leading(spec: RunSpec) -> dict:

@@ -88,6 +88,8 @@ def test_pool_sweep_writes_rows_summary_plot_and_recommendation(pool2, capsys):
     for run in RUN_IDS:
         assert (pool2 / "runs" / run / "shift_summary.csv").is_file()
         assert (pool2 / "runs" / run / "tasks.csv").is_file()
+        for picture in ("routes.png", "congestion.png", "soc.png", "states.png", "hourly.png"):
+            assert (pool2 / "runs" / run / picture).stat().st_size > 0, picture
     summary = _read(pool2 / "sweep_summary.csv")
     assert [s["fleet_size"] for s in summary] == ["1", "2"]
     for s, n in zip(summary, (1, 2)):
