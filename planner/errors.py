@@ -9,6 +9,7 @@ __all__ = [
     "ParameterError",
     "NoPathError",
     "PlanningFailed",
+    "PlanningInterrupted",
     "ValidationError",
 ]
 
@@ -56,6 +57,20 @@ class PlanningFailed(PlannerError):
         self.agent = agent
         self.reason = reason
         super().__init__(f"agent {agent}: {reason}")
+
+
+class PlanningInterrupted(PlannerError):
+    """The caller's ``should_stop()`` returned True and the planner gave up.
+
+    ``result`` is the best complete result found so far when the planner has one (the
+    anytime search :func:`planner.lns.improve` returns its current
+    :class:`~planner.lns.LnsResult`), else ``None``. Tables passed in are left as they were.
+    """
+
+    def __init__(self, message: str = "planning interrupted by a stop request", *,
+                 result: object = None) -> None:
+        self.result = result
+        super().__init__(message)
 
 
 class ValidationError(PlannerError):

@@ -27,17 +27,19 @@ from __future__ import annotations
 import bisect
 import inspect
 import time
+from typing import Callable
 
 import numpy as np
 
-from planner.errors import NoPathError, ParameterError
+from planner.errors import NoPathError, ParameterError, PlanningInterrupted
 from planner.grid import Cell, Grid
 from planner.reservations import FOREVER, Plan, ReservationTable
 from planner.sipp import avoid_mask, check_request, explain_failure, sipp
 
 __all__ = ["pp_iac"]
 
-_FIXED = {"grid", "start", "goal", "connectivity", "seed", "corner_cutting", "pheromone"}
+_FIXED = {"grid", "start", "goal", "connectivity", "seed", "corner_cutting", "pheromone",
+          "should_stop"}
 
 
 def _colony():
@@ -96,7 +98,7 @@ def pp_iac(grid: Grid, start: Cell, goal: Cell, *, reservations: ReservationTabl
            agent: int | None = None, start_time: int = 0, connectivity: int = 4,
            avoid: object = None, seed: object = None, attempts: int = 10,
            max_wait: int | None = 0, corridor: int = 1, deadline: float | None = None,
-           **colony: object) -> Plan:
+           should_stop: Callable[[], bool] | None = None, **colony: object) -> Plan:
     """A conflict-free plan from an IAC route repaired by waits and obstacles (module doc).
 
     ``attempts`` bounds the IAC routes tried, ``max_wait`` the steps of waiting and side
@@ -104,7 +106,9 @@ def pp_iac(grid: Grid, start: Cell, goal: Cell, *, reservations: ReservationTabl
     route usable for side steps. ``colony`` options go to :func:`planner.aco.iac.iac`
     (``ants``, ``iterations``, ``alpha``, ``beta``, ``rho``, ...); ``seed`` seeds one child
     stream per agent and attempt. ``deadline`` is a :func:`time.perf_counter` value after
-    which no new attempt starts.
+    which no new attempt starts. ``should_stop`` is asked before each attempt and by the
+    colony between its chunks of iterations; True raises
+    :class:`~planner.errors.PlanningInterrupted`.
     """
     iac = _colony()
     allowed = set(inspect.signature(iac).parameters) - _FIXED
@@ -146,10 +150,14 @@ def pp_iac(grid: Grid, start: Cell, goal: Cell, *, reservations: ReservationTabl
         if deadline is not None and time.perf_counter() > deadline:
             why = "time limit reached"
             break
+        if should_stop is not None and should_stop():
+            raise PlanningInterrupted(f"agent {agent}: pp-iac interrupted by a stop request "
+                                      f"before attempt {attempt + 1}")
         own = Grid(blocked, pitch=grid.pitch, name=grid.name)
         try:
             route = iac(own, start, goal, connectivity=connectivity,
-                        seed=_seed_for(seed, agent, attempt), **colony).cells
+                        seed=_seed_for(seed, agent, attempt), should_stop=should_stop,
+                        **colony).cells
         except NoPathError:
             what = f"the conflict points {obstacles}" if obstacles else "the avoided start cells"
             why = f"{what} cut the route to the goal (pp-iac, attempt {attempt + 1})"

@@ -39,7 +39,7 @@ from typing import Callable, Sequence
 import numpy as np
 from numba import njit
 
-from planner.errors import NoPathError, ParameterError, PlanningFailed
+from planner.errors import NoPathError, ParameterError, PlanningFailed, PlanningInterrupted
 from planner.grid import Cell, Grid, moves
 from planner.priority import PRIORITIES, priority_order
 from planner.reservations import Plan, ReservationTable
@@ -172,7 +172,8 @@ def prioritized_plan(grid: Grid, agents: Sequence[Agent], *,
                      reservations: ReservationTable | None = None, planner: str = "sipp",
                      connectivity: int = 4, priority: str = "battery", urgent: Sequence[int] = (),
                      restarts: int = 0, seed: int | None = None, time_limit: float | None = None,
-                     commit: bool = True, avoid_starts: bool = True, **options: object) -> PPResult:
+                     commit: bool = True, avoid_starts: bool = True,
+                     should_stop: Callable[[], bool] | None = None, **options: object) -> PPResult:
     """Plan ``agents`` one after another in priority order (Algorithm 1).
 
     ``reservations`` holds the higher-priority traffic already planned (parked AGVs
@@ -186,13 +187,16 @@ def prioritized_plan(grid: Grid, agents: Sequence[Agent], *,
     bounds the retries with other orders after a failure (see the module docstring; random
     orders are drawn from ``seed``); ``time_limit`` (seconds) bounds the whole call.
     ``avoid_starts=False`` gives classic PP (HCA*): lower-priority start cells are not
-    avoided. ``options`` go to the single-agent planner
-    (``max_expansions`` for sipp and astar; the colony and repair options of
-    :func:`planner.pp_iac.pp_iac` for iac).
+    avoided. ``should_stop`` is called before each agent is planned (and passed on to the
+    ant colonies of ``planner="iac"``); when it returns True the table is restored and
+    :class:`~planner.errors.PlanningInterrupted` is raised. ``options`` go to the
+    single-agent planner (``max_expansions`` for sipp and astar; the colony and repair
+    options of :func:`planner.pp_iac.pp_iac` for iac).
 
     Input errors raise (:class:`~planner.errors.ParameterError`,
     :class:`~planner.errors.GridError`, :class:`~planner.errors.NoPathError` for a goal not
-    connected to its start); a planning failure is reported in the result.
+    connected to its start); a planning failure is reported in the result; a stop request
+    raises :class:`~planner.errors.PlanningInterrupted`.
     """
     t_begin = time.perf_counter()
     if planner not in PLANNERS:
@@ -204,6 +208,8 @@ def prioritized_plan(grid: Grid, agents: Sequence[Agent], *,
         raise ParameterError(f"restarts: expected a non-negative integer, got {restarts!r}")
     if time_limit is not None and not (isinstance(time_limit, (int, float)) and time_limit > 0):
         raise ParameterError(f"time_limit: expected a positive number of seconds, got {time_limit!r}")
+    if should_stop is not None and not callable(should_stop):
+        raise ParameterError(f"should_stop: expected a callable or None, got {should_stop!r}")
     allowed = _OPTIONS.get(planner)
     if allowed is not None:
         unknown = sorted(set(options) - allowed)
@@ -265,9 +271,14 @@ def prioritized_plan(grid: Grid, agents: Sequence[Agent], *,
                 if deadline is not None and time.perf_counter() > deadline:
                     failed, reason = i, f"time limit of {time_limit:g} s reached"
                     break
+                if should_stop is not None and should_stop():
+                    table._restore(snapshot)
+                    raise PlanningInterrupted(f"prioritized planning interrupted by a stop "
+                                              f"request before agent {i} (attempt {used + 1})")
                 kwargs = dict(options)
                 if planner == "iac":
                     kwargs["deadline"] = deadline
+                    kwargs["should_stop"] = should_stop
                 try:
                     plan = best_traj(grid, a.start, a.goal, reservations=table, agent=i,
                                      start_time=a.start_time, connectivity=connectivity,
@@ -275,6 +286,9 @@ def prioritized_plan(grid: Grid, agents: Sequence[Agent], *,
                 except NoPathError as exc:
                     failed, reason = i, str(exc).removeprefix(f"agent {i}: ")
                     break
+                except PlanningInterrupted:
+                    table._restore(snapshot)
+                    raise
                 table.reserve(plan, park=True)
                 plans[i] = plan
         if failed is None:

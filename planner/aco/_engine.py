@@ -58,13 +58,14 @@ from __future__ import annotations
 
 import logging
 import math
+import time
 from dataclasses import dataclass
-from typing import Literal
+from typing import Callable, Literal
 
 import numpy as np
 from numba import njit
 
-from planner.errors import NoPathError, ParameterError
+from planner.errors import NoPathError, ParameterError, PlanningInterrupted
 from planner.grid import Cell, Grid, moves
 from planner.path import PathResult
 
@@ -78,6 +79,9 @@ _OFFSETS = {c: np.array(moves(c), dtype=np.int64) for c in (4, 8)}
 UPDATE_ACS = 0
 UPDATE_MMAS = 1
 UPDATE_IAC = 2
+
+#: With a stop request, the colony runs in chunks of about this much wall time between checks.
+_CHUNK_SECONDS = 0.1
 
 _HEURISTICS = ("detour", "octile", "euclidean")
 _DEAD_ENDS = ("backtrack", "discard")
@@ -265,8 +269,16 @@ def eta_beta(grid: Grid, goal: Cell, connectivity: int, corner_cutting: bool, he
 
 def solve(grid: Grid, start: Cell, goal: Cell, *, connectivity: int, corner_cutting: bool,
           seed: object, params: ColonyParams, rules: Rules, algorithm: str,
-          pheromone: Pheromone | None = None) -> PathResult:
-    """Run one colony; the variants' public functions end here."""
+          pheromone: Pheromone | None = None,
+          should_stop: Callable[[], bool] | None = None) -> PathResult:
+    """Run one colony; the variants' public functions end here.
+
+    ``should_stop`` is called between chunks of iterations (about ``_CHUNK_SECONDS`` of
+    work each); when it returns True, :class:`~planner.errors.PlanningInterrupted` is raised
+    and ``pheromone`` is left as it was. Chunking does not change the result.
+    """
+    if should_stop is not None and not callable(should_stop):
+        raise ParameterError(f"should_stop: expected a callable or None, got {should_stop!r}")
     start = grid.require_free(start, "start")
     goal = grid.require_free(goal, "goal")
     if not isinstance(corner_cutting, (bool, np.bool_)):
@@ -285,19 +297,40 @@ def solve(grid: Grid, start: Cell, goal: Cell, *, connectivity: int, corner_cutt
     eta_b = eta_beta(grid, goal, connectivity, corner_cutting, params.heuristic,
                      float(params.beta), float(params.eta_scale))
     iters = int(params.iterations)
+    backtrack = params.dead_end == "backtrack"
     best_path = np.zeros(n, dtype=np.int32)
+    best_mv = np.empty(n, dtype=np.int8)
     hist_best = np.full(iters + 1, np.inf)
     hist_mean = np.full(iters + 1, np.inf)
-    best_n, n_iter, length = _colony(
-        nbr, cost, eta_b, tau, grid.index(start), grid.index(goal), int(params.ants), iters,
-        float(params.alpha), bool(rules.on_moves), params.dead_end == "backtrack",
-        float(rules.q0), float(rules.xi), float(rules.tau0), int(rules.update), float(params.rho),
-        float(rules.q), float(rules.m), bool(rules.deposit_all), float(rules.lmax_floor),
-        float(rules.tau_min), float(rules.tau_max), float(rules.pbest), float(rules.mutation),
-        bool(rules.reclamp), int(rules.restart), float(rules.c), int(params.shorten),
-        _OFFSETS[connectivity], grid.width, state,
-        best_path, hist_best, hist_mean)
-    if best_n == 0:
+    fixed = (nbr, cost, eta_b, tau, grid.index(start), grid.index(goal), int(params.ants), iters,
+             float(params.alpha), bool(rules.on_moves), backtrack,
+             float(rules.q0), float(rules.xi), float(rules.tau0), int(rules.update),
+             float(params.rho), float(rules.q), float(rules.m), bool(rules.deposit_all),
+             float(rules.lmax_floor), float(rules.tau_min), float(rules.tau_max),
+             float(rules.pbest), float(rules.mutation), bool(rules.reclamp), int(rules.restart),
+             float(rules.c), int(params.shorten), _OFFSETS[connectivity], grid.width, state,
+             best_path, best_mv, hist_best, hist_mean)
+    best_n, length, last_gain = 0, np.inf, 0
+    n_iter = 0
+    # without a stop request one call runs every iteration; with one, chunks of about
+    # _CHUNK_SECONDS (the first chunk is one iteration, to time it)
+    chunk = iters if should_stop is None else 1
+    while n_iter < iters and best_n >= 0:
+        began = time.perf_counter()
+        done = n_iter
+        best_n, n_iter, length, last_gain = _colony(*fixed, n_iter, min(iters, n_iter + chunk),
+                                                    best_n, length, last_gain)
+        if should_stop is not None and best_n >= 0:
+            per = (time.perf_counter() - began) / max(n_iter - done, 1)
+            chunk = max(1, int(_CHUNK_SECONDS / max(per, 1e-9)))
+            if n_iter < iters and should_stop():
+                raise PlanningInterrupted(f"{algorithm}: colony interrupted by a stop request "
+                                          f"after {n_iter} of {iters} iterations")
+    if best_n == 0 and not backtrack:
+        # no ant arrived at all: one rescue iteration with backtracking ants
+        best_n, n_iter, length, last_gain = _colony(*fixed, iters, iters + 1, best_n, length,
+                                                    last_gain)
+    if best_n <= 0:
         raise NoPathError(start, goal, reason="the goal is unreachable under the move rule")
     if n_iter > iters:
         log.warning("%s: no ant reached %s from %s in %d iterations; a rescue iteration with "
@@ -627,11 +660,17 @@ def _shorten(route, mv, n, nbr, cost, width, conn8, move_of, offsets, run, pos, 
 @njit(cache=True)
 def _colony(nbr, cost, eta_b, tau, start, goal, ants, iterations, alpha, on_moves, backtrack,
             q0, xi, tau0, update, rho, q, m, deposit_all, lmax_floor, tau_min, tau_max, pbest,
-            mutation, reclamp, restart, c_init, shorten, offsets, width, s, best_path, hist_best,
-            hist_mean):
-    """Run the colony. Returns ``(cells in the best route, iterations recorded, its length)``;
-    the best route goes to ``best_path``, per-iteration best and mean lengths to the
-    histories (``inf`` where no ant arrived)."""
+            mutation, reclamp, restart, c_init, shorten, offsets, width, s, best_path, best_mv,
+            hist_best, hist_mean, it_first, it_stop, best_n, best_len, last_gain):
+    """Run iterations ``it_first .. it_stop - 1`` of the colony (``iterations`` is the total;
+    an iteration at or past it is the rescue iteration). The colony's state lives in
+    ``tau``, ``s``, ``best_path`` / ``best_mv`` and the carried ``best_n``, ``best_len`` and
+    ``last_gain``, so consecutive chunks run exactly as one call would.
+
+    Returns ``(cells in the best route, next iteration, its length, last_gain)``, with
+    ``-1`` cells when a backtracking ant proved the goal unreachable; the best route goes to
+    ``best_path``, per-iteration best and mean lengths to the histories (``inf`` where no ant
+    arrived)."""
     n, k = nbr.shape
     size = tau.shape[0]
     visited = np.zeros(n, dtype=np.int64)
@@ -645,7 +684,6 @@ def _colony(nbr, cost, eta_b, tau, start, goal, ants, iterations, alpha, on_move
     raw = np.empty(max(shorten, 1), dtype=np.float64)
     raw_counts = np.empty(max(shorten, 1), dtype=np.int64)
     raw_paths = np.empty((max(shorten, 1), n), dtype=np.int32)
-    best_mv = np.empty(n, dtype=np.int8)
     pos = np.zeros(n, dtype=np.int64)
     out = np.empty(2 * n, dtype=np.int32)  # a shortened route may cross itself before cutting
     omv = np.empty(2 * n, dtype=np.int8)
@@ -656,13 +694,9 @@ def _colony(nbr, cost, eta_b, tau, start, goal, ants, iterations, alpha, on_move
     for mm in range(k):
         move_of[(offsets[mm, 1] + 1) * 3 + offsets[mm, 0] + 1] = mm
     run = _runs(nbr, offsets, width) if shorten else np.zeros((k, 1), dtype=np.int32)
-    best_n = 0
-    best_len = np.inf
-    last_gain = 0
     stamp = 0
-    n_iter = iterations
-    it = 0
-    while it < n_iter:
+    it = it_first
+    while it < it_stop:
         walk_back = backtrack or it >= iterations  # the rescue iteration backtracks
         ib = -1
         ib_len = np.inf
@@ -676,7 +710,7 @@ def _colony(nbr, cost, eta_b, tau, start, goal, ants, iterations, alpha, on_move
             counts[a] = c
             if c == 0:
                 if walk_back:  # a depth-first ant found no way: the goal is unreachable
-                    return 0, it + 1, np.inf
+                    return -1, it + 1, np.inf, last_gain
                 continue
             length = plens[c - 1]
             lens[a] = length
@@ -777,6 +811,4 @@ def _colony(nbr, cost, eta_b, tau, start, goal, ants, iterations, alpha, on_move
             _fill_uniform(tau, c_init, s)
             last_gain = it
         it += 1
-        if it == n_iter and best_n == 0 and n_iter == iterations and not backtrack:
-            n_iter += 1  # no ant arrived at all: one rescue iteration with backtracking ants
-    return best_n, n_iter, best_len
+    return best_n, it, best_len, last_gain

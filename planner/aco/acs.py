@@ -18,7 +18,7 @@ pheromone rules.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Callable, Literal
 
 from planner.aco._engine import (UPDATE_ACS, ColonyParams, Pheromone, Rules, _check, _is_real,
                                  solve)
@@ -58,10 +58,11 @@ def acs(grid: Grid, start: Cell, goal: Cell, *, connectivity: int = 8,
         dead_end: Literal["backtrack", "discard"] = "backtrack",
         heuristic: Literal["detour", "octile", "euclidean"] = "detour",
         eta_scale: float = 4.0, shorten: int = 4,
-        pheromone: Pheromone | None = None) -> PathResult:
+        pheromone: Pheromone | None = None,
+        should_stop: Callable[[], bool] | None = None) -> PathResult:
     """Best route from ``start`` to ``goal`` by ACS (algorithm ``"acs"``).
 
-    Errors, ``seed`` and ``pheromone`` as in :func:`planner.aco.iac`.
+    Errors, ``seed``, ``pheromone`` and ``should_stop`` as in :func:`planner.aco.iac`.
     """
     params = ACSParams(ants=ants, iterations=iterations, alpha=alpha, beta=beta, rho=rho,
                        heuristic=heuristic, eta_scale=eta_scale, dead_end=dead_end,
@@ -72,4 +73,5 @@ def acs(grid: Grid, start: Cell, goal: Cell, *, connectivity: int = 8,
     steps = max(dx, dy) if connectivity == 8 else dx + dy
     rules = params.rules(_lower_bound(start, goal, connectivity), steps)
     return solve(grid, start, goal, connectivity=connectivity, corner_cutting=corner_cutting,
-                 seed=seed, params=params, rules=rules, algorithm="acs", pheromone=pheromone)
+                 seed=seed, params=params, rules=rules, algorithm="acs", pheromone=pheromone,
+                 should_stop=should_stop)

@@ -49,7 +49,7 @@ Constants the paper does not give (shared by both readings, so that only the rul
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Callable, Literal
 
 from planner.aco._engine import (UPDATE_IAC, ColonyParams, Pheromone, Rules, _check, _is_int,
                                  _is_real, solve)
@@ -127,11 +127,15 @@ def iac(grid: Grid, start: Cell, goal: Cell, *, connectivity: int = 8,
         lmax_floor: float = 0.5, reclamp: bool = True, restart: int = 50,
         dead_end: Literal["backtrack", "discard"] = "backtrack",
         heuristic: Literal["detour", "octile", "euclidean"] = "detour", eta_scale: float = 4.0,
-        shorten: int = 4, pheromone: Pheromone | None = None) -> PathResult:
+        shorten: int = 4, pheromone: Pheromone | None = None,
+        should_stop: Callable[[], bool] | None = None) -> PathResult:
     """Shortest route the IAC colony finds from ``start`` to ``goal`` (algorithm ``"iac"``).
 
     ``seed``: anything :func:`numpy.random.default_rng` takes. ``pheromone``: a
-    :class:`~planner.aco.Pheromone` to warm-start from and store into. Raises
+    :class:`~planner.aco.Pheromone` to warm-start from and store into. ``should_stop``: a
+    callable asked between chunks of iterations (at least every 0.1 s or so of colony
+    work); when it returns True the call raises :class:`~planner.errors.PlanningInterrupted`
+    (the result is the same as without it otherwise). Raises
     :class:`~planner.errors.GridError` for a blocked or outside endpoint,
     :class:`~planner.errors.ParameterError` for an option out of range and
     :class:`~planner.errors.NoPathError` when the goal is unreachable.
@@ -143,7 +147,7 @@ def iac(grid: Grid, start: Cell, goal: Cell, *, connectivity: int = 8,
                        lmax_floor=lmax_floor, reclamp=reclamp, restart=restart)
     return solve(grid, start, goal, connectivity=connectivity, corner_cutting=corner_cutting,
                  seed=seed, params=params, rules=params.rules(), algorithm="iac",
-                 pheromone=pheromone)
+                 pheromone=pheromone, should_stop=should_stop)
 
 
 def iac_paper(grid: Grid, start: Cell, goal: Cell, *, connectivity: int = 8,
@@ -151,10 +155,11 @@ def iac_paper(grid: Grid, start: Cell, goal: Cell, *, connectivity: int = 8,
               iterations: int = 200, alpha: float = 1.0, beta: float = 6.0, rho: float = 0.1,
               m: float = 1.0, c: float | None = None, tau_min: float | None = None,
               tau_max: float | None = None, mutation: float = 0.01,
-              pheromone: Pheromone | None = None) -> PathResult:
+              pheromone: Pheromone | None = None,
+        should_stop: Callable[[], bool] | None = None) -> PathResult:
     """IAC with Eq. 7-10 exactly as written (algorithm ``"iac-paper"``); see :func:`iac`."""
     params = IACParams(ants=ants, iterations=iterations, alpha=alpha, beta=beta, rho=rho,
                        m=m, c=c, tau_min=tau_min, tau_max=tau_max, mutation=mutation, **PAPER)
     return solve(grid, start, goal, connectivity=connectivity, corner_cutting=corner_cutting,
                  seed=seed, params=params, rules=params.rules(), algorithm="iac-paper",
-                 pheromone=pheromone)
+                 pheromone=pheromone, should_stop=should_stop)

@@ -1,6 +1,7 @@
 import logging
 import math
 import pathlib
+import time
 
 import numpy as np
 import pytest
@@ -353,3 +354,53 @@ def test_valid_routes_on_larger_random_grids(seed, name, density):
     r = ALGORITHMS[name](g, s, t, seed=seed, ants=10, iterations=20)
     _valid(g, r, s, t)
     assert r.length >= best - 1e-9
+
+
+# -- stop requests -------------------------------------------------------------------------
+def _stop_after(n):
+    calls = []
+
+    def should_stop():
+        calls.append(time.perf_counter())
+        return len(calls) > n
+
+    return should_stop, calls
+
+
+@pytest.mark.parametrize("name", VARIANTS)
+def test_chunked_runs_give_the_same_result(name):
+    g = Grid.from_strings(POCKET)
+    plain = ALGORITHMS[name](g, S, T, seed=3, ants=8, iterations=60)
+    never, calls = _stop_after(10 ** 9)
+    _engine_chunk = _engine._CHUNK_SECONDS
+    try:
+        _engine._CHUNK_SECONDS = 0.0      # one iteration per chunk: the most chunks
+        chunked = ALGORITHMS[name](g, S, T, seed=3, ants=8, iterations=60, should_stop=never)
+    finally:
+        _engine._CHUNK_SECONDS = _engine_chunk
+    assert chunked == plain and len(calls) == 59
+
+
+def test_rescue_iteration_also_when_chunked():
+    g = Grid.from_strings(POCKET)
+    never, _ = _stop_after(10 ** 9)
+    options = dict(ants=2, iterations=3, seed=0, beta=60.0, heuristic="octile",
+                   dead_end="discard", shorten=0)
+    chunked = iac(g, S, T, should_stop=never, **options)
+    assert chunked == iac(g, S, T, **options) and len(chunked.history_best) == 4
+
+
+def test_a_stop_request_ends_a_long_colony_within_a_second():
+    from planner.errors import PlanningInterrupted
+
+    g = read_map(MAPS / "factory_large.map")
+    free = g.free_cells()
+    start, goal = free[0], free[-1]
+    stop, calls = _stop_after(3)
+    t = time.perf_counter()
+    with pytest.raises(PlanningInterrupted, match="after .* of 100000 iterations"):
+        iac(g, start, goal, seed=0, ants=20, iterations=100_000, should_stop=stop)
+    assert len(calls) == 4 and time.perf_counter() - calls[-1] < 1.0
+    assert time.perf_counter() - t < 5.0
+    with pytest.raises(ParameterError, match="should_stop"):
+        acs(g, start, goal, should_stop="soon")

@@ -114,3 +114,25 @@ def test_cheapest_timed_plan_wins_over_a_longer_detour_without_waits():
     assert plan.cells[-1] == (7, 13)
     assert all(c[0] == 7 for c in plan.cells)             # straight down, no detour
     assert 12 < plan.cost <= 16                           # 12 moves plus a short wait
+
+
+def test_a_stop_request_reaches_the_colony_and_leaves_the_table_alone():
+    import time
+
+    from planner.errors import PlanningInterrupted
+
+    g = read_map(BENCH / "maps" / "random-32-32-10.map")
+    rows = (BENCH / "scen" / "random-32-32-10-random-1.scen").read_text().splitlines()[1:11]
+    agents = [Agent(i, (int(f[4]), int(f[5])), (int(f[6]), int(f[7])), battery=float(i))
+              for i, f in enumerate(r.split("\t") for r in rows)]
+    table = ReservationTable(g)
+    calls = []
+
+    def stop():
+        calls.append(time.perf_counter())
+        return len(calls) > 5
+
+    with pytest.raises(PlanningInterrupted):
+        prioritized_plan(g, agents, reservations=table, planner="iac", seed=0, ants=20,
+                         iterations=100_000, should_stop=stop)
+    assert len(table) == 0 and len(calls) == 6 and time.perf_counter() - calls[-1] < 1.0

@@ -1,10 +1,11 @@
 import pathlib
+import time
 
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from planner.errors import NoPathError, ParameterError, PlanningFailed
+from planner.errors import NoPathError, ParameterError, PlanningFailed, PlanningInterrupted
 from planner.grid import Grid, read_map
 from planner.prioritized import Agent, Plan, prioritized_plan
 from planner.reservations import ReservationTable
@@ -195,3 +196,23 @@ def test_movingai_instances_are_solved_and_valid(name, k, planner):
     res = prioritized_plan(g, agents, planner=planner, priority="distance", restarts=50, seed=0)
     assert res.solved
     validate(g, res.plans, agents=agents)
+
+
+def test_a_stop_request_interrupts_prioritized_planning_and_restores_the_table():
+    g = read_map(BENCH / "maps" / "random-32-32-10.map")
+    rows = (BENCH / "scen" / "random-32-32-10-random-1.scen").read_text().splitlines()[1:101]
+    agents = [Agent(i, (int(f[4]), int(f[5])), (int(f[6]), int(f[7])))
+              for i, f in enumerate(r.split("\t") for r in rows)]
+    calls = []
+
+    def stop():
+        calls.append(time.perf_counter())
+        return len(calls) > 30
+
+    table = ReservationTable(g)
+    with pytest.raises(PlanningInterrupted, match="before agent"):
+        prioritized_plan(g, agents, reservations=table, priority="distance", should_stop=stop)
+    assert len(calls) == 31 and len(table) == 0
+    assert time.perf_counter() - calls[-1] < 1.0
+    with pytest.raises(ParameterError, match="should_stop"):
+        prioritized_plan(g, agents, should_stop=True)
