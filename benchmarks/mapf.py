@@ -12,14 +12,17 @@ Two parts:
 * a sweep over k for every map and scen (``random-1..3``), for the success-rate plot.
 
 Planners: ``pp-sipp``, ``pp-astar``, ``pp-iac`` (this project, as ``agv-des mapf`` runs them:
-distance priority, restarts until the time limit) and ``pymapf`` (its ``"prioritized"``
-solver, pure Python, run in a child process that is stopped at the time limit).
+distance priority, restarts until the time limit), ``lns`` (pp-sipp followed by the anytime
+MAPF-LNS of :mod:`planner.lns`, both within ``--lns-time-limit``, 1 s by default, seed 0) and
+``pymapf`` (its ``"prioritized"`` solver, pure Python, run in a child process that is stopped
+at the time limit).
 
 Usage::
 
     python benchmarks/mapf.py                       # everything (slow: pymapf and pp-iac)
     python benchmarks/mapf.py --quick               # reference rows only, short limits
     python benchmarks/mapf.py --planners pp-sipp --json benchmarks/results/mapf.json
+    python benchmarks/mapf.py --planners pp-sipp,lns --no-sweep --json /tmp/lns.json
 
 Writes ``benchmarks/results/mapf.md`` (tables) and ``mapf_success.png`` (plot).
 """
@@ -42,7 +45,9 @@ sys.path.insert(0, str(ROOT))
 
 from agv_des.mapf_io import read_scen  # noqa: E402
 from planner.distance import distance_field  # noqa: E402
+from planner.errors import PlanningFailed  # noqa: E402
 from planner.grid import Grid, read_map  # noqa: E402
+from planner.lns import lns_plan, warm_up as lns_warm_up  # noqa: E402
 from planner.prioritized import Agent, prioritized_plan  # noqa: E402
 from planner.reservations import Plan  # noqa: E402
 from planner.validate import violations  # noqa: E402
@@ -64,7 +69,8 @@ REFERENCE = {
     ("empty-32-32", "even-1", 100): (2028, (4, 2066), (6, 2099), None, (186, 2046)),
 }
 SWEEP_KS = (10, 25, 50, 75, 100, 125, 150, 200, 250, 300, 400, 500)
-STYLES = {"pp-sipp": ("-", "o"), "pp-astar": ("--", "s"), "pp-iac": (":", "^"), "pymapf": ("-.", "x")}
+STYLES = {"pp-sipp": ("-", "o"), "pp-astar": ("--", "s"), "pp-iac": (":", "^"), "pymapf": ("-.", "x"),
+          "lns": ("-", "D")}
 
 
 def load(name: str, scen: str, k: int) -> tuple[Grid, list[Agent]]:
@@ -92,6 +98,21 @@ def run_ours(planner: str, grid: Grid, agents: list[Agent], time_limit: float,
     out["violations"] = (len(violations(grid, res.plans, agents=agents, connectivity=4))
                          if res.solved else 0)
     return out
+
+
+def run_lns(grid: Grid, agents: list[Agent], time_limit: float) -> dict:
+    """pp-sipp (distance priority, restarts) then LNS, all within ``time_limit``."""
+    try:
+        res = lns_plan(grid, agents, time_limit=time_limit, connectivity=4, priority="distance",
+                       restarts=100_000, seed=0)
+    except PlanningFailed as exc:
+        return {"solved": False, "seconds": time_limit, "soc": None, "violations": 0,
+                "reason": str(exc), "restarts": 0, "makespan": None}
+    return {"solved": True, "seconds": res.seconds, "restarts": 0, "soc": res.sum_of_costs,
+            "makespan": res.makespan, "reason": None, "pp_soc": res.initial_sum_of_costs,
+            "pp_seconds": res.pp_seconds, "iterations": res.iterations,
+            "improvements": res.improvements, "uses": res.uses, "gains": res.gains,
+            "violations": len(violations(grid, res.plans, agents=agents, connectivity=4))}
 
 
 def _pymapf_child(conn, blocked, agents) -> None:
@@ -142,6 +163,8 @@ def run_pymapf(grid: Grid, agents: list[Agent], time_limit: float) -> dict:
 def run(planner: str, grid: Grid, agents: list[Agent], args: argparse.Namespace) -> dict:
     if planner == "pymapf":
         return run_pymapf(grid, agents, args.pymapf_limit)
+    if planner == "lns":
+        return run_lns(grid, agents, args.lns_time_limit)
     options = {"ants": args.iac_ants, "iterations": args.iac_iterations} if planner == "pp-iac" else {}
     best = None
     for _ in range(args.repeat if planner == "pp-sipp" else 1):
@@ -155,6 +178,7 @@ def warm_up() -> None:
     """Load the compiled kernels (numba cache) before anything is timed."""
     grid, agents = load("random-32-32-10", "random-1", 5)
     prioritized_plan(grid, agents, priority="distance", restarts=1, commit=False)
+    lns_warm_up()
 
 
 def fmt(r: dict | None) -> str:
@@ -241,6 +265,17 @@ def goals(rows: list[dict], sweep: list[dict]) -> list[tuple[str, bool | None, s
             out.append((f"pp-sipp solves {label} (both C++ PP variants fail)", r["solved"],
                         f"{r['soc']}" if r["solved"] else "not solved"))
     for row in rows:
+        r = row["results"].get("lns")
+        lacam = row["ref"]["lacam3"]
+        if r is None or lacam is None:
+            continue
+        ok = r["solved"] and r["soc"] <= 1.05 * lacam[1]
+        gap = (r["soc"] / lacam[1] - 1) * 100 if r["solved"] else math.nan
+        out.append((f"lns {row['map']} k={row['k']} SoC within 5 % of LaCAM3 {lacam[1]} "
+                    f"in {r['seconds']:.2f} s", ok,
+                    f"{r['soc']} ({gap:+.1f} %; pp-sipp {r['pp_soc']}, {r['iterations']} "
+                    f"iterations)" if r["solved"] else "not solved"))
+    for row in rows:
         r = row["results"].get("pp-iac")
         if r is not None:
             out.append((f"pp-iac correct on {row['map']} k={row['k']}",
@@ -324,7 +359,7 @@ def plot(sweep: list[dict], planners: list[str], path: pathlib.Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--planners", default="pp-sipp,pp-astar,pp-iac,pymapf")
+    p.add_argument("--planners", default="pp-sipp,pp-astar,pp-iac,lns,pymapf")
     p.add_argument("--maps", default="", help="comma-separated map names (default: all)")
     p.add_argument("--scens", default="random-1,random-2,random-3")
     p.add_argument("--ks", default=",".join(map(str, SWEEP_KS)))
@@ -333,6 +368,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sweep-time-limit", type=float, default=10.0,
                    help="per sweep instance, our planners (s)")
     p.add_argument("--pymapf-limit", type=float, default=60.0, help="per instance, pymapf")
+    p.add_argument("--lns-time-limit", type=float, default=1.0,
+                   help="per instance, lns: pp-sipp and LNS together (s)")
     p.add_argument("--pymapf-max-agents", type=int, default=50, help="in the sweep")
     p.add_argument("--iac-max-agents", type=int, default=50)
     p.add_argument("--iac-ants", type=int, default=20)
@@ -347,7 +384,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     args.planners = [x for x in args.planners.split(",") if x]
     for name in args.planners:
-        if name not in (*OURS, "pymapf"):
+        if name not in (*OURS, "lns", "pymapf"):
             p.error(f"--planners: unknown planner {name!r}")
     args.maps = [m for m in args.maps.split(",") if m]
     args.scens = [s for s in args.scens.split(",") if s]
@@ -375,9 +412,10 @@ def main(argv: list[str] | None = None) -> int:
             "orders). Times: wall clock of the planner call (pp-sipp: best of "
             f"{args.repeat}); sum of costs in steps; LB = sum of 4-connected BFS distances; the "
             "C++ and README pymapf columns are copied from ../shared/benchmarks/README.md, the "
-            "pymapf column next to ours was measured in this run.",
+            "pymapf column next to ours was measured in this run. lns: pp-sipp then LNS "
+            f"(seed 0) within {args.lns_time_limit:g} s in all, its time is the whole call.",
             *(["", args.note] if args.note else []), "", *table, "",
-            "## Goals (issue 3)", ""]
+            "## Goals (issues 3 and 14)", ""]
     text += [f"- [{'x' if ok else ' '}] {goal}: {detail}" for goal, ok, detail in checks]
     if sweep:
         text += ["", "## Sweep (first k rows of each scen file)", "",
