@@ -201,7 +201,7 @@ class _Search:
                       for a in agents]
         self.runs = [_runs_of(p, int(t)) for p, t in zip(self.paths, self.t0)]
         self.cost = np.array([len(p) - 1 for p in self.paths], dtype=np.int64)
-        self.changed = np.zeros(len(agents), dtype=bool)
+        self.out = {a.id: plans[a.id] for a in agents}   # Plan objects, updated on acceptance
         self.tabu: set[int] = set()
         deg = (grid.neighbor_table(4)[0] >= 0).sum(axis=1)   # the paper's 4-connected degree
         free = ~grid.blocked.ravel()
@@ -317,7 +317,7 @@ class _Search:
                 self.paths[i] = path
                 self.runs[i] = _runs_of(path, int(self.t0[i]))
                 self.cost[i] = len(path) - 1
-                self.changed[i] = True
+                self.out[int(self.ids[i])] = self._plan(i)
             return old - partial
         for i in group:
             self._release(i)
@@ -326,16 +326,10 @@ class _Search:
             raise TimeoutError
         return None
 
-    def plans(self, given: dict[int, Plan]) -> dict[int, Plan]:
-        w = self.grid.width
-        out = {}
-        for i, a in enumerate(self.ids.tolist()):
-            if self.changed[i]:
-                p = self.paths[i]
-                out[a] = Plan(a, int(self.t0[i]), tuple(zip((p % w).tolist(), (p // w).tolist())))
-            else:
-                out[a] = given[a]
-        return out
+    def _plan(self, i: int) -> Plan:
+        p, w = self.paths[i], self.grid.width
+        cells = tuple(zip((p % w).tolist(), (p // w).tolist()))
+        return Plan(int(self.ids[i]), int(self.t0[i]), cells)
 
 
 def _as_plan_map(plans: Mapping[int, Plan] | Iterable[Plan],
@@ -472,7 +466,7 @@ def improve(grid: Grid, agents: Sequence[Agent], plans: Mapping[int, Plan] | Ite
     soc = initial
 
     def result() -> LnsResult:
-        return LnsResult(search.plans(given), soc, initial, lower, iterations, improvements,
+        return LnsResult(dict(search.out), soc, initial, lower, iterations, improvements,
                          time.perf_counter() - t_begin, dict(uses), dict(gains), tuple(history))
 
     while size > 0 and soc > lower:
