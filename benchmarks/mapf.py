@@ -112,6 +112,7 @@ def run_lns(grid: Grid, agents: list[Agent], time_limit: float) -> dict:
             "makespan": res.makespan, "reason": None, "pp_soc": res.initial_sum_of_costs,
             "pp_seconds": res.pp_seconds, "iterations": res.iterations,
             "improvements": res.improvements, "uses": res.uses, "gains": res.gains,
+            "history": [list(h) for h in res.history],
             "violations": len(violations(grid, res.plans, agents=agents, connectivity=4))}
 
 
