@@ -9,7 +9,8 @@ The public names (the colonies load on first use; they compile with numba):
 - one agent: :func:`astar`, :func:`sipp`, :func:`spacetime_astar`, the colonies :func:`iac`
   (the paper's improved ant colony), :func:`acs`, :func:`mmas` with :class:`Pheromone`;
 - the fleet: :func:`prioritized_plan` (the paper's Algorithm 1) with :class:`Agent`,
-  :class:`ReservationTable` and :class:`Plan`; :func:`validate` (the oracle);
+  :class:`ReservationTable` and :class:`Plan`; :func:`improve` and :func:`lns_plan` (anytime
+  large neighbourhood search, MAPF-LNS); :func:`validate` (the oracle);
   :data:`FLEET_PLANNERS` (the registry of fleet planner names);
 - errors: :class:`PlannerError` and its subclasses.
 
@@ -30,8 +31,10 @@ from __future__ import annotations
 import importlib
 
 from planner.astar import astar
-from planner.errors import GridError, MapFormatError, NoPathError, ParameterError, PlannerError
+from planner.errors import (GridError, MapFormatError, NoPathError, ParameterError, PlannerError,
+                            PlanningInterrupted)
 from planner.grid import Grid, parse_map, read_map
+from planner.lns import LnsResult, improve, lns_plan
 from planner.prioritized import Agent, PPResult, prioritized_plan
 from planner.registry import FLEET_PLANNERS
 from planner.reservations import Plan, ReservationTable
@@ -46,8 +49,9 @@ from planner.validate import validate
 _LAZY = {"iac": "planner.aco", "acs": "planner.aco", "mmas": "planner.aco",
          "Pheromone": "planner.aco"}
 
-__all__ = ["Agent", "FLEET_PLANNERS", "Grid", "GridError", "MapFormatError", "NoPathError",
-           "PPResult", "ParameterError", "Plan", "PlannerError", "ReservationTable", "astar",
+__all__ = ["Agent", "FLEET_PLANNERS", "Grid", "GridError", "LnsResult", "MapFormatError",
+           "NoPathError", "PPResult", "ParameterError", "Plan", "PlannerError",
+           "PlanningInterrupted", "ReservationTable", "astar", "improve", "lns_plan",
            "parse_map", "prioritized_plan", "read_map", "sipp", "spacetime_astar", "validate",
            *sorted(_LAZY)]
 

@@ -19,7 +19,8 @@ SCEN = str(BENCH / "scen" / "random-32-32-10-random-1.scen")
 
 def test_mapf_json_and_solution_csv(capsys, tmp_path):
     out = tmp_path / "sol" / "solution.csv"
-    assert main(["mapf", MAP, SCEN, "--agents", "40", "--out", str(out), "--json"]) == 0
+    assert main(["mapf", MAP, SCEN, "--agents", "40", "--out", str(out), "--json",
+                 "--time-limit", "1"]) == 0
     rep = json.loads(capsys.readouterr().out)
     assert rep["solved"] is True and rep["agents"] == 40 and rep["failed_agent"] is None
     assert rep["sum_of_costs"] >= rep["lower_bound"] > 0 and rep["makespan"] > 0
@@ -42,7 +43,7 @@ def test_mapf_json_and_solution_csv(capsys, tmp_path):
 
 
 def test_mapf_text_output_and_options(capsys):
-    assert main(["mapf", MAP, SCEN, "--agents", "10", "--planner", "pp-astar",
+    assert main(["mapf", MAP, SCEN, "--agents", "10", "--planner", "pp-astar", "--no-improve",
                  "--priority", "given", "--connectivity", "8", "--dt-steps", "1"]) == 0
     out = capsys.readouterr().out
     assert out.startswith("pp-astar: 10 agents solved") and "lower bound" in out
@@ -82,6 +83,9 @@ def test_mapf_errors_are_one_line_exit_2(capsys, tmp_path):
     assert "share the goal cell (5, 5)" in capsys.readouterr().err
     assert main(["mapf", MAP, SCEN]) == 2                       # --agents is required
     assert main(["mapf", MAP, SCEN, "--agents", "0"]) == 2
+    assert main(["mapf", MAP, SCEN, "--agents", "2", "--dt-steps", "1000000000"]) == 2
+    assert "--dt-steps: expected at most 100, got 1000000000" in capsys.readouterr().err
+    assert main(["mapf", MAP, SCEN, "--agents", "2", "--time-limit", "1e9"]) == 2
     assert main(["mapf", MAP, str(tmp_path / "missing.scen"), "--agents", "1"]) == 2
     assert "cannot read scen" in capsys.readouterr().err
 
@@ -90,3 +94,15 @@ def test_parse_scen_reports_file_and_line():
     with pytest.raises(ScenarioError, match=r"s.scen:2: optimal_length: expected a number"):
         parse_scen("version 1\n0\tm\t3\t3\t0\t0\t1\t1\tabc\n", source="s.scen")
     assert len(parse_scen("version 1\n\n0\tm\t3\t3\t0\t0\t1\t1\t1.4\n", source="s")) == 1
+
+
+def test_mapf_keeps_improving_until_the_time_limit(capsys):
+    # room-32-32-4 x 50: prioritized planning leaves a lot to gain (1629 vs LaCAM3's 1434)
+    room = str(BENCH / "maps" / "room-32-32-4.map")
+    scen = str(BENCH / "scen" / "room-32-32-4-random-1.scen")
+    assert main(["mapf", room, scen, "--agents", "50", "--time-limit", "2", "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["solved"] and rep["lns_iterations"] > 10
+    assert rep["sum_of_costs"] < rep["initial_sum_of_costs"]
+    assert 1.9 <= rep["seconds"] <= 2.2  # the whole budget used, and honoured within 10 %
+    assert rep["sum_of_costs"] >= rep["lower_bound"]
