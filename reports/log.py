@@ -8,7 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 __all__ = ["STATES", "TaskRecord", "StateSpan", "ChargeRecord", "ConflictRecord",
-           "VehicleRecord", "SocSample", "RunLog"]
+           "VehicleRecord", "SocSample", "StationVisit", "RunLog"]
 
 #: AGV states of :class:`StateSpan`; ``vehicles.csv`` folds them into the categories of
 #: :mod:`reports.states`.
@@ -23,7 +23,8 @@ STATES: tuple[str, ...] = (
     "charging",
     "parking",          # travelling empty to its depot
     "waiting_traffic",  # held in place: no conflict-free route yet (planning retry)
-    "waiting_station",  # at the depot until the next station (pickup or drop) is free
+    "waiting_queue",    # on a queue cell of the next station (pickup or drop), in its line
+    "waiting_station",  # in a station's line away from its queue cells (a waiting point, a depot)
     "broken",           # broken down (fault model)
 )
 
@@ -89,6 +90,21 @@ class VehicleRecord:
 
 
 @dataclass(frozen=True)
+class StationVisit:
+    """One AGV's visit to a station or charger: asked (``joined_s``), granted a slot
+    (``slot_s``), arrived on it (``arrived_s``), route away committed (``left_s``); ``None``
+    for what had not happened by the end of the shift."""
+
+    station: str
+    kind: str                 # "station" | "charger"
+    agv: int
+    joined_s: float
+    slot_s: float | None
+    arrived_s: float | None
+    left_s: float | None
+
+
+@dataclass(frozen=True)
 class SocSample:
     """One AGV's battery at ``t_s``; the energies are cumulative since the shift start."""
 
@@ -119,6 +135,9 @@ class RunLog:
     soc_samples: list[SocSample] = field(default_factory=list)
     routes: dict[int, list[list[tuple[int, int]]]] = field(default_factory=dict)  # distinct, no waits
     cell_visits: dict[tuple[int, int], int] = field(default_factory=dict)
+    cell_waits: dict[tuple[int, int], int] = field(default_factory=dict)  # planned wait steps
+    station_visits: list[StationVisit] = field(default_factory=list)
+    stations: tuple[str, ...] = ()      # station names, in file order (rows of stations.csv)
     soc_sample_s: float = 60.0          # interval of ``soc_samples``
     collisions: int = 0
     teleports: int = 0

@@ -33,6 +33,7 @@ from reports.energy import (CHARGE_COLUMNS, CHARGER_COLUMNS, SOC_COLUMNS, charge
 from reports.hourly import HOURLY_COLUMNS, hourly_rows
 from reports.log import STATES, RunLog, StateSpan, TaskRecord
 from reports.states import CATEGORIES, AgvTime, agv_times, spans_by_agv
+from reports.stations import STATION_COLUMNS, station_rows
 from reports.stats import mean, percentile
 from reports.traffic import (CONFLICT_COLUMNS, CONGESTION_COLUMNS, conflict_counts,
                              conflict_rows, congestion_rows)
@@ -141,6 +142,7 @@ class Tables:
     conflicts: list[dict[str, object]]
     congestion: list[dict[str, object]]
     hourly: list[dict[str, object]]
+    stations: list[dict[str, object]]
     times: dict[int, AgvTime]
     series: dict[int, np.ndarray]
 
@@ -295,7 +297,8 @@ def build_tables(log: RunLog, *, chargers: Mapping[str, Sequence[object]] | None
         summary=_summary(log, vehicles, events, charger_tab, hourly, times),
         tasks=task_rows(log), vehicles=vehicles, soc=soc_rows(series),
         charging_events=events, chargers=charger_tab, conflicts=conflict_rows(log),
-        congestion=congestion_rows(log), hourly=hourly, times=times, series=series)
+        congestion=congestion_rows(log), hourly=hourly, stations=station_rows(log),
+        times=times, series=series)
 
 
 #: file name -> (Tables attribute, fixed columns or None for the row's own keys)
@@ -309,4 +312,5 @@ CSV_FILES: dict[str, tuple[str, Sequence[str] | None]] = {
     "conflicts.csv": ("conflicts", CONFLICT_COLUMNS),
     "congestion.csv": ("congestion", CONGESTION_COLUMNS),
     "hourly.csv": ("hourly", HOURLY_COLUMNS),
+    "stations.csv": ("stations", STATION_COLUMNS),
 }

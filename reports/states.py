@@ -7,17 +7,18 @@ The simulator logs :class:`~reports.log.StateSpan` s in its own states
 category            states, and what is moved between them
 ==================  =====================================================================
 travel_loaded       ``to_drop`` minus the planned waits of its routes
-travel_empty        ``to_pickup`` and ``parking`` (to the depot) minus their planned waits
+travel_empty        ``to_pickup`` and ``parking`` (to a parking place) minus their planned waits
 loading             ``loading``
 unloading           ``unloading``
 waiting_traffic     ``waiting_traffic`` (no route, retried after a delay) plus every planned
                     wait inside a route (steps spent standing because a higher-priority
                     AGV goes first; the ``"wait"`` :class:`~reports.log.ConflictRecord` s)
-waiting_station     ``waiting_station`` (at the depot until the next station is free)
+waiting_queue       ``waiting_queue`` (on a queue cell of the next station, in its line)
+waiting_station     ``waiting_station`` (in a station's line away from its queue cells)
 to_charger          ``to_charger`` minus its planned waits
 waiting_charger     ``waiting_charger`` (queued for a charging point)
 charging            ``charging``
-idle                ``idle`` (parked at the depot with nothing to do)
+idle                ``idle`` (at a parking place with nothing to do)
 broken              ``broken`` (fault model)
 ==================  =====================================================================
 
@@ -40,14 +41,15 @@ __all__ = ["CATEGORIES", "STATE_CATEGORY", "AgvTime", "agv_times", "spans_by_agv
 
 CATEGORIES: tuple[str, ...] = (
     "travel_loaded", "travel_empty", "loading", "unloading", "waiting_traffic",
-    "waiting_station", "to_charger", "waiting_charger", "charging", "idle", "broken",
+    "waiting_queue", "waiting_station", "to_charger", "waiting_charger", "charging", "idle", "broken",
 )
 
 STATE_CATEGORY: dict[str, str] = {
     "idle": "idle", "to_pickup": "travel_empty", "loading": "loading",
     "to_drop": "travel_loaded", "unloading": "unloading", "to_charger": "to_charger",
     "waiting_charger": "waiting_charger", "charging": "charging", "parking": "travel_empty",
-    "waiting_traffic": "waiting_traffic", "waiting_station": "waiting_station",
+    "waiting_traffic": "waiting_traffic", "waiting_queue": "waiting_queue",
+    "waiting_station": "waiting_station",
     "broken": "broken",
 }
 if set(STATE_CATEGORY) != set(STATES):  # pragma: no cover - caught by the tests

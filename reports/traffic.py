@@ -72,7 +72,10 @@ def wait_steps_per_cell(routes: Iterable[Sequence[Sequence[Sequence[int]]]]) -> 
 
 def congestion_rows(log: RunLog) -> list[dict[str, object]]:
     """Rows of ``congestion.csv``, busiest cell first (ties by row, then column)."""
-    waits = wait_steps_per_cell(log.routes.values())
+    # the planned waits per cell as the simulator counted them on the routes it drove (the
+    # logged routes have their waits collapsed); logs without that count fall back to them
+    waits = Counter(log.cell_waits) if log.cell_waits else \
+        wait_steps_per_cell(log.routes.values())
     cells = set(log.cell_visits) | set(waits)
     rows = [{"x_cell": int(c[0]), "y_cell": int(c[1]), "visits": int(log.cell_visits.get(c, 0)),
              "wait_steps": int(waits.get(c, 0))} for c in cells]

@@ -252,8 +252,13 @@ class _CellCheck(_Check):
 class _Cells(_Check):
     expect = "a non-empty array of cells [[x, y], ...], one per charging point"
 
+    def __init__(self, *, empty: bool = False, expect: str | None = None) -> None:
+        self.empty = empty
+        if expect is not None:
+            self.expect = expect
+
     def __call__(self, value: object) -> tuple[Cell, ...]:
-        if not isinstance(value, (list, tuple)) or not value:
+        if not isinstance(value, (list, tuple)) or (not value and not self.empty):
             raise self.fail(value)
         out: list[Cell] = []
         for i, item in enumerate(value):
@@ -300,6 +305,8 @@ class _SpecList(_Check):
 
 
 _CELL = _CellCheck()
+#: queue cells of a station or charger, first in line first
+_QUEUE = _Cells(empty=True, expect="an array of queue cells [[x, y], ...], first in line first")
 _PCT = _Num(0, 100, unit="%")
 
 

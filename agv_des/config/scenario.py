@@ -42,8 +42,9 @@ class _State:
 class Scenario:
     """A validated scenario. Build it with :func:`load_scenario` or :func:`parse_scenario`.
 
-    Mappings are in file order: ``stations`` and ``depots`` map names to cells, ``chargers``
-    names to :class:`ChargerSpec`. AGV ``i`` (0-based) starts at depot ``start_depots[i]``.
+    Mappings are in file order: ``stations``, ``depots`` and ``waiting`` map names to cells,
+    ``station_queues`` station names to their queue cells, ``chargers`` names to
+    :class:`ChargerSpec`. AGV ``i`` (0-based) starts at depot ``start_depots[i]``.
     ``content_hash`` (SHA-256 hex) covers every value that affects the results, including
     the map's cells, the sites and the schedule rows, but not the seed, the name, the
     description, file names or ``sumo.gui``: replications of one scenario share it.
@@ -69,11 +70,15 @@ class Scenario:
     sumo: SumoSpec
     breakdowns: BreakdownSpec | None
     start_depots: tuple[str, ...]
+    #: station name -> its queue cells, first in line first (empty: no queue cells)
+    station_queues: Mapping[str, tuple[Cell, ...]] = field(default_factory=dict)
+    #: waiting points: where AGVs wait for a station, a charger or work, off the aisles
+    waiting: Mapping[str, Cell] = field(default_factory=dict)
     content_hash: str = ""
     _state: _State | None = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
-        for name in ("stations", "chargers", "depots"):
+        for name in ("stations", "chargers", "depots", "station_queues", "waiting"):
             object.__setattr__(self, name, FrozenMap(getattr(self, name)))
         object.__setattr__(self, "start_depots", tuple(self.start_depots))
         if len(self.start_depots) != self.fleet.count or \
@@ -138,7 +143,7 @@ class Scenario:
         """What :func:`reports.write_report` draws on: the map, the sites and the charging
         thresholds (``agv-des run`` and the sweep's runs pass the same)."""
         return dict(blocked=self.grid.blocked, pitch_m=self.grid.pitch,
-                    stations=dict(self.stations), depots=dict(self.depots),
+                    stations=dict(self.stations), depots={**self.depots, **self.waiting},
                     chargers={n: tuple(map(tuple, c.cells)) for n, c in self.chargers.items()},
                     charge_below_pct=self.policy.charge_below_pct,
                     resume_above_pct=self.policy.resume_above_pct)
@@ -188,6 +193,7 @@ def _content_hash(s: Scenario) -> str:
         "layout": {"pitch_m": s.layout.pitch_m, "connectivity": s.layout.connectivity},
         "stations": _plain(s.stations), "chargers": _plain(s.chargers),
         "depots": _plain(s.depots), "start_depots": list(s.start_depots),
+        "station_queues": _plain(s.station_queues), "waiting": _plain(s.waiting),
         "fleet": _plain(s.fleet),
         "tasks": [[k, _plain(getattr(s.tasks, k))] for k in
                   ("load_s", "unload_s", "flows", "due_s", "schedule")],

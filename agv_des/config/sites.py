@@ -21,11 +21,13 @@ from __future__ import annotations
 
 import math
 import os
+
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from agv_des.config.checks import (NAME_RE, InvalidField, _CELL, _show, _show_cell, _unknown_key)
+from agv_des.config.checks import (NAME_RE, _CELL, _QUEUE, InvalidField, _show, _show_cell,
+                                   _unknown_key)
 from agv_des.config.source import _FileProblem, _parse_toml, _read_text, _Source
 from agv_des.config.specs import ChargerSpec
 from agv_des.config.tomlpos import KeyPath, TomlPositions, dotted
@@ -36,7 +38,7 @@ from planner.grid import Cell, Grid
 
 __all__ = ["load_sites", "network_sites"]
 
-_SITE_TABLES = ("stations", "chargers", "depots")
+_SITE_TABLES = ("stations", "chargers", "depots", "waiting")
 
 
 @dataclass
@@ -61,6 +63,8 @@ class _Sites:
         self.stations: dict[str, Cell] = {}
         self.chargers: dict[str, ChargerSpec] = {}
         self.depots: dict[str, Cell] = {}
+        self.station_queues: dict[str, tuple[Cell, ...]] = {}
+        self.waiting: dict[str, Cell] = {}
         self.cells: list[_Site] = []
         self.owner: dict[str, tuple[str, _Source, KeyPath]] = {}
 
@@ -76,19 +80,41 @@ class _Sites:
             if not raw.get(k):
                 raise src.error((k,), f"expected a table [{k}] with at least one {k[:-1]} "
                                       f"name = [x, y], found none")
-        for kind in ("stations", "depots"):
-            target = self.stations if kind == "stations" else self.depots
-            for name, value in raw[kind].items():
+        for kind in ("stations", "depots", "waiting"):
+            target = {"stations": self.stations, "depots": self.depots,
+                      "waiting": self.waiting}[kind]
+            for name, value in raw.get(kind, {}).items():
                 key = (kind, name)
                 self._name(name, key, src)
+                queue: tuple[Cell, ...] = ()
+                where = key
+                if kind == "stations" and isinstance(value, dict):
+                    value, queue = self._station_table(key, value)
+                    where = key + ("cell",)
                 try:
                     cell = _CELL(value)
                 except InvalidField as exc:
-                    raise src.error(key, exc.reason) from None
+                    raise src.error(where, exc.reason) from None
                 target[name] = cell
                 self.cells.append(_Site(key, cell, src))
+                if kind == "stations":
+                    self.station_queues[name] = queue
+                    self.cells += [_Site(key + ("queue", i), c, src) for i, c in enumerate(queue)]
         self._chargers(raw.get("chargers", {}), own_chargers)
         self._check_cells()
+
+    def _station_table(self, key: KeyPath, table: dict) -> tuple[object, tuple[Cell, ...]]:
+        """``{ cell = [x, y], queue = [[x, y], ...] }`` -> (cell value, queue cells)."""
+        for k in table:
+            if k not in ("cell", "queue"):
+                raise self.src.error(key + (k,), _unknown_key(k, ("cell", "queue")))
+        if "cell" not in table:
+            raise self.src.error(key, "missing: expected cell = [x, y] in the station's table")
+        try:
+            queue = _QUEUE(table.get("queue", []))
+        except InvalidField as exc:
+            raise self.src.error(key + ("queue",) + exc.path, exc.reason) from None
+        return table["cell"], queue
 
     def _name(self, name: str, key: KeyPath, src: _Source) -> None:
         if not NAME_RE.match(name):
@@ -98,7 +124,7 @@ class _Sites:
             kind, other, okey = self.owner[name]
             raise src.error(key, f"duplicate name: {name} is also {dotted(okey)} "
                                  f"({other.where(okey)}); names must be unique across stations, "
-                                 f"chargers and depots")
+                                 f"chargers, depots and waiting points")
         self.owner[name] = (key[0], src, key)
 
     def _chargers(self, site_chargers: dict, own: dict) -> None:
@@ -134,6 +160,8 @@ class _Sites:
             self.chargers[name] = spec
             for i, cell in enumerate(spec.cells):
                 self.cells.append(_Site(("chargers", name, "cells", i), cell, origin["cells"]))
+            for i, cell in enumerate(spec.queue):
+                self.cells.append(_Site(("chargers", name, "queue", i), cell, origin["queue"]))
         if not self.chargers:
             raise self.src.error(("chargers",), "expected at least one charger [chargers.<name>] "
                                                 "with cells = [[x, y], ...] (here or in the "
@@ -167,6 +195,41 @@ class _Sites:
                                                 f"from {dotted(origin.path)} "
                                                 f"{_show_cell(origin.cell)} ({self.connectivity}-"
                                                 f"connected moves)")
+        self._check_ways_out(taken)
+
+    def _check_ways_out(self, taken: dict[Cell, _Site]) -> None:
+        """Every site cell borders a transit cell (an aisle or a service cell).
+
+        Transit cells are the aisles (free cells that are no site) and the service cells
+        (station cells and charging points): an AGV on a service cell leaves it in finite time
+        (a load, an unload, a charge, a repair), and no AGV ever waits on one for another
+        resource. The cells where AGVs wait (queue cells, waiting points, depots) must not be
+        another site's only way out: a depot whose every neighbour is another depot or a
+        queue cell (three depots in a corner: the middle one is walled in by the other two)
+        could only be left once those AGVs move, and they may be waiting for the one walled
+        in. Such layouts are refused here, so that no such wait can form (the deadlock
+        argument of :mod:`agv_des.sim.places`). A place that stands in an aisle (a depot in a
+        one-lane corridor) is allowed: an AGV waiting there is moved aside when it is in the
+        way (the mover of :mod:`agv_des.sim.places`).
+        """
+        grid = self.grid
+        nbr, cnt = grid.neighbor_table(self.connectivity)
+        aisle = ~grid.blocked.copy()
+        service = {s.cell for s in self.cells if s.path[0] == "stations" and len(s.path) == 2
+                   or s.path[0] == "chargers" and s.path[2] == "cells"}
+        for cell in taken:
+            if cell not in service:
+                aisle[cell[1], cell[0]] = False
+        for site in self.cells:
+            i = grid.index(site.cell)
+            near = [int(j) for j in nbr[i] if j >= 0]
+            if not any(aisle.flat[j] for j in near):
+                others = ", ".join(dotted(taken[grid.cell(j)].path) for j in near
+                                   if grid.cell(j) in taken)
+                raise site.src.error(site.path, f"cell {_show_cell(site.cell)} has no way out: "
+                                                f"every neighbour is a place where AGVs wait "
+                                                f"({others}); an AGV standing there could only "
+                                                f"leave once those move (free a neighbour cell)")
 
 
 

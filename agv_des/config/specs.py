@@ -14,7 +14,7 @@ import numpy as np
 
 from agv_des.config.checks import (NAME_RE, InvalidField, _Bool, _Cells, _Check, _Choice, _f,
                                    _fmt, _from_mapping, _Int, _is_int, _is_real, _Names, _Num,
-                                   _Optional, _Path, _PCT, _show, _Spec, _SpecList, _Str)
+                                   _Optional, _Path, _PCT, _QUEUE, _show, _Spec, _SpecList, _Str)
 from planner.grid import Cell
 from planner.registry import FLEET_PLANNERS, uses_colony
 
@@ -66,10 +66,11 @@ class LayoutSpec(_Spec):
 
 @dataclass(frozen=True)
 class ChargerSpec(_Spec):
-    """A charger: one cell per charging point, its power and efficiency.
+    """A charger: one cell per charging point, its power and efficiency, its queue cells.
 
     Charging power is ``power_kw`` up to ``taper_above_pct`` of SoC, then falls linearly to
     0 at 100 %; ``efficiency`` is the share of grid energy that reaches the battery.
+    ``queue`` are the cells where AGVs wait for a point, first in line first.
     """
 
     name: str = _f(_Str("a charger name", NAME_RE), toml=False)
@@ -77,6 +78,7 @@ class ChargerSpec(_Spec):
     power_kw: float = _f(_Num(0, 1000, lo_open=True, unit="kW"), 0.6)
     efficiency: float = _f(_Num(0, 1, lo_open=True), 0.92)
     taper_above_pct: float = _f(_PCT, 80.0)
+    queue: tuple[Cell, ...] = _f(_QUEUE, ())
 
     @property
     def points(self) -> int:

@@ -1,32 +1,35 @@
 """One AGV as a SimPy process: idle, to pickup, loading, to drop, unloading, to charger,
-waiting for a charger, charging, parking.
+waiting in a line (on a queue cell or away from it), charging, parking.
 
-Resources: every station cell and every charging point is held by at most one AGV (SimPy
-resources of capacity 1 and the charger's number of points). An AGV asks for a station or a
-charger before it plans a route there, and frees what it held once its route away is
-committed (the reservation table then keeps the next AGV out until it has really left).
-
-Deadlock freedom: an AGV never waits for a resource while it stands on a station or a
-charging point. If the resource it needs next is taken, it first drives to its own depot
-cell (owned by nobody else) and waits there. So no AGV holds one resource while waiting for
-another, and no cycle of waits can form.
+Resources follow :mod:`agv_des.sim.places` (where the deadlock-freedom argument is written
+down): a station or charger slot is held from its grant until the route away from it is
+committed; an AGV that finds the slots taken joins the server's first-come-first-served line
+and waits on the line's queue cell, or beyond the queue cells at the nearest free parking
+place (waiting point or depot), and moves up as the line advances. No AGV waits for anything
+while it holds a slot. An AGV with nothing to do parks at the nearest free parking place
+(``policy.park = "depot"``: its own depot when free).
 
 Charging: below ``charge_below_pct`` (checked whenever the AGV is free), or when it cannot
-afford the oldest open task, the AGV queues for the charger that frees soonest (fewest queued,
-then nearest), charges to ``resume_above_pct`` without interruption, then is free again.
+afford the oldest open task, the AGV goes to the charger where it expects to start soonest
+(:meth:`agv_des.sim.world.World.choose_charger`), charges to ``resume_above_pct`` without
+interruption, then is free again.
 
 Energy: driving is booked from SUMO's odometer at every leg end and SoC sample, at the empty
 or loaded rate; the idle draw runs all the time (:mod:`agv_des.sim.battery`).
 
 Breakdowns (optional ``[breakdowns]``): each AGV fails after an exponential time with mean
 ``mtbf_h`` (its own generator) and is repaired after an exponential time with mean
-``mttr_min``. A failure takes effect at once when the AGV is idle, and otherwise when its
-current activity ends (a leg arrives, a load or unload finishes, a charging session ends):
-an AGV breaks down standing on a cell, where the reservation table already has it as an
-obstacle, never between two cells. While broken it stays put (state ``broken``). A task not
-yet loaded is re-dispatched (back to the front of the queue, its pickup station freed); a
-load already on board is delivered after the repair. The station a broken AGV stands on stays
-held until it drives away: the others wait for it, as they would in the workshop.
+``mttr_min``. A failure takes effect at once when the AGV stands waiting (idle, in a line),
+and otherwise when its current activity ends (a leg arrives, a load or unload finishes, a
+charging session ends): an AGV breaks down standing on a cell, where the reservation table
+already has it as an obstacle, never between two cells. While broken it stays put (state
+``broken``). A task not yet loaded is re-dispatched (back to the front of the queue, the
+pickup slot freed when it drives away); a load already on board is delivered after the
+repair. The slot a broken AGV stands on stays held until it drives away.
+
+Moves aside: while an AGV stands waiting it is *movable*; the world may interrupt it with a
+committed route out of someone's way (:mod:`agv_des.sim.traffic`); it drives that route,
+takes the parking place at its end, and goes on waiting.
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ from typing import Callable, Generator
 
 import simpy
 
+from agv_des.errors import SimulationError
 from agv_des.sim.battery import Battery
 from agv_des.sim.services import AgvServices
 from reports.log import ChargeRecord, ConflictRecord, StateSpan, TaskRecord
@@ -50,12 +54,11 @@ Cell = tuple[int, int]
 
 @dataclass
 class _Hold:
-    """A resource an AGV holds for the site at ``cell``; freed when it drives away from it."""
+    """A place an AGV holds at ``cell`` (a slot, a parking place); ``release`` runs once its
+    route away from ``cell`` is committed."""
 
-    res: simpy.Resource
-    req: simpy.Event
     cell: Cell
-    on_release: Callable[[], None] | None = None
+    release: Callable[[], None]
 
 
 @dataclass
@@ -107,6 +110,8 @@ class Agv:
         self.charging: _Charging | None = None
         self.broken_pending = False
         self.breakdowns = 0
+        self.movable = False
+        self.ticket = None
         self.process = self.env.process(self.run())
 
     # -- bookkeeping ----------------------------------------------------------------------
@@ -176,14 +181,14 @@ class Agv:
                 yield from self.charge()
                 continue
             if task is None:
-                if self.cell != self.depot_cell:
-                    yield from self.go(self.depot_cell, "parking")
+                if not self._parked():
+                    yield from self._park()
                     continue
                 self.set_state("idle")
                 self.idle_since = self.env.now
                 self.wake = self.env.event()
                 w.dispatcher.agv_idle(self)
-                task = yield self.wake
+                task = yield from self._standby(self.wake, "idle")
                 self.wake = None
                 if task is None or task == "broken":
                     continue
@@ -195,12 +200,68 @@ class Agv:
             except _TaskAbandoned:
                 continue
 
+    def _parked(self) -> bool:
+        """Whether it stands on a parking place it holds."""
+        return any(h.cell == self.cell and h.cell in self.world.parking.names for h in self.held)
+
+    def _park(self) -> Generator:
+        """Drive to a parking place: the nearest free one, or (``policy.park = "depot"``) its
+        own depot when that is free."""
+        w = self.world
+        place = None
+        if w.policy.park == "depot" and w.parking.claimed_by(self.depot_cell) is None:
+            place = self.depot_cell
+        if place is None:
+            place = w.parking.nearest_free(self.cell)
+        if place is None:  # cannot happen: there are at least as many depots as AGVs
+            raise SimulationError(f"AGV {self.idx}: no free parking place")
+        self.take_place(place)
+        yield from self.go(place, "parking")
+
+    def take_place(self, place: Cell) -> None:
+        """Hold the parking place ``place`` (claimed in the registry) until it drives away."""
+        w = self.world
+        w.parking.take(place, self.idx)
+        if not any(h.cell == place for h in self.held):
+            self.held.append(_Hold(place, lambda: w.parking.release(place, self.idx)))
+
+    def _standby(self, event: simpy.Event, state: str) -> Generator:
+        """Wait for ``event`` standing where it is; returns its value.
+
+        Meanwhile the AGV is movable: the world may interrupt it with a committed route out of
+        someone's way (``cause = ("aside", route, place)``); it drives that route, holds the
+        parking place at its end, and waits on. A breakdown while it waits is repaired here.
+        """
+        while True:
+            if self.broken_pending and state != "idle":
+                yield from self._repair()
+                self.set_state(state)
+            if event.triggered:
+                return event.value
+            self.movable = True
+            try:
+                value = yield event
+                self.movable = False
+                return value
+            except simpy.Interrupt as intr:
+                self.movable = False
+                kind, route, place = intr.cause
+                if kind != "aside":  # pragma: no cover - only the mover interrupts
+                    raise
+                if place in self.world.parking.names:
+                    self.take_place(place)
+                yield from self._drive(route, "parking")
+                self.set_state(state)
+
     def fail(self) -> None:
         """A breakdown happens now (see the module docstring for when it takes effect)."""
         self.broken_pending = True
-        if self.wake is not None and not self.wake.triggered:  # idle: at once
+        if self.wake is not None and not self.wake.triggered and self.movable:  # idle: at once
             self.world.dispatcher.withdraw(self)
             self.wake.succeed("broken")
+        elif self.ticket is not None and self.movable and self.ticket.changed is not None \
+                and not self.ticket.changed.triggered:  # waiting in a line: at once
+            self.ticket.changed.succeed()
 
     def _repair(self) -> Generator:
         w = self.world
@@ -249,11 +310,10 @@ class Agv:
 
     def _visit(self, task: TaskRecord, station: str, travel: str, work: str,
                seconds: float) -> Generator:
-        """Hold ``station``, drive there, work ``seconds``; returns the arrival time."""
+        """Get the station's slot (its line), drive there, work ``seconds``; returns the
+        arrival time."""
         w = self.world
-        cell = w.stations[station]
-        yield from self.acquire(w.station_res[station], cell, travel)
-        yield from self.go(cell, travel)
+        yield from self._enter(w.station_servers[station], travel, "waiting_station")
         arrived = self.env.now
         yield from self._checkpoint(task)
         self.set_state(work)
@@ -261,34 +321,75 @@ class Agv:
         w.note_progress()
         return arrived
 
-    def acquire(self, res: simpy.Resource, cell: Cell, state: str) -> Generator:
-        """Hold ``res`` for the site at ``cell``; if taken, wait at the depot (module docstring)."""
-        if any(h.res is res and h.cell == cell for h in self.held):
-            return  # still held from before (it stands there)
-        req = res.request()
-        if not req.triggered:
-            yield from self._to_depot_if_on_site(state)
-            self.set_state("waiting_station")
-            yield req
-        self.held.append(_Hold(res, req, cell))
+    def _enter(self, server, travel: str, away_state: str) -> Generator:
+        """Join ``server``'s line, wait on its queue cells or a parking place as the line
+        advances, then drive onto the granted slot; returns the ticket (the slot is released
+        when the route away from it is committed)."""
+        w = self.world
+        t = server.join(self.idx)
+        self.ticket = t
+        try:
+            while t.slot is None:
+                spot = server.wait_place(t)
+                if spot is not None and not server.take_queue(spot, self.idx):
+                    # its queue cell is still taken by the AGV ahead: wait where it stands
+                    # if that is a place to wait, else at a parking place
+                    spot = self.cell if self._waiting_here(server) else None
+                if spot is None:  # beyond the queue cells: a parking place
+                    if t.overflow is None or w.parking.claimed_by(t.overflow) != self.idx:
+                        t.overflow = self._wait_place(server.slots[0])
+                        self.take_place(t.overflow)
+                    spot = t.overflow
+                elif spot in server.queue and not any(h.cell == spot for h in self.held):
+                    self.held.append(_Hold(spot, lambda c=spot: server.release_queue(c, self.idx)))
+                if self.cell != spot:
+                    changed = server.changed(t)
+                    yield from self.go(spot, travel)
+                    if changed.triggered:
+                        continue  # the line moved on the way: read it again
+                if t.slot is not None:
+                    break
+                self.set_state("waiting_queue" if spot in server.queue else away_state)
+                yield from self._standby(server.changed(t), self.state)
+            cell = t.cell
+            slot = t.slot
 
-    def _to_depot_if_on_site(self, state: str) -> Generator:
-        if self.cell != self.depot_cell and self.world.is_site(self.cell):
-            yield from self.go(self.depot_cell, state)
+            def release(t=t) -> None:
+                server.release(t)
+
+            self.held.append(_Hold(cell, release))
+            yield from self.go(cell, travel)
+            server.arrived(t)
+            assert t.slot == slot
+            return t
+        finally:
+            self.ticket = None
+
+    def _waiting_here(self, server) -> bool:
+        """Whether it stands on a place it may wait on for ``server``: one of the server's
+        queue cells or a parking place, held by it."""
+        return any(h.cell == self.cell for h in self.held) and (
+            self.cell in server.queue or self.cell in self.world.parking.names)
+
+    def _wait_place(self, site: Cell) -> Cell:
+        """Where to wait for a server beyond its queue cells: the free parking place nearest
+        to the server (so that it moves up quickly), or where it is parked now when that is
+        no farther."""
+        w = self.world
+        best = w.parking.nearest_free(site)
+        if self._parked() and (best is None or w.distance_m(self.cell, site) <=
+                               w.distance_m(best, site)):
+            return self.cell
+        if best is None:  # pragma: no cover - there are at least as many depots as AGVs
+            raise SimulationError(f"AGV {self.idx}: no free parking place")
+        return best
 
     def charge(self) -> Generator:
         w = self.world
         queued = self.env.now
-        charger, res = w.choose_charger(self)
-        req = res.request()
-        if not req.triggered:
-            yield from self._to_depot_if_on_site("to_charger")
-            self.set_state("waiting_charger")
-            yield req
-        point_idx, point = w.take_charging_point(charger)
-        self.held.append(_Hold(res, req, point,
-                               on_release=lambda: w.release_charging_point(charger, point_idx)))
-        yield from self.go(point, "to_charger")
+        charger = w.choose_charger(self)
+        t = yield from self._enter(w.charger_servers[charger], "to_charger", "waiting_charger")
+        point_idx = t.slot
         self.set_state("charging")
         ch = w.chargers[charger]
         self.battery.idle_until(self.env.now)
@@ -327,7 +428,8 @@ class Agv:
         self.charging = None
 
     def go(self, goal: Cell, state: str) -> Generator:
-        """Drive to ``goal`` along a planned route; frees held resources once it is committed."""
+        """Drive to ``goal`` along a planned route; frees what was held for the cell it leaves
+        once the route is committed."""
         w = self.world
         self.set_state(state)
         if goal == self.cell:
@@ -343,19 +445,30 @@ class Agv:
             self.set_state("waiting_traffic")
             yield self.env.timeout(w.retry_s)
             self.set_state(state)
-        self._leave(self.cell)
+        yield from self._drive(route, state)
+
+    def _drive(self, route, state: str) -> Generator:
+        """Drive a committed route to its end (the route's first cell is where it stands)."""
+        w = self.world
+        self.set_state(state)
+        if route.cells[-1] != self.cell:  # a step aside and back keeps what it holds here
+            self._leave(self.cell)
         if route.wait_steps:
             w.log.conflicts.append(ConflictRecord(
                 self.env.now, "wait", self.idx, route.wait_steps * w.traffic.step_s,
                 f"rank {route.priority_rank + 1}/{route.batch_size}"))
         self.record_route(route.cells)
-        for c in route.cells:
-            w.log.cell_visits[c] = w.log.cell_visits.get(c, 0) + 1
+        cells = route.cells
+        for i, c in enumerate(cells):
+            if i and c == cells[i - 1]:
+                w.log.cell_waits[c] = w.log.cell_waits.get(c, 0) + 1
+            else:
+                w.log.cell_visits[c] = w.log.cell_visits.get(c, 0) + 1
         self.arrival = self.env.event()
         w.drive(self.idx, route)
         yield self.arrival
         self.arrival = None
-        self.cell = goal
+        self.cell = cells[-1]
         self.book_energy()
 
     def record_route(self, cells) -> None:
@@ -366,13 +479,11 @@ class Agv:
             self.routes.append(list(key))
 
     def _leave(self, cell: Cell) -> None:
-        """A route away from ``cell`` is committed: free what was held for that site."""
+        """A route away from ``cell`` is committed: free what was held for that cell."""
         keep = []
         for h in self.held:
             if h.cell == cell:
-                h.res.release(h.req)
-                if h.on_release is not None:
-                    h.on_release()
+                h.release()
             else:
                 keep.append(h)
         self.held = keep

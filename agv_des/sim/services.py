@@ -70,7 +70,9 @@ class AgvServices(DispatchServices, Protocol):
     log: RunLog
     fleet: Any
     chargers: dict[str, Any]
-    station_res: dict[str, simpy.Resource]
+    station_servers: dict[str, Any]
+    charger_servers: dict[str, Any]
+    parking: Any
     load_s: float
     unload_s: float
     retry_s: float
@@ -82,15 +84,9 @@ class AgvServices(DispatchServices, Protocol):
 
     def nearest_charger_m(self, cell: Cell) -> float: ...
 
-    def is_site(self, cell: Cell) -> bool: ...
-
     def is_urgent(self, agv: Any) -> bool: ...
 
-    def choose_charger(self, agv: Any) -> tuple[str, simpy.Resource]: ...
-
-    def take_charging_point(self, charger: str) -> tuple[int, Cell]: ...
-
-    def release_charging_point(self, charger: str, idx: int) -> None: ...
+    def choose_charger(self, agv: Any) -> str: ...
 
     def drive(self, agv: int, route: Any) -> None: ...
 

@@ -17,16 +17,26 @@ Failure: when the batch cannot be planned, the AGV the planner names is taken ou
 parking reservation restored, and the rest re-planned; the failed AGV gets ``None`` and asks
 again after ``retry_s`` (the simulation counts it as a re-plan and records the wait).
 
+Movable AGVs in the way: when a request fails and movable AGVs (standing waiting: idle,
+parked, in a line; ``blockers``) stand on the requester's shortest path, they are planned
+together with it at once, each towards the free parking place the world chose for it off that
+path (:mod:`agv_des.sim.places`); their routes go to ``on_aside``, which makes their processes
+drive them.
+
 Deadlock: an AGV whose request failed :data:`DEADLOCK_AFTER` times in a row is deadlocked
 (two AGVs facing each other in a one-cell corridor, each with its goal behind the other, is
 the classic case: revised PP avoids the other's start cell, so neither can be planned). It
 is detected at its second failed request, one retry interval after the first. Resolution:
-the stuck AGVs are planned together with the idle AGVs that stand on their shortest paths
-(goal: their own cell, so they step aside and come back), by plain prioritized planning
-(start cells not avoided: a lower AGV may move out of the way) with up to
+the stuck AGVs are planned together with the movable AGVs on their shortest paths (sent to
+free parking places, or stepping aside and back when none is free), by plain prioritized
+planning (start cells not avoided: a lower AGV may move out of the way) with up to
 :data:`RESOLVE_RESTARTS` random priority orders. Each attempt is reported through
 ``on_conflict`` as a ``deadlock`` record saying whether it was resolved; an unresolved one is
 tried again at the next retry, and the simulation's watchdog ends a run that stays stuck.
+
+Stop requests: ``should_stop`` is passed to the planner, which raises
+:class:`planner.errors.PlanningInterrupted` within about 0.1 s of wall time; the world ends the
+run with its partial report.
 """
 
 from __future__ import annotations
@@ -87,8 +97,9 @@ class Traffic:
                  step_s: float, planner: str, planner_options: dict, seed: int,
                  on_plan: Callable[[float, int, float], None] | None = None,
                  on_conflict: Callable[[str, int, str], None] | None = None,
-                 blockers: Callable[[list[int], list[Cell]], list[int]] | None = None,
-                 on_aside: Callable[[int, "Route"], None] | None = None) -> None:
+                 blockers: Callable[[list[int], list[Cell]], list[tuple[int, Cell]]] | None = None,
+                 on_aside: Callable[[int, "Route"], None] | None = None,
+                 should_stop: Callable[[], bool] | None = None) -> None:
         self.env = env
         self.grid = grid
         self.connectivity = connectivity
@@ -106,6 +117,7 @@ class Traffic:
         self._on_conflict = on_conflict
         self._blockers = blockers
         self._on_aside = on_aside
+        self._should_stop = should_stop
         self.fail_streak: dict[int, int] = {}
         self.batteries: dict[int, float] = {}
         self.calls = 0
@@ -152,7 +164,8 @@ class Traffic:
             res = prioritized_plan(self.grid, agents, reservations=self.table,
                                    planner=self.planner, connectivity=self.connectivity,
                                    priority="battery", urgent=urgent,
-                                   seed=self.seed + self._batches, commit=True, **self.options)
+                                   seed=self.seed + self._batches, commit=True,
+                                   should_stop=self._should_stop, **self.options)
             elapsed = time.perf_counter() - t0
             self.seconds += elapsed
             self.calls += 1
@@ -183,7 +196,11 @@ class Traffic:
                 self.fail_streak.get(r.agv, 0) + 1
         stuck = [r for r in failed if self.fail_streak[r.agv] >= DEADLOCK_AFTER]
         if stuck:
-            results.update(self._resolve(stuck, k0, now))
+            results.update(self._resolve(stuck, k0, now, kind="deadlock"))
+        for r in failed:  # first failures: movable AGVs in the way are sent aside at once
+            if r.agv not in results or results[r.agv] is not None or r in stuck:
+                continue
+            results.update(self._resolve([r], k0, now, kind="move_aside"))
         for r in batch:
             r.event.succeed(results.get(r.agv))
 
@@ -194,23 +211,29 @@ class Traffic:
         return Route(agv=plan.agent_id, cells=cells, times=times, start_step=plan.start_time,
                      wait_steps=waits, priority_rank=rank, batch_size=size)
 
-    def _resolve(self, stuck: list[_Request], k0: int, now: float) -> dict[int, Route]:
-        """Plan deadlocked AGVs with the idle AGVs in their way (module docstring)."""
+    def _resolve(self, stuck: list[_Request], k0: int, now: float, *,
+                 kind: str) -> dict[int, Route]:
+        """Plan stuck AGVs with the movable AGVs in their way (module docstring)."""
         stuck = sorted(stuck, key=lambda r: (-self.fail_streak[r.agv], r.agv))
         ids = [r.agv for r in stuck]
-        aside = [b for b in (self._blockers(ids, [r.goal for r in stuck]) if self._blockers else [])
-                 if b not in ids]
-        agents = [Agent(id=r.agv, start=self.cells[r.agv], goal=r.goal, battery=r.battery,
-                        start_time=k0) for r in stuck]
-        agents += [Agent(id=b, start=self.cells[b], goal=self.cells[b],
-                         battery=self.batteries.get(b, 100.0), start_time=k0) for b in aside]
+        moves = [(b, p) for b, p in (self._blockers(ids, [r.goal for r in stuck])
+                                     if self._blockers else []) if b not in ids]
+        aside = [b for b, _ in moves]
+        if kind == "move_aside" and not moves:
+            return {}
+        # the AGVs in the way go first: they clear the path, the stuck ones follow
+        agents = [Agent(id=b, start=self.cells[b], goal=p, battery=self.batteries.get(b, 100.0),
+                        start_time=k0) for b, p in moves]
+        agents += [Agent(id=r.agv, start=self.cells[r.agv], goal=r.goal, battery=r.battery,
+                         start_time=k0) for r in stuck]
         for a in agents:
             self.table.release(a.id, from_time=k0)
         t0 = time.perf_counter()
         res = prioritized_plan(self.grid, agents, reservations=self.table, planner=self.planner,
                                connectivity=self.connectivity, priority="given",
                                restarts=RESOLVE_RESTARTS, seed=self.seed + self._batches,
-                               commit=True, avoid_starts=False, **self._resolve_options())
+                               commit=True, avoid_starts=False, should_stop=self._should_stop,
+                               **self._resolve_options())
         self.seconds += time.perf_counter() - t0
         self.calls += 1
         self._batches += 1
@@ -219,7 +242,7 @@ class Traffic:
         if not res.solved:
             for a in agents:
                 self.table.park(a.id, self.cells[a.id], from_time=k0)
-            if self._on_conflict is not None:
+            if self._on_conflict is not None and kind == "deadlock":
                 self._on_conflict("deadlock", ids[0], f"unresolved: AGVs {who}: {res.reason}")
             return {}
         order = list(res.order)
@@ -233,7 +256,7 @@ class Traffic:
                 self.fail_streak[a.id] = 0
             elif len(set(route.cells)) > 1 and self._on_aside is not None:
                 self._on_aside(a.id, route)
-        if self._on_conflict is not None:
+        if self._on_conflict is not None and kind == "deadlock":
             self._on_conflict("deadlock", ids[0], f"resolved: AGVs {who}, "
                                                   f"{res.restarts} restarts")
         return out

@@ -28,6 +28,7 @@ from agv_des.sim.agv import Agv
 from agv_des.sim.arrivals import task_stream
 from agv_des.sim.battery import Battery
 from agv_des.sim.dispatch import Dispatcher
+from agv_des.sim.places import Parking, Server
 from agv_des.sim.stop import StopRequest
 from agv_des.sim.traffic import Route, Traffic
 from agv_des.sumo.start import start_sumo
@@ -35,7 +36,7 @@ from agv_des.version import package_version
 from planner.registry import single_agent
 from planner.astar import astar
 from planner.distance import distance_field
-from planner.errors import PlannerError
+from planner.errors import PlannerError, PlanningInterrupted
 from planner.grid import Cell
 from reports.log import ConflictRecord, RunLog, SocSample, TaskRecord, VehicleRecord
 
@@ -75,8 +76,6 @@ class World:
         self.stations: dict[str, Cell] = dict(scenario.stations)
         self.depots: dict[str, Cell] = dict(scenario.depots)
         self.chargers = dict(scenario.chargers)   # name -> ChargerSpec (cells, power, ...)
-        self._site_cells = set(self.stations.values()) | {
-            p for c in self.chargers.values() for p in c.cells}
         self.planner_name = planner or scenario.planner.name
         self.retry_s = max(5.0, 2 * scenario.plan_step_s)
         self.max_charge_s = 24 * 3600.0
@@ -88,7 +87,6 @@ class World:
         self.sumo_failed = False
         self._abort_reason: str | None = None
         self._last_progress = 0.0
-        self._aside: dict[int, Route] = {}
         self._distance_cache: dict[Cell, np.ndarray] = {}
 
         self.env = simpy.Environment()
@@ -101,10 +99,18 @@ class World:
         # one failure stream per AGV: a fleet of 8 fails like the first 8 AGVs of a fleet of 20
         self._fault_rngs = [np.random.default_rng(c) for c in fault_seq.spawn(self.fleet.count)]
         self.breakdowns = scenario.breakdowns
-        self.station_res = {name: simpy.Resource(self.env, capacity=1) for name in self.stations}
-        self.charger_res = {name: simpy.Resource(self.env, capacity=len(c.cells))
-                            for name, c in self.chargers.items()}
-        self._free_points = {name: list(range(len(c.cells))) for name, c in self.chargers.items()}
+        visits = self.log.station_visits
+        self.station_servers = {
+            name: Server(self.env, name, "station", (cell,), scenario.station_queues.get(name, ()),
+                         visits) for name, cell in self.stations.items()}
+        self.charger_servers = {
+            name: Server(self.env, name, "charger", tuple(c.cells), tuple(c.queue), visits)
+            for name, c in self.chargers.items()}
+        self.log.stations = tuple(self.stations)
+        # waiting points first: on equal distance an AGV waits off the depots
+        places = {cell: name for name, cell in scenario.waiting.items()}
+        places.update({cell: name for name, cell in self.depots.items()})
+        self.parking = Parking(places, self.distance_m)
 
         self.traffic = Traffic(self.env, self.grid, connectivity=scenario.connectivity,
                                dt_steps=scenario.dt_steps, step_s=scenario.plan_step_s,
@@ -112,7 +118,8 @@ class World:
                                planner_options=scenario.planner.options(self.planner_name),
                                seed=int(plan_seq.generate_state(1)[0] % (2**31)),
                                on_plan=self._on_plan, on_conflict=self._on_conflict,
-                               blockers=self._blockers, on_aside=self._move_aside)
+                               blockers=self._blockers, on_aside=self._move_aside,
+                               should_stop=self._should_stop)
         self.dispatcher = Dispatcher(self, self.policy.dispatch)
         self.mover = start_sumo(scenario, out_dir, gui=gui, seed=self.seed)
         socs = self.fleet.initial_socs(np.random.default_rng(soc_seq))
@@ -125,7 +132,9 @@ class World:
             battery = Battery(capacity_wh=self.fleet.capacity_wh,
                               energy_wh=self.fleet.capacity_wh * socs[i] / 100.0,
                               idle_w=self.fleet.idle_w)
-            self.agvs.append(Agv(self, i + 1, name, self.depots[name], battery))
+            agv = Agv(self, i + 1, name, self.depots[name], battery)
+            agv.take_place(self.depots[name])
+            self.agvs.append(agv)
         self.urgent = set(getattr(scenario.policy, "urgent_agvs", ()) or ())
         self._motion = self.env.event()
         self.env.process(self._arrivals())
@@ -153,32 +162,22 @@ class World:
     def nearest_charger_m(self, cell: Cell) -> float:
         return min(self.distance_m(cell, p) for c in self.chargers.values() for p in c.cells)
 
-    def is_site(self, cell: Cell) -> bool:
-        return cell in self._site_cells
-
     def is_urgent(self, agv: Agv) -> bool:
         return agv.idx in self.urgent
 
-    def choose_charger(self, agv: Agv) -> tuple[str, simpy.Resource]:
-        """The charger with the fewest AGVs ahead (queued + charging - points), then nearest."""
+    def choose_charger(self, agv: Agv) -> str:
+        """The charger where ``agv`` expects to start charging soonest.
+
+        One rule: the fewest AGVs ahead of it per charging point (``(line - free points) /
+        points``: negative while points are free, so a charger with a free point always
+        wins over one without), then the shortest path to the charger's nearest point, then
+        the name.
+        """
         def key(name: str):
-            res = self.charger_res[name]
-            ahead = len(res.queue) + res.count - res.capacity
-            return (max(ahead, -1) if ahead < 0 else ahead,
-                    min(self.distance_m(agv.cell, p) for p in self.chargers[name].cells), name)
-        name = min(self.chargers, key=key)
-        return name, self.charger_res[name]
-
-    def take_charging_point(self, charger: str) -> tuple[int, Cell]:
-        free = self._free_points[charger]
-        if not free:  # the resource's capacity equals the number of points
-            raise SimulationError(f"charger {charger}: granted with no free point")
-        idx = free.pop(0)
-        return idx, self.chargers[charger].cells[idx]
-
-    def release_charging_point(self, charger: str, idx: int) -> None:
-        self._free_points[charger].append(idx)
-        self._free_points[charger].sort()
+            server = self.charger_servers[name]
+            ahead = server.ahead() / len(server.slots)
+            return (ahead, min(self.distance_m(agv.cell, p) for p in server.slots), name)
+        return min(self.chargers, key=key)
 
     def drive(self, agv: int, route: Route) -> None:
         """Hand a committed route to SUMO; wakes the stepper."""
@@ -193,11 +192,6 @@ class World:
     def _arrived(self, agv_idx: int) -> None:
         self._last_progress = self.env.now
         agv = self.agvs[agv_idx - 1]
-        if self._aside.pop(agv_idx, None) is not None:  # back from stepping aside
-            agv.book_energy()
-            agv.set_state("idle")
-            self.dispatcher.agv_idle(agv)
-            return
         if agv.arrival is not None and not agv.arrival.triggered:
             agv.arrival.succeed()
 
@@ -219,8 +213,10 @@ class World:
     def _on_conflict(self, kind: str, agv: int, detail: str) -> None:
         self.log.conflicts.append(ConflictRecord(self.env.now, kind, agv, 0.0, detail))
 
-    def _blockers(self, stuck: list[int], goals: list[Cell]) -> list[int]:
-        """Idle AGVs standing on the stuck AGVs' shortest paths (they may step aside)."""
+    def _blockers(self, stuck: list[int], goals: list[Cell]) -> list[tuple[int, Cell]]:
+        """Movable AGVs (standing waiting: idle, parked, in a line) on the stuck AGVs'
+        shortest paths, each with the free parking place it is sent to (the nearest one off
+        those paths; its own cell when there is none: it steps aside and comes back)."""
         on_paths: set[Cell] = set()
         for agv, goal in zip(stuck, goals):
             try:
@@ -228,17 +224,31 @@ class World:
                                       connectivity=self.scenario.connectivity).cells)
             except PlannerError:
                 continue
-        return [a.idx for a in self.dispatcher.idle
-                if a.idx not in self._aside and a.cell in on_paths]
+        out = []
+        taken: set[Cell] = set()
+        for a in self.agvs:
+            if a.idx in stuck or not a.movable or a.cell not in on_paths:
+                continue
+            place = self.parking.nearest_free(a.cell, avoid=on_paths | taken)
+            out.append((a.idx, a.cell if place is None else place))
+            if place is not None:
+                taken.add(place)
+        return out
 
     def _move_aside(self, agv_idx: int, route: Route) -> None:
-        """Drive an idle AGV out of the way and back (deadlock resolution)."""
+        """A movable AGV was planned out of the way: its process drives the route."""
         agv = self.agvs[agv_idx - 1]
-        self.dispatcher.withdraw(agv)
-        self._aside[agv_idx] = route
-        agv.set_state("parking")
-        agv.record_route(route.cells)
-        self.drive(agv_idx, route)
+        place = route.cells[-1]
+        if place != agv.cell and self.parking.claimed_by(place) is None:
+            self.parking.take(place, agv_idx)  # claimed now, before anyone else plans there
+        self.log.conflicts.append(ConflictRecord(
+            self.env.now, "move_aside", agv_idx, route.arrival_s - self.env.now,
+            f"from {agv.cell} to {place} ({agv.state})"))
+        agv.movable = False
+        agv.process.interrupt(("aside", route, place))
+
+    def _should_stop(self) -> bool:
+        return self.stop is not None and self.stop.signum is not None
 
     def _on_plan(self, t: float, n: int, seconds: float) -> None:
         self.log.planner_calls += 1
@@ -320,6 +330,14 @@ class World:
         except SimulationError as exc:
             self.abort(str(exc))
             self.sumo_failed = True
+        except PlanningInterrupted:
+            signum = self.stop.signum if self.stop is not None else None
+            self.abort(f"interrupted by {signal.Signals(signum).name}" if signum else
+                       "planning interrupted", signum=signum)
+        except Exception as exc:  # a defect: the run ends with its partial report and why
+            log.exception("t=%.1f s: the simulation raised", self.env.now)
+            text = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+            self.abort(f"internal error: {type(exc).__name__}" + (f": {text}" if text else ""))
         finally:
             self.log.wall_seconds = time.perf_counter() - t0
         self._finish(env.now if self._abort_reason is not None else end)
@@ -354,6 +372,8 @@ class World:
                 distance_m=a.distance_m, distance_loaded_m=a.distance_loaded_m,
                 tasks_done=a.tasks_done, depletions=a.battery.depleted))
             self.log.routes[a.idx] = a.routes
+        for server in list(self.station_servers.values()) + list(self.charger_servers.values()):
+            self.log.station_visits.extend(server.unfinished())
         self.log.collisions = self.mover.collisions
         self.log.teleports = self.mover.teleports
         self.log.min_separation_m = self.mover.min_separation_m
@@ -366,12 +386,16 @@ class World:
         """End a run that makes no progress for WATCHDOG_S while work is waiting."""
         while True:
             yield self.env.timeout(60.0)
-            waiting = [a.idx for a in self.agvs if a.state == "waiting_traffic"]
+            # every AGV that has work or wants something, whatever its state
+            waiting = [a.idx for a in self.agvs
+                       if a.task is not None or a.ticket is not None or a.arrival is not None
+                       or a.state in ("waiting_traffic", "parking")]
             if not (waiting or self.dispatcher.open):
                 self._last_progress = self.env.now
                 continue
             if self.env.now - self._last_progress >= WATCHDOG_S:
-                who = (f"AGVs {', '.join(map(str, waiting))} waiting for a route" if waiting
+                states = ", ".join(f"{a.idx} ({a.state})" for a in self.agvs if a.idx in waiting)
+                who = (f"AGVs {states} with work or waiting for a route" if waiting
                        else f"{len(self.dispatcher.open)} open tasks and no AGV serving them")
                 self.log.conflicts.append(ConflictRecord(self.env.now, "watchdog", None,
                                                          self.env.now - self._last_progress, who))

@@ -47,7 +47,7 @@ cells = [[0, 4], [1, 4]]
 
 [depots]
 D1 = [5, 4]
-D2 = [6, 4]
+D2 = [3, 4]
 D3 = [7, 4]
 """
 
@@ -109,7 +109,7 @@ def test_tiny_scenario_loads_with_defaults(tiny):
     assert list(s.stations.items()) == [("A", (0, 0)), ("B", (7, 0)), ("C", (3, 2))]
     assert list(s.depots) == ["D1", "D2", "D3"] and s.start_depots == ("D1", "D2")
     assert s.fleet.depots == ("D1", "D2")  # resolved: the depot of each AGV
-    assert s.start_cells == ((5, 4), (6, 4))
+    assert s.start_cells == ((5, 4), (3, 4))
     c1 = s.chargers["C1"]
     assert (c1.cells, c1.points, c1.power_kw, c1.efficiency, c1.taper_above_pct) == \
         (((0, 4), (1, 4)), 2, 0.6, 0.92, 80.0)
@@ -310,14 +310,14 @@ def test_duplicate_names_across_stations_chargers_and_depots(tiny):
     p, s = tiny / "s.toml", tiny / "tiny.sites.toml"
     s.write_text(TINY_SITES.replace("D1 = [5, 4]", "A = [5, 4]"))
     assert error(p) == f"{s}:10: depots.A: duplicate name: A is also stations.A ({s}:2); names " \
-                       f"must be unique across stations, chargers and depots"
+                       f"must be unique across stations, chargers, depots and waiting points"
     s.write_text(TINY_SITES.replace("[chargers.C1]", "[chargers.B]"))
     assert error(p) == f"{s}:6: chargers.B: duplicate name: B is also stations.B ({s}:3); names " \
-                       f"must be unique across stations, chargers and depots"
+                       f"must be unique across stations, chargers, depots and waiting points"
     s.write_text(TINY_SITES)
     assert error(p, edit("[tasks]", "[chargers.D2]\ncells = [[2, 4]]\n[tasks]")) == \
         f"{p}:12: chargers.D2: duplicate name: D2 is also depots.D2 ({s}:11); names must be " \
-        f"unique across stations, chargers and depots"
+        f"unique across stations, chargers, depots and waiting points"
 
 
 def test_cells_outside_the_map_on_obstacles_or_used_twice(tiny):
@@ -331,7 +331,7 @@ def test_cells_outside_the_map_on_obstacles_or_used_twice(tiny):
     s.write_text(TINY_SITES.replace("[[0, 4], [1, 4]]", "[[0, 4],\n  [1, 1]]"))
     assert error(p) == f"{s}:8: chargers.C1.cells[1]: expected a free cell, got [1, 1], an " \
                        f"obstacle of tiny.map"
-    s.write_text(TINY_SITES.replace("D2 = [6, 4]", "D2 = [5, 4]"))
+    s.write_text(TINY_SITES.replace("D2 = [3, 4]", "D2 = [5, 4]"))
     assert error(p) == f"{s}:11: depots.D2: cell [5, 4] is already used by depots.D1 ({s}:10)"
     s.write_text(TINY_SITES)
     assert error(p, edit("[tasks]", "[chargers.C1]\ncells = [[4, 0], [3, 2]]\n[tasks]")) == \

@@ -56,8 +56,9 @@ def test_idle_agv_in_the_way_steps_aside_and_comes_back():
     conflicts: list = []
     aside: dict = {}
     # AGV 2 idles in the corridor; AGV 1 must pass through its cell to (8, 0), so AGV 2
-    # leaves the corridor ahead of it, waits at the far end and returns
-    tr = _traffic(env, CORRIDOR, conflicts, blockers=lambda ids, goals: [2],
+    # leaves the corridor ahead of it, waits at the far end and returns (no free place to
+    # send it to): planned at AGV 1's first failed request, no deadlock needed
+    tr = _traffic(env, CORRIDOR, conflicts, blockers=lambda ids, goals: [(2, (4, 1))],
                   on_aside=lambda agv, route: aside.setdefault(agv, route))
     tr.place(1, (0, 1))
     tr.place(2, (4, 1))
@@ -69,7 +70,25 @@ def test_idle_agv_in_the_way_steps_aside_and_comes_back():
     plans = {1: Plan(1, results[1].start_step, results[1].cells),
              2: Plan(2, aside[2].start_step, aside[2].cells)}
     validate(CORRIDOR, plans, connectivity=4, dt_steps=1)
-    assert [k for _, k, _, _ in conflicts] == ["deadlock"]
+    assert [k for _, k, _, _ in conflicts] == []
+    assert results[1].start_step <= 2  # at once, not after the deadlock's retry
+
+
+def test_an_agv_in_the_way_is_sent_to_a_free_place_off_the_path():
+    env = simpy.Environment()
+    aside: dict = {}
+    tr = _traffic(env, CORRIDOR, [], blockers=lambda ids, goals: [(2, (8, 2))],
+                  on_aside=lambda agv, route: aside.setdefault(agv, route))
+    tr.place(1, (0, 1))
+    tr.place(2, (4, 1))
+    results: dict = {}
+    env.process(_agv(env, tr, 1, (8, 0), 30.0, results, {}))
+    env.run(until=60)
+    assert aside[2].cells[0] == (4, 1) and aside[2].cells[-1] == (8, 2)
+    assert tr.cells[2] == (8, 2) and tr.cells[1] == (8, 0)
+    plans = {1: Plan(1, results[1].start_step, results[1].cells),
+             2: Plan(2, aside[2].start_step, aside[2].cells)}
+    validate(CORRIDOR, plans, connectivity=4, dt_steps=1)
 
 
 def test_requests_of_one_planner_step_form_one_batch_in_battery_order():

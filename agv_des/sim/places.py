@@ -1,0 +1,225 @@
+"""Where AGVs are served and where they wait: stations, chargers, queue cells, parking places.
+
+The resource model
+------------------
+* A **server** is a station (one slot: its cell) or a charger (one slot per charging point).
+  A slot is *held* by one AGV from the moment it is granted to that AGV until the AGV's route
+  away from the slot is committed; the station counts as *occupied* (``stations.csv``
+  utilisation) from the AGV's arrival on its cell to that commit.
+* Every server keeps a **line** of the AGVs that asked for it and have no slot yet, first come
+  first served (in the order they asked). The ``i``-th AGV in the line waits on the server's
+  ``i``-th **queue cell** (``queue = [[x, y], ...]`` in the sites file, first in line first);
+  AGVs beyond the queue cells wait at a **parking place**. When a slot frees, the first in line
+  gets it and every other AGV moves up one place. A queue cell is claimed, like a parking
+  place, by the AGV that drives to it and released once that AGV's route away is committed: an
+  AGV moves up only into a queue cell that is free, and an AGV that must leave a slot while
+  its queue cell is still taken waits at a parking place instead.
+* **Parking places** are the waiting points (``[waiting]`` in the sites file) and the depots.
+  Each holds at most one AGV, claimed before the AGV drives there. An AGV that must wait away
+  from the queue cells, or has nothing to do, takes the *nearest free* parking place (path
+  length), its own depot included but never preferred over a nearer one; with ``policy.park =
+  "depot"`` an idle AGV goes to its own depot when that is free. A loaded AGV never goes
+  home to wait: it waits at the nearest free place.
+* **The mover.** An AGV standing on a queue cell or a parking place (idle, parked, or waiting
+  in a line) is *movable*. When a route request fails and movable AGVs stand on the
+  requester's shortest path, they are sent to free parking places off that path and the
+  request is planned again together with their moves (:mod:`agv_des.sim.traffic`); each move
+  is a ``move_aside`` record in ``conflicts.csv``. An AGV waiting in a line keeps its place in
+  the line and returns to its queue cell when it is free again.
+
+Deadlock freedom
+----------------
+What is held: a slot, a parking place or a queue-cell position, at most one of each kind at a
+time, and a place is released once the route away from it is committed. The waits: (1) for a
+slot, in a line; (2) for a route; (3) idle, for work. The argument that every wait ends:
+
+1. An AGV never waits for anything while it holds a slot: a slot holder works (load, unload,
+   charge, repair) for a finite time and then takes its next place without waiting for it: a
+   slot if one is free, else the next queue cell, else a free parking place, which always
+   exists (there are at least as many depots as AGVs, and every AGV claims at most one
+   parking place, none while it holds a slot). So every slot is released in finite time,
+   provided its holder gets a route away (point 3).
+2. Lines are first come first served and never skip: the head gets the next released slot.
+   By point 1 every line moves; an AGV in a line reaches a slot after finitely many services.
+3. Routes. The loader refuses a layout in which a place where AGVs wait (a queue cell, a
+   waiting point, a depot) has no neighbour that is an aisle or a service cell
+   (:mod:`agv_des.config.sites`: three depots in a corner), so every AGV can leave the place it
+   stands on once the aisles next to it are clear. What stands in an aisle is either moving
+   (its reservations end), working on a service cell (point 1: finite) or movable (the mover
+   clears it). Two moving AGVs that block each other in a one-lane corridor are re-planned
+   together by the deadlock resolution of :mod:`agv_des.sim.traffic`, with the movable AGVs
+   on their paths sent aside.
+4. Idle AGVs wait for work only while no open task can be served by them (the dispatcher).
+
+So no cycle of waits can form among AGVs that hold something: the holders of slots never
+wait, waiters hold only places that are never another site's only way out, and what blocks a
+route either moves on its own or is moved. The watchdog (:mod:`agv_des.sim.world`) still ends
+a run that makes no progress for 30 simulated minutes while any AGV has work or wants a
+route, so a modelling gap shows as ``complete=false`` with the reason, never as a hang.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import simpy
+
+from planner.grid import Cell
+from reports.log import StationVisit
+
+__all__ = ["Parking", "Server", "Ticket"]
+
+
+@dataclass(eq=False)
+class Ticket:
+    """An AGV's request for a slot of a server: its place in the line, then its slot."""
+
+    server: "Server"
+    agv: int
+    joined_s: float
+    slot: int | None = None
+    slot_s: float | None = None
+    arrived_s: float | None = None
+    overflow: Cell | None = None       # the parking place it waits at, beyond the queue cells
+    changed: simpy.Event | None = field(default=None, repr=False)
+
+    @property
+    def cell(self) -> Cell:
+        """The slot's cell (only once a slot is granted)."""
+        assert self.slot is not None
+        return self.server.slots[self.slot]
+
+    def position(self) -> int:
+        """0-based position in the line (only while waiting)."""
+        return self.server.line.index(self)
+
+
+class Server:
+    """A station (one slot) or a charger (one slot per point) with its line and queue cells."""
+
+    def __init__(self, env: simpy.Environment, name: str, kind: str, slots: tuple[Cell, ...],
+                 queue: tuple[Cell, ...], log: list[StationVisit] | None) -> None:
+        self.env = env
+        self.name = name
+        self.kind = kind
+        self.slots = tuple(slots)
+        self.queue = tuple(queue)
+        self.holder: list[Ticket | None] = [None] * len(self.slots)
+        self.line: list[Ticket] = []
+        self.queue_holder: dict[Cell, int] = {}
+        self._log = log
+
+    # -- asking, granting, releasing ------------------------------------------------------
+    def free_slots(self) -> int:
+        return sum(1 for h in self.holder if h is None)
+
+    def ahead(self) -> int:
+        """AGVs that would be served before a newcomer, beyond the free slots (negative:
+        slots to spare)."""
+        return len(self.line) - self.free_slots()
+
+    def join(self, agv: int) -> Ticket:
+        """Ask for a slot; granted at once when one is free and nobody waits."""
+        t = Ticket(self, agv, self.env.now)
+        if not self.line and self._grant(t):
+            return t
+        self.line.append(t)
+        return t
+
+    def _grant(self, t: Ticket) -> bool:
+        for i, h in enumerate(self.holder):
+            if h is None:
+                self.holder[i] = t
+                t.slot, t.slot_s = i, self.env.now
+                return True
+        return False
+
+    def arrived(self, t: Ticket) -> None:
+        t.arrived_s = self.env.now
+
+    def release(self, t: Ticket) -> None:
+        """``t``'s route away from its slot is committed: the next in line gets the slot."""
+        if t.slot is None or self.holder[t.slot] is not t:
+            raise RuntimeError(f"{self.kind} {self.name}: release by AGV {t.agv}, which holds "
+                               f"no slot")
+        self.holder[t.slot] = None
+        if self._log is not None:
+            self._log.append(StationVisit(
+                station=self.name, kind=self.kind, agv=t.agv, joined_s=t.joined_s,
+                slot_s=t.slot_s, arrived_s=t.arrived_s, left_s=self.env.now))
+        if self.line and self._grant(self.line[0]):
+            self.line.pop(0)
+        self._notify()
+
+    def _notify(self) -> None:
+        for w in self.holder + self.line:  # everyone re-reads where to be
+            if w is not None and w.changed is not None and not w.changed.triggered:
+                w.changed.succeed()
+
+    def take_queue(self, cell: Cell, agv: int) -> bool:
+        """Claim queue cell ``cell`` for ``agv``; False when another AGV holds it."""
+        owner = self.queue_holder.get(cell)
+        if owner is not None and owner != agv:
+            return False
+        self.queue_holder[cell] = agv
+        return True
+
+    def release_queue(self, cell: Cell, agv: int) -> None:
+        """``agv``'s route away from queue cell ``cell`` is committed."""
+        if self.queue_holder.get(cell) == agv:
+            del self.queue_holder[cell]
+            self._notify()
+
+    def unfinished(self) -> list[StationVisit]:
+        """Visits still open at the end of the shift (for the report)."""
+        out = []
+        for t in [h for h in self.holder if h is not None] + self.line:
+            out.append(StationVisit(station=self.name, kind=self.kind, agv=t.agv,
+                                    joined_s=t.joined_s, slot_s=t.slot_s,
+                                    arrived_s=t.arrived_s, left_s=None))
+        return out
+
+    def wait_place(self, t: Ticket) -> Cell | None:
+        """The queue cell of a waiting ticket, or ``None`` beyond the queue cells."""
+        i = t.position()
+        return self.queue[i] if i < len(self.queue) else None
+
+    def changed(self, t: Ticket) -> simpy.Event:
+        """An event that fires when the line or the slots change."""
+        t.changed = self.env.event()
+        return t.changed
+
+
+class Parking:
+    """The parking places (waiting points and depots): at most one AGV claims each."""
+
+    def __init__(self, places: dict[Cell, str], distance_m: Callable[[Cell, Cell], float]) -> None:
+        self.names = dict(places)           # cell -> name, waiting points first, then depots
+        self.claim: dict[Cell, int] = {}
+        self._distance = distance_m
+
+    def claimed_by(self, cell: Cell) -> int | None:
+        return self.claim.get(cell)
+
+    def take(self, cell: Cell, agv: int) -> None:
+        owner = self.claim.get(cell)
+        if owner is not None and owner != agv:
+            raise RuntimeError(f"parking place {self.names.get(cell, cell)}: taken by AGV "
+                               f"{owner}, wanted by AGV {agv}")
+        self.claim[cell] = agv
+
+    def release(self, cell: Cell, agv: int) -> None:
+        if self.claim.get(cell) == agv:
+            del self.claim[cell]
+
+    def nearest_free(self, near: Cell, *, avoid: set[Cell] = frozenset()) -> Cell | None:  # type: ignore[assignment]
+        """The free parking place with the shortest path from ``near`` (ties: file order)."""
+        best, best_d = None, float("inf")
+        for cell in self.names:
+            if cell in self.claim or cell in avoid:
+                continue
+            d = self._distance(near, cell)
+            if d < best_d:
+                best, best_d = cell, d
+        return best
