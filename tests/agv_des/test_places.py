@@ -1,0 +1,307 @@
+"""Stations with queues, waiting points and movable parked AGVs (agv_des/sim/places.py),
+run with the real SUMO: the three jams of the old model, full queues, a charger queue that
+spills to waiting points, the cycle-time throughput of a small line, and random layouts."""
+
+from __future__ import annotations
+
+import pathlib
+import textwrap
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from agv_des import ScenarioError, load_scenario, run_shift, summary_row
+
+FLEET = """[fleet]
+count = {count}
+initial_soc_pct = {soc}
+capacity_wh = {capacity}
+"""
+
+
+def write_case(tmp: pathlib.Path, *, map_rows: list[str], sites: str, count: int,
+               tasks: str, hours: float = 0.25, warmup: float = 0.0, soc: object = 90,
+               capacity: float = 10000, extra: str = "") -> pathlib.Path:
+    """A scenario in ``tmp``: the map, its sites file, the scenario (defaults elsewhere)."""
+    (tmp / "hall.map").write_text("type octile\nheight %d\nwidth %d\nmap\n%s\n"
+                                  % (len(map_rows), len(map_rows[0]), "\n".join(map_rows)))
+    (tmp / "hall.sites.toml").write_text(textwrap.dedent(sites))
+    text = ("[layout]\nmap = \"hall.map\"\n" + FLEET.format(count=count, soc=soc,
+                                                            capacity=capacity)
+            + textwrap.dedent(tasks) + f"[shift]\nhours = {hours}\nwarmup_h = {warmup}\n"
+            + textwrap.dedent(extra))
+    (tmp / "case.toml").write_text(text)
+    return tmp / "case.toml"
+
+
+def run(path: pathlib.Path, tmp: pathlib.Path):
+    scenario = load_scenario(path)
+    log = run_shift(scenario, out_dir=str(tmp / "out"))
+    return scenario, log
+
+
+def delivered(log) -> int:
+    return sum(1 for t in log.tasks if t.delivered_s is not None)
+
+
+def state_seconds(log, state: str) -> float:
+    return sum(s.end_s - s.start_s for s in log.spans if s.state == state)
+
+
+def kinds(log) -> list[str]:
+    return [c.kind for c in log.conflicts]
+
+
+# -- load-time refusal ----------------------------------------------------------------------
+def test_three_depots_in_a_corner_are_refused_at_load_time(tmp_path):
+    rows = ["@" * 8] + ["@......@"] * 18 + ["@" * 8]
+    path = write_case(tmp_path, map_rows=rows, count=2, sites="""\
+        [stations]
+        A = [3, 3]
+        B = [5, 10]
+        [chargers.C1]
+        cells = [[6, 1]]
+        [depots]
+        D1 = [1, 17]
+        D2 = [1, 18]
+        D3 = [2, 18]
+        """, tasks="[tasks]\n[[tasks.flow]]\nfrom = \"A\"\nto = \"B\"\nrate_per_h = 20\n")
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    msg = str(info.value)
+    assert msg.startswith(f"{tmp_path / 'hall.sites.toml'}:8: depots.D2: cell [1, 18] has no way "
+                          "out: every neighbour is a place where AGVs wait (depots.D3, depots.D1)")
+    assert "\n" not in msg
+
+
+def test_a_queue_cell_walled_in_by_depots_is_refused_but_a_depot_behind_a_station_is_not(tmp_path):
+    rows = ["@@@@@@@", "@.....@", "@.....@", "@@@@@@@"]
+    tasks = "[tasks]\n[[tasks.flow]]\nfrom = \"A\"\nto = \"B\"\nrate_per_h = 20\n"
+    bad = """\
+        [stations]
+        A = { cell = [3, 1], queue = [[1, 1]] }
+        B = [5, 2]
+        [chargers.C1]
+        cells = [[4, 2]]
+        [depots]
+        D1 = [2, 1]
+        D2 = [1, 2]
+        """
+    with pytest.raises(ScenarioError, match=r"hall.sites.toml:2: stations.A.queue\[0\]: cell "
+                                            r"\[1, 1\] has no way out"):
+        load_scenario(write_case(tmp_path, map_rows=rows, sites=bad, count=1, tasks=tasks))
+    ok = bad.replace("queue = [[1, 1]]", "queue = [[4, 1]]").replace("D1 = [2, 1]", "D1 = [1, 1]")
+    # D1 in the corner borders only the station's own queue? no: (1, 1) borders (2, 1), an aisle
+    load_scenario(write_case(tmp_path, map_rows=rows, sites=ok, count=1, tasks=tasks))
+
+
+# -- the corridor: an idle AGV in the only way is moved aside ---------------------------------
+CORRIDOR = [".@@@@@@@.", ".........", ".@@@@@@@."]
+CORRIDOR_SITES = """\
+    [stations]
+    W = [0, 2]
+    E = [8, 0]
+    [chargers.C1]
+    cells = [[0, 1]]
+    [waiting]
+    P1 = [8, 2]
+    [depots]
+    D1 = [0, 0]
+    D2 = [4, 1]
+    """
+
+
+@pytest.mark.slow
+def test_an_idle_agv_in_a_one_lane_corridor_is_moved_aside_and_every_task_is_delivered(tmp_path):
+    (tmp_path / "tasks.csv").write_text("time_s,from,to\n0,W,E\n200,E,W\n")
+    path = write_case(tmp_path, map_rows=CORRIDOR, sites=CORRIDOR_SITES, count=2,
+                      tasks="[tasks]\nschedule = \"tasks.csv\"\n",
+                      extra="[policy]\ndispatch = \"fcfs\"\n[planner]\nname = \"pp-sipp\"\n")
+    scenario, log = run(path, tmp_path)
+    assert log.complete, log.reason
+    assert delivered(log) == 2
+    moves = [c for c in log.conflicts if c.kind == "move_aside"]
+    assert moves and moves[0].agv == 2 and "to (8, 2)" in moves[0].detail
+    assert "watchdog" not in kinds(log)
+    assert log.collisions == 0 and log.min_separation_m >= scenario.fleet.length_m
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_breakdowns_while_moving_aside_or_waiting_keep_the_run_whole(tmp_path, seed):
+    tasks = "".join(f"{20 * i},{'W' if i % 2 else 'E'},{'E' if i % 2 else 'W'}\n" for i in range(30))
+    (tmp_path / "tasks.csv").write_text("time_s,from,to\n" + tasks)
+    path = write_case(tmp_path, map_rows=CORRIDOR, sites=CORRIDOR_SITES, count=2, hours=0.5,
+                      tasks="[tasks]\nschedule = \"tasks.csv\"\n",
+                      extra=f"[scenario]\nseed = {seed}\n[breakdowns]\nmtbf_h = 0.03\n"
+                            "mttr_min = 0.5\n")
+    scenario, log = run(path, tmp_path)
+    assert log.complete, log.reason
+    assert "breakdown" in kinds(log)
+    assert delivered(log) + sum(1 for t in log.tasks if t.delivered_s is None) == len(log.tasks)
+    assert delivered(log) >= 20
+    assert log.collisions == 0
+
+
+# -- a small line: the fleet's cycle time, not the station rules, sets the throughput --------
+LINE = ["@" * 31] + ["@" + "." * 29 + "@"] * 5 + ["@" * 31]
+LINE_SITES = """\
+    [stations]
+    P = { cell = [3, 3], queue = [[3, 2], [3, 1]] }
+    D = { cell = [27, 3], queue = [[26, 3], [25, 3]] }
+    [chargers.C1]
+    cells = [[15, 5]]
+    [depots]
+    D1 = [14, 1]
+    D2 = [15, 1]
+    D3 = [16, 1]
+    """
+
+
+def _line_run(tmp: pathlib.Path, count: int):
+    path = write_case(tmp, map_rows=LINE, sites=LINE_SITES, count=count, hours=1.25,
+                      warmup=0.25, tasks="[tasks]\nload_s = 20\nunload_s = 20\n[[tasks.flow]]\n"
+                                         "from = \"P\"\nto = \"D\"\nrate_per_h = 400\n")
+    return run(path, tmp)
+
+
+@pytest.mark.slow
+def test_three_agvs_between_two_queued_stations_reach_their_cycle_time(tmp_path):
+    """The old model (station held from dispatch, waiting at the own depot) gave 57 of the 89
+    deliveries per hour such a fleet can do, with 67 % more loaded metres per task."""
+    (tmp_path / "one").mkdir()
+    (tmp_path / "three").mkdir()
+    _, alone = _line_run(tmp_path / "one", 1)
+    scenario, log = _line_run(tmp_path / "three", 3)
+    assert alone.complete and log.complete, (alone.reason, log.reason)
+    # what the fleet's cycle time allows: three times one AGV's throughput when it is alone
+    # (its cycle includes acceleration, braking and the planner's step boundaries)
+    allowed = 3 * summary_row(alone)["throughput_per_hour"]
+    got = summary_row(log)["throughput_per_hour"]
+    assert got >= 0.9 * allowed, (got, allowed)
+    legs = 24 * scenario.pitch_m                          # P -> D, the shortest route
+    assert 3600 * 3 / (2 * legs / scenario.fleet.speed_mps + 40) == pytest.approx(allowed, rel=0.1)
+    loaded = sum(v.distance_loaded_m for v in log.vehicles)
+    tasks = sum(v.tasks_done for v in log.vehicles)
+    assert loaded / tasks == pytest.approx(legs, rel=0.05)
+    waited = state_seconds(log, "waiting_queue") + state_seconds(log, "waiting_station")
+    assert waited > 0                                     # the line really formed
+
+
+# -- full queues, every AGV for one station, a charger queue spilling to waiting points -----
+HALL = ["@" * 16] + ["@" + "." * 14 + "@"] * 6 + ["@" * 16]
+
+
+@pytest.mark.slow
+def test_every_agv_for_one_station_with_a_full_queue_waits_nearby_and_all_deliver(tmp_path):
+    sites = """\
+        [stations]
+        P = { cell = [2, 3], queue = [[2, 2]] }
+        D = [13, 3]
+        [chargers.C1]
+        cells = [[7, 6]]
+        [waiting]
+        W1 = [4, 1]
+        W2 = [5, 1]
+        [depots]
+        D1 = [9, 6]
+        D2 = [10, 6]
+        D3 = [11, 6]
+        D4 = [12, 6]
+        D5 = [13, 6]
+        """
+    (tmp_path / "tasks.csv").write_text("time_s,from,to\n" + "0,P,D\n" * 5)
+    path = write_case(tmp_path, map_rows=HALL, sites=sites, count=5, hours=0.2,
+                      tasks="[tasks]\nschedule = \"tasks.csv\"\n")
+    scenario, log = run(path, tmp_path)
+    assert log.complete, log.reason
+    assert delivered(log) == 5
+    assert state_seconds(log, "waiting_queue") > 0 and state_seconds(log, "waiting_station") > 0
+    visits = [v for v in log.station_visits if v.station == "P"]
+    assert len(visits) == 5 and all(v.left_s is not None for v in visits)
+    # first come first served: slots granted in the order the AGVs asked
+    order = sorted(visits, key=lambda v: (v.joined_s, v.slot_s))
+    assert [v.slot_s for v in order] == sorted(v.slot_s for v in order)
+    # the waits beyond the queue cell were at the two waiting points next to P, not at the
+    # AGVs' own depots in the far east corner
+    ends = {tuple(r[-1]) for routes in log.routes.values() for r in routes}
+    assert {(4, 1), (5, 1)} <= ends
+
+
+@pytest.mark.slow
+def test_a_charger_queue_spills_to_waiting_points(tmp_path):
+    sites = """\
+        [stations]
+        P = [2, 3]
+        D = [13, 3]
+        [chargers.C1]
+        cells = [[7, 1]]
+        queue = [[8, 1]]
+        [waiting]
+        W1 = [9, 1]
+        W2 = [10, 1]
+        [depots]
+        D1 = [9, 6]
+        D2 = [10, 6]
+        D3 = [11, 6]
+        D4 = [12, 6]
+        """
+    (tmp_path / "tasks.csv").write_text("time_s,from,to\n600,P,D\n")
+    path = write_case(tmp_path, map_rows=HALL, sites=sites, count=4, hours=0.6, soc=15,
+                      capacity=200, tasks="[tasks]\nschedule = \"tasks.csv\"\n",
+                      extra="[chargers.C1]\npower_kw = 3.0\n")
+    scenario, log = run(path, tmp_path)
+    assert log.complete, log.reason
+    assert sorted({c.agv for c in log.charges}) == [1, 2, 3, 4]
+    assert state_seconds(log, "waiting_charger") > 0
+    assert delivered(log) == 1
+
+
+# -- random layouts: complete, or refused at load time; never the watchdog -------------------
+@st.composite
+def layouts(draw):
+    w, h = draw(st.integers(6, 10)), draw(st.integers(4, 7))
+    free = [(x, y) for y in range(h) for x in range(w)]
+    blocked = set(draw(st.lists(st.sampled_from(free), max_size=(w * h) // 6, unique=True)))
+    cells = [c for c in free if c not in blocked]
+    n_agv = draw(st.integers(1, 3))
+    k = 2 + 1 + n_agv + 3  # stations, charger, depots, queue/waiting
+    if len(cells) < k + 3:
+        blocked = set()
+        cells = free
+    picks = draw(st.lists(st.sampled_from(cells), min_size=k, max_size=k, unique=True))
+    rows = ["".join("@" if (x, y) in blocked else "." for x in range(w)) for y in range(h)]
+    a, b, ch, *rest = picks
+    depots, extra = rest[:n_agv], rest[n_agv:]
+    q = draw(st.integers(0, 2))
+    queue = extra[:q]
+    waiting = extra[q:]
+    cell = lambda c: f"[{c[0]}, {c[1]}]"  # noqa: E731
+    sites = (f"[stations]\nA = {{ cell = {cell(a)}, queue = [{', '.join(map(cell, queue))}] }}\n"
+             f"B = {cell(b)}\n[chargers.C1]\ncells = [{cell(ch)}]\n"
+             + ("[waiting]\n" + "".join(f"W{i} = {cell(c)}\n" for i, c in enumerate(waiting))
+                if waiting else "")
+             + "[depots]\n" + "".join(f"D{i} = {cell(c)}\n" for i, c in enumerate(depots)))
+    rate = draw(st.sampled_from([30, 120, 400]))
+    return rows, sites, n_agv, rate
+
+
+@pytest.mark.slow
+@settings(max_examples=12, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(layouts())
+def test_random_layouts_end_complete_or_are_refused_never_by_the_watchdog(tmp_path_factory, case):
+    rows, sites, n_agv, rate = case
+    tmp = tmp_path_factory.mktemp("case")
+    tasks = ("[tasks]\n[[tasks.flow]]\nfrom = \"A\"\nto = \"B\"\nrate_per_h = %d\n"
+             "[[tasks.flow]]\nfrom = \"B\"\nto = \"A\"\nrate_per_h = %d\n" % (rate, rate))
+    path = write_case(tmp, map_rows=rows, sites=sites, count=n_agv, hours=0.15, tasks=tasks)
+    try:
+        scenario = load_scenario(path)
+    except ScenarioError:
+        return  # refused at load time, with file, line and reason
+    log = run_shift(scenario, out_dir=str(tmp / "out"))
+    assert "watchdog" not in kinds(log), log.reason
+    assert log.complete, log.reason
+    assert log.collisions == 0
