@@ -1,9 +1,10 @@
 """Atomic, deterministic files: CSV with fixed number formatting, text and bytes.
 
 Every file is written to a temporary name in its folder and renamed into place, so a reader
-never sees a half-written file. Floats are written with 4 decimals (``-0.0000`` as
-``0.0000``), NaN and ``None`` as an empty field, booleans as ``true``/``false``: the same rows
-give byte-identical files.
+never sees a half-written file. Whole numbers are written as integers (``1980``, also when
+held as a float: ``1980.0``), other floats with 4 decimals (``-0.0000`` as ``0.0000``), NaN
+and ``None`` as an empty field, booleans as ``true``/``false``: the same rows give
+byte-identical files.
 """
 
 from __future__ import annotations
@@ -18,8 +19,16 @@ from typing import Iterable, Sequence
 __all__ = ["fmt", "write_bytes_atomic", "write_csv", "write_text_atomic"]
 
 
+#: floats at least this large keep their decimals: beyond 2**53 not every integer is a float
+_WHOLE_LIMIT = 2.0 ** 53
+
+
 def fmt(value: object) -> str:
-    """One CSV field."""
+    """One CSV field.
+
+    >>> [fmt(v) for v in (1980.0, 1980, 12.5, -0.0, -0.00001, float("nan"), True, None)]
+    ['1980', '1980', '12.5000', '0', '0.0000', '', 'true', '']
+    """
     if value is None:
         return ""
     if isinstance(value, bool):
@@ -29,6 +38,8 @@ def fmt(value: object) -> str:
             return ""
         if math.isinf(value):
             return "inf" if value > 0 else "-inf"
+        if value.is_integer() and abs(value) < _WHOLE_LIMIT:
+            return str(int(value))
         text = f"{value:.4f}"
         return "0.0000" if text == "-0.0000" else text
     if isinstance(value, (int, str)):

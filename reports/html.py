@@ -61,7 +61,7 @@ footer code { overflow-wrap: anywhere; word-break: break-all; }
 
 #: column -> label for people (the unit follows from the suffix, see :func:`label`)
 _LABELS = {
-    "fleet_size": "AGVs", "shift_hours": "Shift", "warmup_hours": "Warm-up",
+    "fleet_size": "AGVs", "shift_hours": "Shift", "warmup_h": "Warm-up",
     "tasks_arrived": "Tasks arrived", "tasks_completed": "Tasks completed",
     "tasks_failed": "Tasks failed", "tasks_open_at_end": "Open at the end",
     "throughput_per_hour": "Throughput", "throughput_peak_per_hour": "Peak clock hour",
@@ -103,13 +103,13 @@ _GROUPS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("Traffic and safety", ("collisions", "min_separation_m", "teleports", "replans", "waits",
                             "wait_s", "plans_failed", "plan_retry_s", "deadlocks",
                             "watchdogs", "breakdowns", "breakdown_s", "conflicts_other")),
-    ("Run", ("fleet_size", "shift_hours", "warmup_hours", "complete", "reason",
+    ("Run", ("fleet_size", "shift_hours", "warmup_h", "complete", "reason",
              "planner_calls", "planner_seconds", "wall_seconds")),
 )
 _IDENTITY = ("scenario", "seed", "version", "scenario_hash", "planner")
 
 #: units a column's suffix does not give
-_UNIT_OF = {"shift_hours": "h", "warmup_hours": "h", "wh_per_task": "Wh", "wh_delivered": "Wh"}
+_UNIT_OF = {"shift_hours": "h", "warmup_h": "h", "wh_per_task": "Wh", "wh_delivered": "Wh"}
 _UNITS = (("_per_hour", "/h"), ("_pct", "%"), ("_wh", "Wh"), ("_s", "s"), ("_h", "h"),
           ("_m", "m"), ("_seconds", "s"), ("_hours", "h"))
 
@@ -300,7 +300,7 @@ def report_html(summary: Mapping[str, object], *, vehicles: Sequence[Mapping[str
     name = f"{summary.get('scenario', '')} seed {summary.get('seed', '')}"
     sub = (f"{human('', summary.get('fleet_size'))} AGVs, "
            f"{human('shift_hours', summary.get('shift_hours'))} h shift"
-           f" (warm-up {human('warmup_hours', summary.get('warmup_hours'))} h), "
+           f" (warm-up {human('warmup_h', summary.get('warmup_h'))} h), "
            f"planner {summary.get('planner', '') or chr(0x2013)}")
     parts = [
         "<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',

@@ -129,3 +129,6 @@ class RunLog:
     wall_seconds: float = 0.0
     complete: bool = True
     reason: str = ""
+    #: clock time of the shift start in seconds after midnight (scenario ``shift.start``);
+    #: with it the files get ``<time>_clock`` columns beside the seconds
+    shift_start_s: float | None = None

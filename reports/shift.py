@@ -42,7 +42,7 @@ from reports.files import write_csv, write_text_atomic  # noqa: F401  (re-export
 
 __all__ = ["summary_row", "task_rows", "vehicle_rows", "write_csv", "write_text_atomic",
            "percentile", "Tables", "build_tables", "state_seconds", "WALL_COLUMNS",
-           "TASK_COLUMNS", "VEHICLE_COLUMNS"]
+           "TASK_COLUMNS", "VEHICLE_COLUMNS", "CLOCK_COLUMNS", "clock_column", "clock_time"]
 
 #: Columns that depend on the machine, not on the simulation: excluded from determinism checks.
 WALL_COLUMNS = ("planner_seconds", "wall_seconds")
@@ -143,6 +143,21 @@ class Tables:
     hourly: list[dict[str, object]]
     times: dict[int, AgvTime]
     series: dict[int, np.ndarray]
+    shift_start_s: float | None = None
+
+    def columns(self, name: str) -> Sequence[str] | None:
+        """The header of file ``name`` of :data:`CSV_FILES`: its fixed columns, with a
+        ``<time>_clock`` column after each time column of :data:`CLOCK_COLUMNS` when the
+        shift has a clock start (``None``: the row's own keys)."""
+        cols = CSV_FILES[name][1]
+        if cols is None or self.shift_start_s is None or name not in CLOCK_COLUMNS:
+            return cols
+        out: list[str] = []
+        for c in cols:
+            out.append(c)
+            if c in CLOCK_COLUMNS[name]:
+                out.append(clock_column(c))
+        return tuple(out)
 
 
 def vehicle_rows(log: RunLog, *, times: Mapping[int, AgvTime] | None = None,
@@ -229,7 +244,7 @@ def _summary(log: RunLog, vehicles: list[dict[str, object]], events: list[dict[s
         "planner": log.planner,
         "fleet_size": log.fleet_size,
         "shift_hours": float(log.shift_hours),
-        "warmup_hours": float(log.warmup_hours),
+        "warmup_h": float(log.warmup_hours),
         "tasks_arrived": len(log.tasks),
         "tasks_completed": len(done_all),
         "tasks_failed": len(failed),
@@ -281,9 +296,36 @@ def _summary(log: RunLog, vehicles: list[dict[str, object]], events: list[dict[s
     return row
 
 
+def clock_column(column: str) -> str:
+    """``created_s`` -> ``created_clock``."""
+    return column[:-2] + "_clock"
+
+
+def clock_time(t_s: float | None, start_s: float) -> str | None:
+    """Clock time of ``t_s`` seconds into a shift that starts ``start_s`` seconds after
+    midnight: ``"HH:MM:SS"``, with ``"+Nd "`` before it on the N-th day after the start day.
+
+    >>> clock_time(1980.0, 6 * 3600.0), clock_time(3600.5, 23 * 3600.0), clock_time(None, 0.0)
+    ('06:33:00', '+1d 00:00:00', None)
+    """
+    if t_s is None or (isinstance(t_s, float) and math.isnan(t_s)):
+        return None
+    total = int(math.floor(start_s + float(t_s)))
+    day, rest = divmod(total, 86400)
+    text = f"{rest // 3600:02d}:{rest // 60 % 60:02d}:{rest % 60:02d}"
+    return f"+{day}d {text}" if day else text
+
+
+def _add_clock(rows: list[dict[str, object]], columns: Sequence[str], start_s: float) -> None:
+    for row in rows:
+        for c in columns:
+            row[clock_column(c)] = clock_time(row.get(c), start_s)  # type: ignore[arg-type]
+
+
 def build_tables(log: RunLog, *, chargers: Mapping[str, Sequence[object]] | None = None) -> Tables:
     """Compute every table of the report (``chargers``: name -> point cells, see
-    :func:`reports.energy.charger_rows`)."""
+    :func:`reports.energy.charger_rows`). With ``log.shift_start_s`` the time columns of
+    :data:`CLOCK_COLUMNS` get a clock-time column each (:meth:`Tables.columns`)."""
     spans = spans_by_agv(log)
     times = agv_times(log, spans)
     series = soc_series(log)
@@ -291,11 +333,18 @@ def build_tables(log: RunLog, *, chargers: Mapping[str, Sequence[object]] | None
     events = charging_event_rows(log, spans)
     charger_tab = charger_rows(log, events, chargers)
     hourly = hourly_rows(log, series)
-    return Tables(
+    tables = Tables(
         summary=_summary(log, vehicles, events, charger_tab, hourly, times),
         tasks=task_rows(log), vehicles=vehicles, soc=soc_rows(series),
         charging_events=events, chargers=charger_tab, conflicts=conflict_rows(log),
-        congestion=congestion_rows(log), hourly=hourly, times=times, series=series)
+        congestion=congestion_rows(log), hourly=hourly, times=times, series=series,
+        shift_start_s=log.shift_start_s)
+    if log.shift_start_s is not None:
+        for name, cols in CLOCK_COLUMNS.items():
+            rows = getattr(tables, CSV_FILES[name][0])
+            _add_clock(rows if isinstance(rows, list) else [rows],
+                       cols, float(log.shift_start_s))
+    return tables
 
 
 #: file name -> (Tables attribute, fixed columns or None for the row's own keys)
@@ -309,4 +358,14 @@ CSV_FILES: dict[str, tuple[str, Sequence[str] | None]] = {
     "conflicts.csv": ("conflicts", CONFLICT_COLUMNS),
     "congestion.csv": ("congestion", CONGESTION_COLUMNS),
     "hourly.csv": ("hourly", HOURLY_COLUMNS),
+}
+
+#: file name -> its time columns (seconds from the shift start) that get a clock twin
+CLOCK_COLUMNS: dict[str, tuple[str, ...]] = {
+    "tasks.csv": ("created_s", "assigned_s", "arrived_pickup_s", "picked_s", "arrived_drop_s",
+                  "delivered_s", "due_s"),
+    "soc_trace.csv": ("t_s",),
+    "charging_events.csv": ("queued_s", "start_s", "end_s"),
+    "conflicts.csv": ("t_s",),
+    "hourly.csv": ("start_s", "end_s"),
 }

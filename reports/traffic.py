@@ -2,7 +2,8 @@
 
 * ``conflicts.csv`` has one row per :class:`~reports.log.ConflictRecord`, in log order (which
   is time order): ``wait`` (a committed route with planned waits, imposed by higher-priority
-  AGVs; ``seconds`` = waiting steps x step), ``plan_failed`` (no conflict-free route; the AGV
+  AGVs; ``seconds`` = waiting steps x step; ``detail`` = its place in the priority order of
+  the requests planned together, "planned 2nd of 3 in its batch"), ``plan_failed`` (no conflict-free route; the AGV
   retries after ``seconds``), and the kinds the fault model adds (``deadlock``, ``watchdog``,
   ``breakdown``).
 * ``congestion.csv``: per cell, ``visits`` = route steps planned on it (waits and the start
@@ -12,6 +13,7 @@
 
 from __future__ import annotations
 
+import re
 from collections import Counter
 from typing import Iterable, Sequence
 
@@ -32,9 +34,24 @@ KNOWN_KINDS = {
 }
 
 
+_RANK = re.compile(r"rank (\d+)/(\d+)\Z")
+
+
+def _detail(kind: str, detail: str) -> str:
+    """The ``detail`` as written: a ``wait``'s terse ``rank R/N`` from the simulator is
+    spelled out (``planned 2nd of 3 in its batch``: the AGV's place in the battery order of
+    the route requests planned together, 1st = highest priority)."""
+    m = _RANK.match(detail) if kind == "wait" else None
+    if m is None:
+        return detail
+    r, n = int(m.group(1)), int(m.group(2))
+    suffix = "th" if 10 <= r % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(r % 10, "th")
+    return f"planned {r}{suffix} of {n} in its batch"
+
+
 def conflict_rows(log: RunLog) -> list[dict[str, object]]:
     return [{"t_s": float(c.t_s), "kind": c.kind, "agv": c.agv, "seconds": float(c.seconds),
-             "detail": c.detail} for c in log.conflicts]
+             "detail": _detail(c.kind, c.detail)} for c in log.conflicts]
 
 
 def conflict_counts(log: RunLog) -> dict[str, object]:

@@ -180,6 +180,15 @@ def _plain(obj: object) -> object:
     return obj
 
 
+def _shift_doc(shift) -> object:
+    """The shift's hashed values; ``start`` only when given (it names the clock times of the
+    report's files), so scenarios without it keep the hashes they had before it existed."""
+    doc = _plain(shift)
+    if isinstance(doc, dict) and doc.get("start") is None:
+        doc.pop("start", None)
+    return doc
+
+
 def _content_hash(s: Scenario) -> str:
     blocked = np.ascontiguousarray(s.grid.blocked, dtype=bool)
     doc = {
@@ -191,7 +200,7 @@ def _content_hash(s: Scenario) -> str:
         "fleet": _plain(s.fleet),
         "tasks": [[k, _plain(getattr(s.tasks, k))] for k in
                   ("load_s", "unload_s", "flows", "due_s", "schedule")],
-        "policy": _plain(s.policy), "planner": _plain(s.planner), "shift": _plain(s.shift),
+        "policy": _plain(s.policy), "planner": _plain(s.planner), "shift": _shift_doc(s.shift),
         "sumo": {"step_s": s.sumo.step_s}, "breakdowns": _plain(s.breakdowns),
     }
     text = json.dumps(doc, sort_keys=True, separators=(",", ":"), allow_nan=False)

@@ -29,6 +29,7 @@ DISPATCH_RULES = ("nearest", "fcfs", "battery")
 PARK_RULES = ("depot",)
 #: Fleet planner names, from the one registry :data:`planner.registry.FLEET_PLANNERS`.
 PLANNERS = tuple(FLEET_PLANNERS)
+_CLOCK_RE = re.compile(r"([01][0-9]|2[0-3]):[0-5][0-9]\Z")
 _SCENARIO_NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}\Z")
 
 # ----------------------------------------------------------------------------------------
@@ -323,10 +324,22 @@ class PlannerSpec(_Spec):
 
 @dataclass(frozen=True)
 class ShiftSpec(_Spec):
-    """``[shift]``: simulated hours (fractional allowed) and the warm-up not counted in KPIs."""
+    """``[shift]``: simulated hours (fractional allowed), the warm-up not counted in KPIs and,
+    optionally, the clock time the shift starts at (``"06:00"``: the report's files get
+    clock-time columns beside the seconds)."""
 
     hours: float = _f(_Num(0, 720, lo_open=True, unit="h"), 8.0)
     warmup_h: float = _f(_Num(0, 720, unit="h"), 0.0)
+    start: str | None = _f(_Optional(_Str("a clock time \"HH:MM\" (00:00 to 23:59)",
+                                          _CLOCK_RE)), None)
+
+    @property
+    def start_s(self) -> float | None:
+        """``start`` in seconds after midnight, or None."""
+        if self.start is None:
+            return None
+        hh, mm = self.start.split(":")
+        return float(int(hh) * 3600 + int(mm) * 60)
 
     def _validate(self) -> None:
         if self.warmup_h >= self.hours:

@@ -937,3 +937,18 @@ def test_readme_documents_every_key():
             documented.add(f"{table}.{m.group(1)}")
     expected = set(schema_keys())
     assert documented == expected
+
+
+def test_shift_start_is_an_optional_clock_time_that_changes_no_hash():
+    from agv_des.config import load_scenario
+    from agv_des.errors import ScenarioError
+
+    base = load_scenario(SCENARIOS / "paper_avoidance.toml")
+    assert base.shift.start is None and base.shift.start_s is None
+    six = base.with_overrides(params={"shift.start": '"06:30"'})
+    assert six.shift.start == "06:30" and six.shift.start_s == 6.5 * 3600
+    assert base.with_overrides(params={"shift.hours": 0.25}).hash == base.hash
+    assert six.hash != base.hash  # the files differ (clock columns)
+    for bad in ('"6:30"', '"24:00"', '"06:60"', "630"):
+        with pytest.raises(ScenarioError, match='shift.start: expected a clock time "HH:MM"'):
+            base.with_overrides(params={"shift.start": bad})

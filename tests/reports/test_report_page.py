@@ -165,7 +165,7 @@ def test_an_incomplete_run_with_every_state_shows_its_banner_and_still_fits(run_
                      else 12345.678) for c in VEHICLE_COLUMNS} for a in range(1, 31)]
     summary = {"scenario": "worst_case_with_a_long_name", "seed": 123456, "version": "0.1.0",
                "scenario_hash": "f" * 64, "planner": "pp-sipp", "fleet_size": 30,
-               "shift_hours": 24.0, "warmup_hours": 0.5, "complete": False,
+               "shift_hours": 24.0, "warmup_h": 0.5, "complete": False,
                "reason": "SUMO failed: " + "connection closed by the simulator " * 4,
                **{f"{c}_pct": 100.0 / len(CATEGORIES) for c in CATEGORIES}}
     stations = [{"station": f"S{i:02d}", "x_cell": i, "y_cell": 2 * i, "visits": 1000 + i,

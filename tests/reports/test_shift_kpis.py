@@ -150,7 +150,7 @@ def test_written_files_are_deterministic_and_complete(tmp_path):
     assert [p.rsplit("/", 1)[1] for p in pa] == [*CSV_FILES, "report.html"]
     with open(a / "tasks.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
-    assert rows[2]["delivered_s"] == "" and rows[0]["lead_time_s"] == "300.0000"
+    assert rows[2]["delivered_s"] == "" and rows[0]["lead_time_s"] == "300"
     assert rows[0]["on_time"] == "true" and rows[3]["on_time"] == ""
     assert not list(a.glob(".tmp-*"))
     umask = os.umask(0o022)
@@ -177,4 +177,4 @@ def test_an_empty_shift_still_writes_every_file(tmp_path):
     assert [p.rsplit("/", 1)[1] for p in paths] == [*CSV_FILES, *PLOT_FILES, "report.html"]
     with open(tmp_path / "chargers.csv", newline="") as fh:
         (row,) = csv.DictReader(fh)
-    assert (row["points"], row["sessions"], row["charge_s"]) == ("1", "0", "0.0000")
+    assert (row["points"], row["sessions"], row["charge_s"]) == ("1", "0", "0")
