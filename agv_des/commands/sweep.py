@@ -16,18 +16,20 @@ import time
 
 from agv_des.commands._args import positive_float, positive_int
 
-__all__ = ["add_parser", "run", "default_out_dir"]
+__all__ = ["add_parser", "run", "default_out_dir", "check_out_dir"]
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("sweep", help="run a scenario over fleet sizes, parameter values and "
                                      "seeds (process pool or Dask) and recommend a fleet size")
     p.add_argument("scenario", help="scenario TOML file (see scenarios/README.md)")
-    p.add_argument("--fleet", required=True, metavar="A:B[:STEP]",
-                   help="fleet sizes, inclusive: 4:20:4 is 4, 8, 12, 16, 20")
+    p.add_argument("--fleet", required=True, metavar="SIZES",
+                   help="fleet sizes: N, A:B[:STEP] (inclusive: 4:20:4 is 4, 8, 12, 16, 20) "
+                        "or a comma-separated mix (12,16,20 or 2,4:8:2); at most 200 sizes "
+                        "of at most 10000 AGVs")
     p.add_argument("--seeds", type=int, default=5, metavar="N",
                    help="replications with seeds 0..N-1, the same for every fleet size "
-                        "(common random numbers; default 5)")
+                        "(common random numbers; default 5, at most 10000; intervals from 3)")
     p.add_argument("--hours", type=positive_float, help="shift length in hours (may be fractional)")
     p.add_argument("--param", action="append", default=[], metavar="KEY=V1,V2",
                    help="also sweep a scenario value (dotted key, TOML values); repeatable, "
@@ -40,6 +42,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "for a LocalCluster; default: a local process pool")
     p.add_argument("--out", metavar="DIR", help="sweep folder (default runs/<scenario>-sweep); "
                                                 "rerunning into it skips finished runs")
+    p.add_argument("--run-timeout", type=positive_float, metavar="S",
+                   help="stop a run still going after S seconds of wall time and record it "
+                        "as failed (default 300 s + a tenth of the simulated time)")
     p.add_argument("--within", type=float, default=2.0, metavar="PCT",
                    help="recommendation: within PCT %% of the best mean throughput (default 2)")
     p.add_argument("--max-lead-p95", type=positive_float, metavar="S",
@@ -68,7 +73,7 @@ def _on_sigterm(signum: int, frame: object) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from agv_des.config import load_scenario
-    from agv_des.sweep import Sweep, parse_fleet, parse_param_values, plan_sweep, rule_text
+    from agv_des.sweep import Sweep, parse_fleet, parse_param_values, plan_sweep
 
     fleets = parse_fleet(args.fleet)
     params = [parse_param_values(p) for p in args.param]
@@ -76,9 +81,12 @@ def run(args: argparse.Namespace) -> int:
         from agv_des.errors import UsageError
 
         raise UsageError(f"--within: expected a percentage from 0 to below 100, got {args.within:g}")
+    if args.out is not None:
+        check_out_dir(args.out)
     scenario = load_scenario(args.scenario)
     plan = plan_sweep(scenario, fleets=fleets, seeds=args.seeds, params=params, hours=args.hours)
     out = args.out or default_out_dir(plan.name)
+    check_out_dir(out, create=True)
     quiet = _QuietDask()
     if not logging.getLogger().isEnabledFor(logging.INFO):
         for handler in logging.getLogger().handlers:
@@ -91,8 +99,9 @@ def run(args: argparse.Namespace) -> int:
             total, skipped = len(plan.runs), len(sweep.done)
             with _Progress(total, skipped, plan.name) as bar:
                 results = sweep.run(workers=args.workers, scheduler=args.scheduler,
-                                    on_result=bar.update)
+                                    on_result=bar.update, run_timeout_s=args.run_timeout)
             recs = sweep.finish(within_pct=args.within, max_lead_p95_s=args.max_lead_p95)
+            summary = sweep.summary
             rows = sweep.sweep_rows()
             paths = sweep.paths()
     except (KeyboardInterrupt, _Terminated) as exc:
@@ -111,9 +120,8 @@ def run(args: argparse.Namespace) -> int:
     where = f"Dask {args.scheduler}" if args.scheduler else "a local process pool"
     print(f"{plan.name}: {total} runs ({len(results)} run now, {skipped} already done, "
           f"{failed} failed) in {time.perf_counter() - t0:.1f} s on {where}")
-    print(f"rule: {rule_text(args.within, args.max_lead_p95)}")
-    for rec in recs:
-        print(rec.describe(plan))
+    for line in sweep.report_lines(summary, recs, args.within, args.max_lead_p95):
+        print(line)
     print(f"sweep: {os.path.abspath(out)}/ ({', '.join(p.name for p in paths)})")
     bad = [r for r in rows if r.get("complete") is not True]
     if bad:
@@ -124,25 +132,79 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-class _Progress:
-    """A tqdm bar over runs on a terminal; silent otherwise."""
+def check_out_dir(path: str, *, create: bool = False) -> str:
+    """Refuse an ``--out`` that cannot be a writable folder, before any work: one line
+    naming the path and the reason (:class:`~agv_des.errors.UsageError`, exit 2).
 
-    def __init__(self, total: int, done: int, name: str) -> None:
-        self.bar = None
+    Without ``create`` only what can be seen is checked (a file in the way, above it or at
+    it; the nearest existing folder not writable); with it the folder is also made, since
+    only trying tells a virtual or read-only file system (``/proc``, ``/sys``) apart.
+    """
+    from agv_des.errors import UsageError
+
+    if not path or not path.strip():
+        raise UsageError("--out: expected a folder, got an empty path")
+    p = os.path.abspath(path)
+    if os.path.exists(p) and not os.path.isdir(p):
+        raise UsageError(f"--out {path}: exists and is not a folder")
+    up = p
+    while not os.path.exists(up):
+        up = os.path.dirname(up)
+    if not os.path.isdir(up):
+        raise UsageError(f"--out {path}: cannot create the folder: {up} is a file")
+    if not os.access(up, os.W_OK | os.X_OK):
+        raise UsageError(f"--out {path}: cannot write in {up} (permission denied)")
+    if create:
+        try:
+            os.makedirs(os.path.join(p, "runs"), exist_ok=True)
+            probe = os.path.join(p, ".agv-des-write-test")
+            with open(probe, "w"):
+                pass
+            os.unlink(probe)
+        except OSError as exc:
+            raise UsageError(f"--out {path}: cannot create the folder "
+                             f"({exc.strerror or type(exc).__name__})") from None
+    return p
+
+
+def _clock(seconds: float) -> str:
+    s = max(int(round(seconds)), 0)
+    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
+
+
+class _Progress:
+    """Runs done / total: a tqdm bar with the estimated time left on a terminal; otherwise
+    one line per finished run on stderr (run, outcome, count, elapsed, estimate left)."""
+
+    def __init__(self, total: int, done: int, name: str, *, stream=None) -> None:
+        self.stream = stream if stream is not None else sys.stderr
+        self.total, self.done, self.name = total, done, name
+        self.start_done = done
         self.failed = 0
-        if sys.stderr.isatty():
+        self.t0 = time.monotonic()
+        self.bar = None
+        if self.stream.isatty():
             from tqdm import tqdm
 
-            self.bar = tqdm(total=total, initial=done, unit="run", desc=name, file=sys.stderr,
+            self.bar = tqdm(total=total, initial=done, unit="run", desc=name, file=self.stream,
                             dynamic_ncols=True, leave=False)
 
     def update(self, result) -> None:
-        if self.bar is None:
+        self.done += 1
+        bad = result.error is not None or not result.complete
+        self.failed += bad
+        if self.bar is not None:
+            if bad:
+                self.bar.set_postfix(failed=self.failed, refresh=False)
+            self.bar.update(1)
             return
-        if result.error is not None or not result.complete:
-            self.failed += 1
-            self.bar.set_postfix(failed=self.failed, refresh=False)
-        self.bar.update(1)
+        elapsed = time.monotonic() - self.t0
+        ran = self.done - self.start_done
+        left = (self.total - self.done) * elapsed / ran if ran else 0.0
+        what = "complete" if not bad else f"FAILED: {result.error or result.row.get('reason')}"
+        print(f"{self.name}: run {result.spec.run_id} {what} ({self.done}/{self.total} runs, "
+              f"{_clock(elapsed)} elapsed, about {_clock(left)} left)", file=self.stream,
+              flush=True)
 
     def __enter__(self) -> "_Progress":
         return self

@@ -7,10 +7,13 @@ summary) and :mod:`~agv_des.sweep.stats` (intervals, recommendation). The pictur
 :func:`reports.sweep_plot.plot_sweep`.
 """
 
-from agv_des.sweep.plan import (RunSpec, SweepPlan, default_workers, parse_fleet,
+from agv_des.sweep.plan import (MAX_FLEET, MAX_FLEET_SIZES, MAX_RUNS, MAX_SEEDS, SOC_RULE,
+                                RunSpec, SweepPlan, cycled_soc, default_workers, parse_fleet,
                                 parse_param_values, plan_sweep)
-from agv_des.sweep.runners import RunResult, RunTask, execute_run, write_run_report
-from agv_des.sweep.stats import (METRICS, RULE, Recommendation, mean_ci, recommend, rule_text,
+from agv_des.sweep.runners import (RunResult, RunTask, default_run_timeout_s, execute_run,
+                                   write_run_report)
+from agv_des.sweep.stats import (LARGEST_WARNING, METRICS, RULE, STABILITY_RULE, Recommendation,
+                                 backlog, mean_ci, recommend, rule_text, spread, stability,
                                  summarize, t_quantile)
 from agv_des.sweep.store import SWEEP_WALL_COLUMNS, Sweep
 from agv_des.version import package_version

@@ -24,8 +24,9 @@ from dataclasses import dataclass, field
 from agv_des.errors import UsageError
 from agv_des.version import package_version
 
-__all__ = ["Params", "RunSpec", "SweepPlan", "default_workers", "parse_fleet",
-           "parse_param_values", "plan_sweep"]
+__all__ = ["MAX_FLEET", "MAX_FLEET_SIZES", "MAX_RUNS", "MAX_SEEDS", "Params", "RunSpec",
+           "SOC_RULE", "SweepPlan", "default_workers", "parse_fleet", "parse_param_values",
+           "plan_sweep", "cycled_soc"]
 
 #: Keys a ``--param`` may not set: the sweep's own axes.
 _AXES = {"fleet.count": "--fleet", "scenario.seed": "--seeds"}
@@ -36,23 +37,53 @@ Params = tuple[tuple[str, str], ...]
 # ----------------------------------------------------------------------------------------
 # command-line values
 # ----------------------------------------------------------------------------------------
+#: Documented limits of a sweep, checked before any work (issue 16, item 10).
+MAX_FLEET = 10_000          # AGVs in one fleet size (the depots bound it further)
+MAX_FLEET_SIZES = 200       # distinct fleet sizes in one --fleet
+MAX_SEEDS = 10_000          # --seeds
+MAX_RUNS = 100_000          # fleet sizes x parameter combinations x seeds
+
+
+def _fleet_error(text: str, why: str) -> UsageError:
+    return UsageError(f"--fleet: {why}; expected sizes N, ranges A:B[:STEP] (inclusive) or a "
+                      f"comma-separated mix (e.g. 4:20:4 or 12,16,20), got {text!r}")
+
+
 def parse_fleet(text: str) -> tuple[int, ...]:
-    """``"A:B[:STEP]"`` (inclusive) or ``"N"`` -> fleet sizes: ``"4:20:4"`` -> 4, 8, ..., 20."""
-    parts = text.strip().split(":")
-    try:
-        if not 1 <= len(parts) <= 3:
-            raise ValueError
-        nums = [int(p) for p in parts]
-    except ValueError:
-        nums = []
-    if len(nums) == 1:
-        nums = [nums[0], nums[0], 1]
-    elif len(nums) == 2:
-        nums.append(1)
-    if not nums or nums[0] < 1 or nums[1] < nums[0] or nums[2] < 1:
-        raise UsageError(f"--fleet: expected A:B or A:B:STEP with integers 1 <= A <= B and "
-                         f"STEP >= 1 (e.g. 4:20:4), got {text!r}")
-    return tuple(range(nums[0], nums[1] + 1, nums[2]))
+    """Fleet sizes from ``--fleet``: ``"N"``, ``"A:B[:STEP]"`` (inclusive) or a comma list
+    mixing them: ``"4:20:4"`` -> 4, 8, ..., 20; ``"12,16,20"``; ``"2,4:8:2"`` -> 2, 4, 6, 8.
+
+    Sizes come back sorted; a size given twice is an error. Limits: sizes from 1 to
+    :data:`MAX_FLEET`, at most :data:`MAX_FLEET_SIZES` of them (checked before a range is
+    expanded, so ``1:1000000000000`` fails at once).
+    """
+    sizes: list[int] = []
+    parts = [p.strip() for p in text.split(",")]
+    for part in parts:
+        bits = part.split(":")
+        try:
+            if not part or not 1 <= len(bits) <= 3:
+                raise ValueError
+            nums = [int(b) for b in bits]
+        except ValueError:
+            raise _fleet_error(text, f"cannot read {part!r}") from None
+        if len(nums) == 1:
+            nums = [nums[0], nums[0], 1]
+        elif len(nums) == 2:
+            nums.append(1)
+        a, b, step = nums
+        if a < 1 or b < a or step < 1:
+            raise _fleet_error(text, f"{part!r} needs 1 <= A <= B and STEP >= 1")
+        if b > MAX_FLEET:
+            raise _fleet_error(text, f"{part!r} goes beyond the limit of {MAX_FLEET} AGVs")
+        count = (b - a) // step + 1
+        if len(sizes) + count > MAX_FLEET_SIZES:
+            raise _fleet_error(text, f"more than {MAX_FLEET_SIZES} fleet sizes")
+        sizes.extend(range(a, b + 1, step))
+    dup = sorted({n for n in sizes if sizes.count(n) > 1})
+    if dup:
+        raise _fleet_error(text, f"fleet size {dup[0]} given twice")
+    return tuple(sorted(sizes))
 
 
 def _split_values(text: str) -> list[str]:
@@ -144,6 +175,10 @@ class SweepPlan:
     hours: float | None
     version: str
     scenarios: Mapping[tuple[int, Params], object] = field(repr=False)
+    #: fleet size -> the initial SoC list :data:`SOC_RULE` gave it (empty: the rule was not used)
+    socs: Mapping[int, tuple[float, ...]] = field(default_factory=dict)
+    #: :data:`SOC_RULE` as applied, or '' when every scenario keeps its own initial SoC
+    soc_rule: str = ""
 
     @property
     def runs(self) -> tuple[RunSpec, ...]:
@@ -157,6 +192,24 @@ class SweepPlan:
         return ", ".join(f"{k}={v}" for k, v in params) or self.name
 
 
+#: How a per-AGV initial SoC list meets another fleet size (``{n}``: the list's length).
+SOC_RULE = ("the scenario's {n} initial SoC values in turn: AGV k (from 1) starts at value "
+            "((k - 1) mod {n}) + 1 of the list")
+
+
+def cycled_soc(values: Sequence[float], n: int) -> tuple[float, ...]:
+    """:data:`SOC_RULE`: ``n`` initial SoC values taken from ``values`` in turn.
+
+    >>> cycled_soc((41, 45, 25, 30), 6)
+    (41, 45, 25, 30, 41, 45)
+    >>> cycled_soc((41, 45, 25, 30), 2)
+    (41, 45)
+    """
+    if not values or n < 1:
+        raise ValueError("cycled_soc: expected at least one value and n >= 1")
+    return tuple(values[i % len(values)] for i in range(n))
+
+
 def plan_sweep(scenario, *, fleets: Sequence[int], seeds: int,
                params: Sequence[tuple[str, Sequence[str]]] = (),
                hours: float | None = None) -> SweepPlan:
@@ -168,10 +221,15 @@ def plan_sweep(scenario, *, fleets: Sequence[int], seeds: int,
     """
     if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
         raise UsageError(f"--seeds: expected a positive number of seeds, got {seeds!r}")
+    if seeds > MAX_SEEDS:
+        raise UsageError(f"--seeds: expected at most {MAX_SEEDS} seeds, got {seeds}")
     fleets = tuple(fleets)
     if not fleets or any(not isinstance(n, int) or n < 1 for n in fleets) or \
             len(set(fleets)) != len(fleets):
         raise UsageError(f"--fleet: expected distinct positive fleet sizes, got {fleets!r}")
+    if len(fleets) > MAX_FLEET_SIZES or max(fleets) > MAX_FLEET:
+        raise UsageError(f"--fleet: expected at most {MAX_FLEET_SIZES} fleet sizes of at most "
+                         f"{MAX_FLEET} AGVs each")
     keys: list[str] = []
     for key, values in params:
         if key in _AXES:
@@ -183,13 +241,29 @@ def plan_sweep(scenario, *, fleets: Sequence[int], seeds: int,
         if not values:
             raise UsageError(f"--param {key}: expected at least one value")
         keys.append(key)
+    n_combos = 1
+    for _, values in params:
+        n_combos *= len(values)
+    total = n_combos * len(fleets) * seeds
+    if total > MAX_RUNS:
+        raise UsageError(f"sweep: {len(fleets)} fleet sizes x {n_combos} parameter combinations "
+                         f"x {seeds} seeds = {total} runs; expected at most {MAX_RUNS}")
     combos = tuple(tuple(zip(keys, values))
                    for values in itertools.product(*(tuple(v) for _, v in params)))
+    # a per-AGV SoC list of the scenario meets other fleet sizes by SOC_RULE (an explicit
+    # --param fleet.initial_soc_pct is the user's own value and stays as given)
+    own = scenario.fleet.initial_soc_pct
+    socs = ({n: cycled_soc(own, n) for n in fleets}
+            if isinstance(own, tuple) and "fleet.initial_soc_pct" not in keys else {})
     built = {}
     for combo in combos:
         for n in fleets:
+            extra = dict(combo)
+            if socs:
+                extra["fleet.initial_soc_pct"] = list(socs[n])
             built[(n, combo)] = scenario.with_overrides(fleet_count=n, hours=hours,
-                                                        params=dict(combo) or None)
+                                                        params=extra or None)
     return SweepPlan(name=scenario.name, fleets=fleets, seeds=tuple(range(seeds)),
                      param_keys=tuple(keys), combos=combos, hours=hours,
-                     version=package_version(), scenarios=built)
+                     version=package_version(), scenarios=built, socs=socs,
+                     soc_rule=SOC_RULE.format(n=len(own)) if socs else "")

@@ -31,12 +31,21 @@ from agv_des.version import package_version
 from reports.shift import summary_row, vehicle_rows
 
 __all__ = ["RunResult", "RunTask", "execute_run", "write_run_report", "PRELOAD",
-           "CONNECT_TIMEOUT_S"]
+           "CONNECT_TIMEOUT_S", "default_run_timeout_s"]
 
 log = logging.getLogger(__name__)
 
 #: Seconds to wait for a Dask scheduler (``--scheduler ADDRESS``).
 CONNECT_TIMEOUT_S = 10.0
+
+
+def default_run_timeout_s(shift_hours: float) -> float:
+    """The default ``--run-timeout``: 300 s + a tenth of the simulated time.
+
+    A run must then go at least 10x faster than real time; measured runs go 800-1300x
+    (factory_20, 8 h: 23-37 s, against a limit of 3180 s), so only a hung run reaches it.
+    """
+    return 300.0 + 0.1 * shift_hours * 3600.0
 
 
 # ----------------------------------------------------------------------------------------
@@ -99,11 +108,10 @@ def _kpi_row(spec: RunSpec, run_log) -> dict:
     if "utilisation_pct" not in row:  # the fleet mean, if the summary does not hold it
         util = [float(v["utilisation_pct"]) for v in vehicle_rows(run_log)]
         row["utilisation_pct"] = statistics.fmean(util) if util else math.nan
-    if "wh_per_task" in row:
-        row["energy_per_task_wh"] = row["wh_per_task"]
-    else:  # consumed Wh per completed task, over the whole shift
-        done = row.get("tasks_completed") or 0
-        row["energy_per_task_wh"] = float(row["energy_consumed_wh"]) / done if done else math.nan
+    from agv_des.sweep.stats import backlog
+
+    row.update(backlog(run_log.tasks, start_s=run_log.warmup_hours * 3600.0,
+                       end_s=run_log.shift_hours * 3600.0))
     return row
 
 
@@ -213,7 +221,9 @@ class _PoolRunner:
     out of memory) becomes a failed run; stopping kills the running processes at once.
     """
 
-    def __init__(self, workers: int, fn: Callable[[RunTask], RunResult] | None = None) -> None:
+    def __init__(self, workers: int, fn: Callable[[RunTask], RunResult] | None = None, *,
+                 timeout_s: float | None = None) -> None:
+        self.timeout_s = timeout_s
         methods = multiprocessing.get_all_start_methods()
         self.ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
         if "forkserver" in methods:
@@ -224,6 +234,7 @@ class _PoolRunner:
         self.workers = max(1, workers)
         self.fn = fn or execute_run
         self.running: dict[object, tuple[multiprocessing.process.BaseProcess, RunTask]] = {}
+        self.started: dict[object, float] = {}
 
     def _start(self, task: RunTask) -> None:
         parent, child = self.ctx.Pipe(duplex=False)
@@ -231,6 +242,7 @@ class _PoolRunner:
                                 name=f"agv-des-run-{task.spec.run_id}", daemon=True)
         # registered before it starts: a SIGTERM during the start still finds it in close()
         self.running[parent] = (proc, task)
+        self.started[parent] = time.monotonic()
         with _sigint_ignored():
             proc.start()
         child.close()  # the parent's copy: the pipe reports EOF once the child is gone
@@ -241,7 +253,14 @@ class _PoolRunner:
             while todo and len(self.running) < self.workers:
                 self._start(todo.pop(0))
             by_sentinel = {proc.sentinel: conn for conn, (proc, _) in self.running.items()}
-            ready = multiprocessing.connection.wait([*self.running, *by_sentinel])
+            wait_s = None
+            if self.timeout_s is not None:
+                first = min(self.started[c] for c in self.running)
+                wait_s = max(first + self.timeout_s - time.monotonic(), 0.0)
+            ready = multiprocessing.connection.wait([*self.running, *by_sentinel], wait_s)
+            if not ready:  # a run over its time limit: kill it, record it as failed
+                yield from self._expire()
+                continue
             for conn in dict.fromkeys(by_sentinel.get(r, r) for r in ready):
                 if conn not in self.running:
                     continue
@@ -254,9 +273,23 @@ class _PoolRunner:
                         f"a worker process died (exit code {proc.exitcode}); rerun the sweep "
                         "to retry"))
                 del self.running[conn]
+                del self.started[conn]
                 conn.close()
                 proc.join(30)
                 yield result
+
+    def _expire(self) -> Iterator[RunResult]:
+        now = time.monotonic()
+        for conn, t0 in [(c, t) for c, t in self.started.items() if now - t >= self.timeout_s]:
+            proc, task = self.running.pop(conn)
+            del self.started[conn]
+            proc.kill()
+            proc.join(30)
+            conn.close()
+            result = _failure(task, AgvDesError(
+                f"the run took longer than --run-timeout {self.timeout_s:g} s and was stopped"))
+            result.row["run_wall_seconds"] = now - t0
+            yield result
 
     def close(self, *, abort: bool = False) -> None:
         for conn, (proc, _) in self.running.items():
@@ -266,12 +299,14 @@ class _PoolRunner:
                 proc.join(30)
             conn.close()
         self.running.clear()
+        self.started.clear()
 
 
 class _DaskRunner:
     """An existing Dask cluster (``address``) or a LocalCluster (``"local"``)."""
 
-    def __init__(self, address: str, workers: int) -> None:
+    def __init__(self, address: str, workers: int, *, timeout_s: float | None = None) -> None:
+        self.timeout_s = timeout_s
         try:
             from dask.distributed import Client, LocalCluster
         except ImportError:
@@ -302,20 +337,52 @@ class _DaskRunner:
                             "--nthreads 1 and more processes)", ", ".join(many))
 
     def results(self, tasks: Sequence[RunTask]) -> Iterator[RunResult]:
-        from dask.distributed import as_completed as dask_completed
+        from dask.distributed import wait as dask_wait
 
         by_future = {}
         for t in tasks:
             fut = self.client.submit(execute_run, t, pure=False, priority=t.spec.fleet)
             by_future[fut] = t
         self.futures = list(by_future)
-        for fut in dask_completed(self.futures):
+        pending = set(self.futures)
+        started: dict = {}
+        while pending:
             try:
-                yield fut.result()
-            except Exception as exc:  # the worker died (KilledWorker) or the task was lost
-                yield _failure(by_future[fut], AgvDesError(
-                    f"Dask: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
-                    "; rerun the sweep to retry"))
+                done, _ = dask_wait(list(pending), timeout=1.0 if self.timeout_s else None,
+                                    return_when="FIRST_COMPLETED")
+            except TimeoutError:
+                done = set()
+            for fut in [f for f in self.futures if f in done]:
+                pending.discard(fut)
+                try:
+                    yield fut.result()
+                except Exception as exc:  # the worker died (KilledWorker) or the task was lost
+                    yield _failure(by_future[fut], AgvDesError(
+                        f"Dask: {type(exc).__name__}: "
+                        f"{str(exc).splitlines()[0] if str(exc) else ''}; rerun the sweep to retry"))
+            if self.timeout_s and pending:
+                yield from self._expire(pending, started, by_future)
+
+    def _expire(self, pending: set, started: dict, by_future: dict) -> Iterator[RunResult]:
+        """Best effort: a run's clock starts when the scheduler first reports it processing on
+        a worker; past the limit the future is cancelled and the run recorded as failed. Dask
+        cannot stop a running task's thread: that worker stays busy until the run ends."""
+        now = time.monotonic()
+        try:
+            busy = {k for keys in self.client.processing().values() for k in keys}
+        except Exception:  # noqa: BLE001 - an older or newer scheduler API: clock from now
+            busy = {f.key for f in pending}
+        for fut in [f for f in self.futures if f in pending]:
+            if fut.key in busy:
+                started.setdefault(fut, now)
+            if fut in started and now - started[fut] >= self.timeout_s:
+                pending.discard(fut)
+                self.client.cancel([fut], force=True)
+                result = _failure(by_future[fut], AgvDesError(
+                    f"the run took longer than --run-timeout {self.timeout_s:g} s and was "
+                    "cancelled (Dask: its worker may go on until the run ends)"))
+                result.row["run_wall_seconds"] = now - started[fut]
+                yield result
 
     def close(self, *, abort: bool = False) -> None:
         try:

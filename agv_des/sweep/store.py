@@ -8,9 +8,9 @@
   ``scenario_hash``, ``version`` and ``seed`` match what the plan would run now. A rerun of
   the same command skips done runs and retries runs that raised (they have no summary).
 * :meth:`Sweep.finish` writes ``DIR/sweep_summary.csv`` (per parameter values and fleet
-  size: mean and Student-t 95 % confidence interval over seeds), ``DIR/sweep_plot.png`` and
-  ``DIR/sweep_recommendation.txt``, and returns the recommendations
-  (:func:`agv_des.sweep.stats.recommend`).
+  size: stability, means, intervals or min-max over seeds, see :mod:`agv_des.sweep.stats`),
+  ``DIR/sweep_plot.png``, ``DIR/sweep_recommendation.txt`` and ``DIR/sweep_report.html``,
+  and returns the recommendations (:func:`agv_des.sweep.stats.recommend`).
 """
 
 from __future__ import annotations
@@ -25,14 +25,16 @@ from pathlib import Path
 
 from agv_des.errors import AgvDesError, UsageError
 from agv_des.sweep.plan import RunSpec, SweepPlan, default_workers
-from agv_des.sweep.runners import RunResult, RunTask, _DaskRunner, _plain_row, _PoolRunner
-from agv_des.sweep.stats import (Recommendation, _combo, _num, recommend, rule_text,
-                                 summarize)
+from agv_des.sweep.runners import (RunResult, RunTask, _DaskRunner, _plain_row, _PoolRunner,
+                                   default_run_timeout_s)
+from agv_des.sweep.stats import (MIN_SEEDS_FOR_CI, STABILITY_RULE, Recommendation, _combo, _num,
+                                 recommend, rule_text, summarize)
 from reports.shift import WALL_COLUMNS, write_csv, write_text_atomic
+from reports.sweep_page import write_sweep_page
 from reports.sweep_plot import plot_sweep
 
 __all__ = ["Sweep", "SWEEP_WALL_COLUMNS", "ROW_FILE", "SWEEP_CSV", "SUMMARY_CSV", "PLOT_PNG",
-           "RECOMMENDATION_TXT"]
+           "RECOMMENDATION_TXT", "REPORT_HTML"]
 
 log = logging.getLogger(__name__)
 
@@ -44,6 +46,7 @@ SWEEP_CSV = "sweep.csv"
 SUMMARY_CSV = "sweep_summary.csv"
 PLOT_PNG = "sweep_plot.png"
 RECOMMENDATION_TXT = "sweep_recommendation.txt"
+REPORT_HTML = "sweep_report.html"
 
 
 class Sweep:
@@ -70,6 +73,7 @@ class Sweep:
                 if self._is_done(spec, row):
                     self.done.add(spec.run_id)
         self.failed: list[RunResult] = []
+        self.summary: list[dict] = []  # set by finish()
 
     def _acquire_lock(self):
         try:
@@ -130,7 +134,7 @@ class Sweep:
             path.write_bytes(data)
         if result.detail:
             (tmp / "error.txt").write_text(result.detail, encoding="utf-8")
-        row = _plain_row(result.row)
+        row = _plain_row({**result.row, **self._extras(spec)})
         (tmp / ROW_FILE).write_text(json.dumps(row, indent=1) + "\n", encoding="utf-8")
         if final.exists():
             shutil.rmtree(final)
@@ -139,6 +143,25 @@ class Sweep:
         if result.error is None:
             self.done.add(spec.run_id)
         self.write_sweep_csv()
+
+    def _extras(self, spec: RunSpec) -> dict:
+        """Columns the plan adds to a run's row: the initial SoC list the sweep gave it and
+        the rule (:data:`agv_des.sweep.plan.SOC_RULE`), when the scenario's list met other
+        fleet sizes."""
+        if not self.plan.socs:
+            return {}
+        values = ";".join(f"{v:g}" for v in self.plan.socs[spec.fleet])
+        return {"initial_soc_pct": values, "initial_soc_rule": self.plan.soc_rule}
+
+    def measured(self) -> list[tuple[float, float]]:
+        """The distinct (shift hours, warm-up hours) of the plan's scenarios."""
+        return sorted({(float(sc.shift.hours), float(sc.shift.warmup_h))
+                       for sc in self.plan.scenarios.values()})
+
+    def measured_text(self) -> str:
+        parts = [f"{h - w:g} h per run ({h:g} h shift - {w:g} h warm-up)"
+                 for h, w in self.measured()]
+        return "measured period: " + "; ".join(parts)
 
     def columns(self) -> list[str]:
         """``sweep.csv`` columns: run, params, fleet_size, seed, then the rows' own keys."""
@@ -164,10 +187,17 @@ class Sweep:
     def todo(self) -> list[RunSpec]:
         return [s for s in self.plan.runs if s.run_id not in self.done]
 
+    def default_run_timeout_s(self) -> float:
+        """:func:`agv_des.sweep.runners.default_run_timeout_s` of the longest shift planned."""
+        return default_run_timeout_s(max(h for h, _ in self.measured()))
+
     def run(self, *, workers: int | None = None, scheduler: str | None = None,
-            on_result: Callable[[RunResult], None] | None = None) -> list[RunResult]:
+            on_result: Callable[[RunResult], None] | None = None,
+            run_timeout_s: float | None = None) -> list[RunResult]:
         """Run every run not done yet; returns their results in completion order.
 
+        A run still going after ``run_timeout_s`` seconds (default
+        :meth:`default_run_timeout_s`) is stopped and recorded as failed with the reason.
         Each result is stored before ``on_result`` sees it. On an exception (Ctrl-C, or the
         CLI's SIGTERM handler) the workers are stopped and the exception propagates: what
         finished is kept.
@@ -183,8 +213,13 @@ class Sweep:
         todo.sort(key=lambda s: (-s.fleet, index[s.run_id]))
         tasks = [RunTask(s, self.plan.scenario(s)) for s in todo]
         n = workers or default_workers()
-        runner = _DaskRunner(scheduler, min(n, len(tasks))) if scheduler else \
-            _PoolRunner(min(n, len(tasks)))
+        if run_timeout_s is None:
+            run_timeout_s = self.default_run_timeout_s()
+        if not run_timeout_s > 0:
+            raise UsageError(f"--run-timeout: expected a positive number of seconds, got "
+                             f"{run_timeout_s:g}")
+        runner = _DaskRunner(scheduler, min(n, len(tasks)), timeout_s=run_timeout_s) \
+            if scheduler else _PoolRunner(min(n, len(tasks)), timeout_s=run_timeout_s)
         out: list[RunResult] = []
         try:
             for result in runner.results(tasks):
@@ -206,9 +241,11 @@ class Sweep:
     # -- results --------------------------------------------------------------------------
     def finish(self, *, within_pct: float = 2.0,
                max_lead_p95_s: float | None = None) -> list["Recommendation"]:
-        """Write the summary, the plot and the recommendation; returns the recommendations."""
+        """Write the summary, the plot, the recommendation and the page; returns the
+        recommendations."""
         rows = self.sweep_rows()
         summary = summarize(self.plan, rows)
+        self.summary = summary
         recs = [recommend([r for r in summary if _combo(self.plan, r) == combo],
                           within_pct=within_pct, max_lead_p95_s=max_lead_p95_s,
                           seeds=len(self.plan.seeds), params=combo)
@@ -218,40 +255,127 @@ class Sweep:
             r["recommended"] = (_combo(self.plan, r), r["fleet_size"]) in chosen
         cols = list(summary[0]) if summary else []
         write_csv(self.out / SUMMARY_CSV, summary, columns=cols)
-        lines = [f"rule: {rule_text(within_pct, max_lead_p95_s)}"]
-        lines += [r.describe(self.plan) for r in recs]
+        lines = self.report_lines(summary, recs, within_pct, max_lead_p95_s)
         write_text_atomic(self.out / RECOMMENDATION_TXT, "\n".join(lines) + "\n")
-        if any(r["runs_complete"] for r in summary):
+        plotted = any(r["runs_complete"] for r in summary)
+        if plotted:
             plot_sweep(self._plot_series(summary, recs), self.out / PLOT_PNG,
                        title=self._plot_title(), fleets=self.plan.fleets)
+        write_sweep_page(self.out / REPORT_HTML, title=f"{self.plan.name}: fleet-size sweep",
+                         lines=lines, plot=(self.out / PLOT_PNG) if plotted else None,
+                         table=self._page_table(summary), runs=self._page_runs())
         return recs
 
+    def spread_text(self) -> str:
+        n = len(self.plan.seeds)
+        if n >= MIN_SEEDS_FOR_CI:
+            return (f"spread: means over {n} seeds with 95 % Student-t intervals (min-max "
+                    f"instead where the interval would leave what the quantity can be)")
+        return (f"spread: means over {n} seed{'s' if n > 1 else ''}; no confidence interval "
+                f"below {MIN_SEEDS_FOR_CI} seeds: min-max of the seeds instead (n = {n})")
+
+    def report_lines(self, summary, recs, within_pct, max_lead_p95_s) -> list[str]:
+        """The text of ``sweep_recommendation.txt`` (and of the command's output)."""
+        lines = [self.measured_text(), f"stability: {STABILITY_RULE}",
+                 f"rule: {rule_text(within_pct, max_lead_p95_s)}", self.spread_text()]
+        if self.plan.soc_rule:
+            lines.append(f"initial SoC: {self.plan.soc_rule}")
+        for r in summary:
+            n = int(r["fleet_size"])
+            head = f"{self.plan.label(_combo(self.plan, r))}, {n} AGV{'' if n == 1 else 's'}"
+            thr = _value_text(r, "throughput_per_hour", "tasks/h", 1)
+            lead = _value_text(r, "lead_time_p95_s", "s", 0)
+            lines.append(f"  {head}: {r['verdict']}; throughput {thr}; lead time p95 {lead}")
+        lines += [r.describe(self.plan) for r in recs]
+        return lines
+
+    def _page_table(self, summary) -> list[dict]:
+        out = []
+        for r in summary:
+            row = {"fleet size": r["fleet_size"]}
+            for k in self.plan.param_keys:
+                row[k] = r[k]
+            row.update({
+                "verdict": r["verdict"],
+                "delivered share": _value_text(r, "delivered_share_pct", "%", 1),
+                "open-task trend": _value_text(r, "open_trend_per_hour", "/h", 1),
+                "throughput": _value_text(r, "throughput_per_hour", "tasks/h", 1),
+                "lead time p95": _value_text(r, "lead_time_p95_s", "s", 0),
+                "utilisation": _value_text(r, "utilisation_pct", "%", 1),
+                "energy per task": _value_text(r, "wh_per_task", "Wh", 1),
+                "runs complete": f"{r['runs_complete']} of {r['seeds']}",
+                "recommended": "yes" if r.get("recommended") else "",
+                "_stable": r["stable"]})
+            out.append(row)
+        return out
+
+    def _page_runs(self) -> list[dict]:
+        out = []
+        for spec in self.plan.runs:
+            row = self.rows.get(spec.run_id)
+            if row is None:
+                continue
+            page = self.runs_dir / spec.run_id / "report.html"
+            out.append({"run": spec.run_id, "fleet": spec.fleet, "seed": spec.seed,
+                        "complete": row.get("complete") is True, "reason": row.get("reason") or "",
+                        "href": f"runs/{spec.run_id}/report.html" if page.exists() else None})
+        return out
+
     def _plot_series(self, summary, recs) -> list[dict]:
-        """Plain data for :func:`reports.sweep_plot.plot_sweep`: one series per parameter set."""
+        """Plain data for :func:`reports.sweep_plot.plot_sweep`: one series per parameter set.
+
+        ``band`` per point: ``"ci95"`` (low/high the interval) or ``"min-max"`` (low/high
+        the seeds' range)."""
         chosen = {r.params: r.fleet_size for r in recs}
         series = []
         for combo in self.plan.combos:
             rows = [r for r in summary if _combo(self.plan, r) == combo and r["runs_complete"]]
             if not rows:
                 continue
+            metrics = {}
+            for m in ("throughput_per_hour", "lead_time_p95_s"):
+                ci = [r[f"{m}_band"] == "ci95" for r in rows]
+                metrics[m] = {
+                    "mean": [_num(r, f"{m}_mean") for r in rows],
+                    "low": [_num(r, f"{m}_ci95_low" if c else f"{m}_min") for r, c in zip(rows, ci)],
+                    "high": [_num(r, f"{m}_ci95_high" if c else f"{m}_max")
+                             for r, c in zip(rows, ci)],
+                    "band": [r[f"{m}_band"] for r in rows]}
             series.append({
                 "label": self.plan.label(combo),
                 "fleet": [int(r["fleet_size"]) for r in rows],
+                "stable": [r["stable"] for r in rows],
+                "seeds": [int(r["runs_complete"]) for r in rows],
                 "chosen": chosen.get(combo),
-                **{m: {"mean": [_num(r, f"{m}_mean") for r in rows],
-                       "low": [_num(r, f"{m}_ci95_low") for r in rows],
-                       "high": [_num(r, f"{m}_ci95_high") for r in rows]}
-                   for m in ("throughput_per_hour", "lead_time_p95_s")},
+                **metrics,
             })
         return series
 
     def _plot_title(self) -> str:
         plan = self.plan
-        hours = plan.hours if plan.hours is not None else \
-            next(iter(plan.scenarios.values())).shift.hours
-        return (f"{plan.name}: {len(plan.seeds)} seeds x {hours:g} h "
-                f"(mean, 95 % CI; dashed: recommended)")
+        hours = ", ".join(f"{h - w:g} h measured of {h:g} h" for h, w in self.measured())
+        n = len(plan.seeds)
+        band = "95 % CI" if n >= MIN_SEEDS_FOR_CI else f"min-max, no CI below {MIN_SEEDS_FOR_CI} seeds"
+        return f"{plan.name}: {n} seed{'s' if n > 1 else ''} x {hours} (mean; {band})"
 
     def paths(self) -> list[Path]:
         return [p for p in (self.out / n for n in (SWEEP_CSV, SUMMARY_CSV, PLOT_PNG,
-                                                   RECOMMENDATION_TXT)) if p.exists()]
+                                                   RECOMMENDATION_TXT, REPORT_HTML))
+                if p.exists()]
+
+
+def _value_text(row: dict, metric: str, unit: str, digits: int) -> str:
+    """``mean unit (95 % CI low-high)`` or ``mean unit (min-max low-high, n = k)``."""
+    mean = _num(row, f"{metric}_mean")
+    if mean != mean:
+        return "-"
+    f = f"{{:.{digits}f}}"
+    text = f"{f.format(mean)} {unit}"
+    if row.get(f"{metric}_band") == "ci95":
+        return (f"{text} (95 % CI {f.format(_num(row, f'{metric}_ci95_low'))} to "
+                f"{f.format(_num(row, f'{metric}_ci95_high'))})")
+    n = int(row.get("runs_complete") or 0)
+    if n > 1:
+        return (f"{text} (min-max {f.format(_num(row, f'{metric}_min'))} to "
+                f"{f.format(_num(row, f'{metric}_max'))}, n = {n})")
+    return f"{text} (n = {n})"
