@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-__all__ = ["cell_arg", "positive_int", "positive_float", "nonneg_int"]
+__all__ = ["cell_arg", "positive_int", "positive_float", "nonneg_int", "nonneg_float"]
 
 
 def cell_arg(text: str) -> tuple[int, int]:
@@ -40,3 +40,7 @@ def nonneg_int(text: str) -> int:
 
 def positive_float(text: str) -> float:
     return _number(float, text, allow_zero=False)
+
+
+def nonneg_float(text: str) -> float:
+    return _number(float, text, allow_zero=True)

@@ -7,7 +7,7 @@ import os
 import signal
 import sys
 
-from agv_des.commands._args import nonneg_int, positive_float
+from agv_des.commands._args import nonneg_float, nonneg_int, positive_float
 from agv_des.errors import UsageError
 from planner.registry import FLEET_PLANNERS
 
@@ -22,8 +22,20 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=nonneg_int, help="override the scenario's seed")
     p.add_argument("--hours", type=positive_float, help="shift length in hours (may be fractional)")
     p.add_argument("--planner", choices=tuple(FLEET_PLANNERS), help="override the scenario's planner")
-    p.add_argument("--gui", action="store_true", help="watch the run in sumo-gui (needs a display)")
+    p.add_argument("--gui", action="store_true", help="watch the run in sumo-gui (needs a "
+                   "display); it opens paused (press play) and stays open at the end")
+    p.add_argument("--gui-delay", type=nonneg_float, metavar="MS",
+                   help="with --gui: start at once, waiting MS milliseconds per SUMO step")
     p.set_defaults(handler=run)
+
+
+def _gui(args: argparse.Namespace):
+    """``--gui`` / ``--gui-delay`` as the bridge takes them (False or GuiOptions)."""
+    if not args.gui:
+        return False
+    from agv_des.sumo.gui import GuiOptions
+
+    return GuiOptions(delay_ms=args.gui_delay)
 
 
 def default_out_dir(name: str, seed: int) -> str:
@@ -40,6 +52,8 @@ def run(args: argparse.Namespace) -> int:
     from agv_des.config import load_scenario
     from reports.workers import PlotWorkers
 
+    if args.gui_delay is not None and not args.gui:
+        raise UsageError("--gui-delay: only with --gui")
     if args.gui and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
         raise UsageError("--gui: no display found (DISPLAY is not set); run without --gui, "
                          "or open the network later with the sumo-gui command that "
@@ -65,7 +79,7 @@ def _run(args: argparse.Namespace, *, scenario, workers) -> int:
     previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         with _Progress(scenario.shift.hours * 3600.0) as bar:
-            log = run_shift(scenario, out_dir=out, gui=args.gui, progress=bar.update, stop=stop)
+            log = run_shift(scenario, out_dir=out, gui=_gui(args), progress=bar.update, stop=stop)
         paths = write_report(log, out, workers=workers, **scenario.report_inputs())
     finally:
         for sig, handler in previous.items():
@@ -84,25 +98,43 @@ def _run(args: argparse.Namespace, *, scenario, workers) -> int:
     return 2
 
 
-class _Progress:
-    """A tqdm bar over simulated time on a terminal; silent otherwise."""
+def _clock(seconds: float) -> str:
+    s = max(int(seconds), 0)
+    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
 
-    def __init__(self, total_s: float) -> None:
-        self.total = total_s
+
+class _Progress:
+    """Simulated time and tasks done: a tqdm bar on a terminal (stderr), with the wall time
+    left. Not on a terminal it stays silent: the command's own summary line (stdout, with
+    the final figures) is the one line then (the simulation reports progress only every
+    60 simulated seconds, so this class never knows the final figures)."""
+
+    def __init__(self, total_s: float, *, stream=None) -> None:
+        self.stream = stream if stream is not None else sys.stderr
+        self.total = float(total_s)
+        self.t_s, self.done = 0.0, 0
         self.bar = None
-        if sys.stderr.isatty():
+        if self.stream.isatty():
             from tqdm import tqdm
 
-            self.bar = tqdm(total=round(total_s / 60.0), unit="sim min", file=sys.stderr,
-                            leave=False, dynamic_ncols=True)
+            self.bar = tqdm(total=max(round(self.total), 1), file=self.stream, leave=False,
+                            dynamic_ncols=True,
+                            bar_format="{percentage:3.0f}%|{bar}| {postfix} "
+                                       "[{elapsed}<{remaining}]")
+            self._postfix()
         self.last = 0
 
+    def _postfix(self) -> None:
+        self.bar.set_postfix_str(f"sim {_clock(self.t_s)} / {_clock(self.total)}, "
+                                 f"{self.done} tasks done", refresh=False)
+
     def update(self, t_s: float, done: int) -> None:
+        self.t_s, self.done = float(t_s), int(done)
         if self.bar is None:
             return
-        now = round(t_s / 60.0)
+        now = min(round(self.t_s), self.bar.total)
+        self._postfix()
         self.bar.update(now - self.last)
-        self.bar.set_postfix(tasks=done, refresh=False)
         self.last = now
 
     def __enter__(self) -> "_Progress":

@@ -37,6 +37,7 @@ import functools
 import heapq
 import logging
 import math
+import os
 from dataclasses import dataclass, field
 from typing import Protocol, Sequence
 
@@ -153,6 +154,7 @@ class SumoBridge:
         self._reinserts = 0
         self.reinsertions = 0
         self._traci = None
+        self._gui = False
         self._start(net_file, add_file, gui, seed, extra_args)
 
     # -- life cycle -----------------------------------------------------------------------
@@ -167,11 +169,26 @@ class SumoBridge:
             args += ["-a", add_file]
         args += list(extra_args)
         if gui:
+            import contextlib
+            import io
+            import subprocess
+
             import traci  # sumo-gui needs a socket connection; libsumo has no GUI
 
-            binary = sumo_binary("sumo-gui")
-            traci.start([binary, "--start", "--quit-on-end"] + args)
-            self._traci = traci
+            from agv_des.sumo.gui import gui_command, options_of, write_gui_settings
+
+            options = options_of(gui)
+            settings = write_gui_settings(options)
+            try:
+                # traci prints "Could not connect ... Retrying" to stdout while sumo-gui
+                # starts up; sumo-gui's own stdout is chatter too (errors go to stderr)
+                with contextlib.redirect_stdout(io.StringIO()):
+                    traci.start(gui_command(sumo_binary("sumo-gui"), args, options, settings),
+                                label=f"agv-des-{id(self)}", stdout=subprocess.DEVNULL)
+            finally:
+                os.unlink(settings)  # read at start
+            self._traci = _GuiTraci(traci)
+            self._gui = True
         else:
             import libsumo
 
@@ -206,6 +223,16 @@ class SumoBridge:
             if isinstance(exc, SimulationError):
                 raise
             raise SimulationError(f"SUMO: {exc}") from None
+
+    def set_state_colour(self, agv: int, state: str) -> None:
+        """Colour AGV ``agv`` by its ``state`` in sumo-gui (:data:`agv_des.sumo.gui.STATE_COLOURS`);
+        does nothing without the GUI. The simulation calls it on every state change."""
+        if not self._gui or agv not in self._vehicles:
+            return
+        from agv_des.sumo.gui import STATE_COLOURS, UNKNOWN_COLOUR
+
+        self._call(self._traci.vehicle.setColor, self._vehicles[agv].vid,
+                   STATE_COLOURS.get(state, UNKNOWN_COLOUR))
 
     # -- vehicles -------------------------------------------------------------------------
     def add_agv(self, agv: int, cell: Cell) -> None:
@@ -505,6 +532,22 @@ class SumoBridge:
 
 
 @functools.lru_cache(maxsize=64)
+class _GuiTraci:
+    """traci for sumo-gui, closed without waiting: the window stays open at the end (no
+    ``--quit-on-end``) while the run writes its report and the command ends."""
+
+    __name__ = "traci"
+
+    def __init__(self, traci) -> None:
+        self._mod = traci
+
+    def __getattr__(self, name: str):
+        return getattr(self._mod, name)
+
+    def close(self) -> None:
+        self._mod.close(wait=False)
+
+
 def _lower_inf(n: int) -> np.ndarray:
     """n x n: inf on and below the diagonal, 0 above (each pair counted once)."""
     return np.where(np.triu(np.ones((n, n), dtype=bool), k=1), 0.0, np.inf)
