@@ -142,7 +142,8 @@ def _write_report(log_: RunLog, out_dir: str | os.PathLike[str], *,
         for name, (attr, cols) in CSV_FILES.items():
             rows = getattr(tables, attr)
             paths.append(write_csv(os.path.join(out_dir, name),
-                                   [rows] if isinstance(rows, dict) else rows, columns=cols))
+                                   [rows] if isinstance(rows, dict) else rows,
+                                   columns=tables.columns(name)))
 
     images: list[tuple[str, str]] = []
     note = ""

@@ -123,6 +123,7 @@ class Agv:
             self.world.log.spans.append(StateSpan(self.idx, self.state, self.state_since, now))
         self.state = state
         self.state_since = now
+        self.world.show_state(self.idx, state)
 
     def close_state(self, t_end: float) -> None:
         if t_end > self.state_since:

@@ -93,7 +93,8 @@ class World:
         self.log = RunLog(scenario=scenario.name, seed=self.seed, fleet_size=self.fleet.count,
                           shift_hours=self.hours, warmup_hours=scenario.shift.warmup_h,
                           scenario_hash=scenario.hash, version=package_version(),
-                          planner=self.planner_name, soc_sample_s=SOC_SAMPLE_S)
+                          planner=self.planner_name, soc_sample_s=SOC_SAMPLE_S,
+                          shift_start_s=scenario.shift.start_s)
         ss = np.random.SeedSequence([self.seed, 0])
         soc_seq, plan_seq, fault_seq = ss.spawn(3)
         # one failure stream per AGV: a fleet of 8 fails like the first 8 AGVs of a fleet of 20
@@ -154,6 +155,10 @@ class World:
             field = distance_field(self.grid, b, connectivity=self.scenario.connectivity)
             self._distance_cache[b] = field
         return float(field[a[1], a[0]]) * self.grid.pitch
+
+    def show_state(self, agv: int, state: str) -> None:
+        """An AGV's state changed: sumo-gui colours it (a no-op without the GUI)."""
+        self.mover.set_state_colour(agv, state)
 
     def odometer_m(self, agv: int) -> float:
         """Metres AGV ``agv`` has driven in SUMO."""
