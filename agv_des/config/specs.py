@@ -26,7 +26,8 @@ __all__ = [
 
 #: The dispatch rules :class:`agv_des.sim.dispatch.Dispatcher` implements (the one table).
 DISPATCH_RULES = ("nearest", "fcfs", "battery")
-PARK_RULES = ("depot",)
+#: where an AGV without work parks: the nearest free waiting point or depot, or its own depot
+PARK_RULES = ("nearest", "depot")
 #: Fleet planner names, from the one registry :data:`planner.registry.FLEET_PLANNERS`.
 PLANNERS = tuple(FLEET_PLANNERS)
 _CLOCK_RE = re.compile(r"([01][0-9]|2[0-3]):[0-5][0-9]\Z")
@@ -272,7 +273,7 @@ class PolicySpec(_Spec):
     charge_below_pct: float = _f(_Num(0, 100, hi_open=True, unit="%"), 20.0)
     resume_above_pct: float = _f(_Num(0, 100, lo_open=True, hi_open=True, unit="%"), 80.0)
     reserve_pct: float = _f(_Num(0, 100, hi_open=True, unit="%"), 10.0)
-    park: str = _f(_Choice(PARK_RULES), "depot")
+    park: str = _f(_Choice(PARK_RULES), "nearest")
     urgent_agvs: tuple[int, ...] = _f(_AgvNumbers(), ())
 
     def _validate(self) -> None:
