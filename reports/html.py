@@ -121,7 +121,7 @@ _VEHICLE_HEADS = {
     "waiting_queue_pct": "Queue %", "waiting_station_pct": "Wait stat. %",
     "to_charger_pct": "To chg. %", "waiting_charger_pct": "Wait chg. %", "charging_pct": "Chg. %",
     "idle_pct": "Idle %",
-    "broken_pct": "Broken %", "distance_m": "Dist. m", "distance_loaded_m": "Dist. loaded m",
+    "broken_pct": "Broken %", "stranded_pct": "Flat %", "distance_m": "Dist. m", "distance_loaded_m": "Dist. loaded m",
     "distance_empty_m": "Dist. empty m", "energy_consumed_wh": "Used Wh",
     "energy_charged_wh": "Charged Wh", "wh_per_task": "Wh / task", "soc_start_pct": "SoC start %",
     "soc_end_pct": "SoC end %", "soc_min_pct": "SoC min %", "charge_sessions": "Charge sessions",

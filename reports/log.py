@@ -26,6 +26,7 @@ STATES: tuple[str, ...] = (
     "waiting_queue",    # on a queue cell of the next station (pickup or drop), in its line
     "waiting_station",  # in a station's line away from its queue cells (a waiting point, a depot)
     "broken",           # broken down (fault model)
+    "stranded",         # ran flat where it stands, waiting for its rescue
 )
 
 

@@ -20,6 +20,7 @@ waiting_charger     ``waiting_charger`` (queued for a charging point)
 charging            ``charging``
 idle                ``idle`` (at a parking place with nothing to do)
 broken              ``broken`` (fault model)
+stranded            ``stranded`` (ran flat where it stands, until its rescue)
 ==================  =====================================================================
 
 A planned wait is booked on the span of that AGV that holds the wait's time ``t_s`` (the
@@ -42,6 +43,7 @@ __all__ = ["CATEGORIES", "STATE_CATEGORY", "AgvTime", "agv_times", "spans_by_agv
 CATEGORIES: tuple[str, ...] = (
     "travel_loaded", "travel_empty", "loading", "unloading", "waiting_traffic",
     "waiting_queue", "waiting_station", "to_charger", "waiting_charger", "charging", "idle", "broken",
+    "stranded",
 )
 
 STATE_CATEGORY: dict[str, str] = {
@@ -50,7 +52,7 @@ STATE_CATEGORY: dict[str, str] = {
     "waiting_charger": "waiting_charger", "charging": "charging", "parking": "travel_empty",
     "waiting_traffic": "waiting_traffic", "waiting_queue": "waiting_queue",
     "waiting_station": "waiting_station",
-    "broken": "broken",
+    "broken": "broken", "stranded": "stranded",
 }
 if set(STATE_CATEGORY) != set(STATES):  # pragma: no cover - caught by the tests
     raise ImportError("reports.states: STATE_CATEGORY must map exactly reports.log.STATES")

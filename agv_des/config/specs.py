@@ -274,6 +274,7 @@ class PolicySpec(_Spec):
     resume_above_pct: float = _f(_Num(0, 100, lo_open=True, hi_open=True, unit="%"), 80.0)
     reserve_pct: float = _f(_Num(0, 100, hi_open=True, unit="%"), 10.0)
     park: str = _f(_Choice(PARK_RULES), "nearest")
+    rescue_min: float = _f(_Num(0, 1440, lo_open=True, unit="min"), 30.0)
     urgent_agvs: tuple[int, ...] = _f(_AgvNumbers(), ())
 
     def _validate(self) -> None:

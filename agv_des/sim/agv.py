@@ -73,6 +73,9 @@ class _Charging:
     wh: float = 0.0
 
 
+#: A rescued AGV is topped up to this many % above ``charge_below_pct``.
+RESCUE_MARGIN_PCT = 5.0
+
 #: Longest stretch of charging booked at once (s): the SoC trace sees charging progress.
 CHARGE_CHUNK_S = 60.0
 
@@ -171,6 +174,9 @@ class Agv:
     def run(self) -> Generator:
         w = self.world
         while True:
+            if self.battery.flat:
+                yield from self.strand()
+                continue
             if self.needs_charge():
                 yield from self.charge()
                 continue
@@ -247,12 +253,40 @@ class Agv:
             except simpy.Interrupt as intr:
                 self.movable = False
                 kind, route, place = intr.cause
-                if kind != "aside":  # pragma: no cover - only the mover interrupts
+                if kind == "flat":  # the idle draw emptied the pack while it waited
+                    if state == "idle":
+                        self.world.dispatcher.withdraw(self)
+                    yield from self.strand()
+                    if state == "idle":
+                        return None  # back to the main loop: charge, then idle again
+                    continue
+                if kind != "aside":  # pragma: no cover - only the world interrupts
                     raise
                 if place in self.world.parking.names:
                     self.take_place(place)
                 yield from self._drive(route, "parking")
                 self.set_state(state)
+
+    def strand(self) -> Generator:
+        """The pack ran flat: the AGV stays where it stands (an obstacle, holding what it
+        holds) until it is rescued after ``policy.rescue_min``: a mobile charger or a battery
+        swap tops it up in place to :data:`RESCUE_MARGIN_PCT` above ``charge_below_pct``,
+        enough to finish what it was doing and reach a charger, and it carries on.
+
+        Counted once per event (``depletions``); a ``stranded`` record in ``conflicts.csv``.
+        Today a pack found flat while the AGV drives is noticed at the end of that leg.
+        """
+        w = self.world
+        state = self.state
+        self.set_state("stranded")
+        rescue_s = w.policy.rescue_min * 60.0
+        w.log.conflicts.append(ConflictRecord(self.env.now, "stranded", self.idx, rescue_s,
+                                              f"ran flat at {self.cell}"))
+        yield self.env.timeout(rescue_s)
+        self.battery.top_up(self.env.now, min(w.policy.charge_below_pct + RESCUE_MARGIN_PCT,
+                                              100.0))
+        w.note_progress()
+        self.set_state(state)
 
     def fail(self) -> None:
         """A breakdown happens now (see the module docstring for when it takes effect)."""
@@ -471,6 +505,8 @@ class Agv:
         self.arrival = None
         self.cell = cells[-1]
         self.book_energy()
+        if self.battery.flat and self.charging is None:
+            yield from self.strand()
 
     def record_route(self, cells) -> None:
         """Keep each distinct route once (the route plot needs no more; memory stays flat)."""

@@ -13,8 +13,12 @@ Charging (constant current, then constant voltage, as lithium packs do): the cha
 linearly with SoC and reaches 0 at 100 %. With ``p(s) = P (100 - s) / (100 - s_t)`` the SoC
 follows ``s(t) = 100 - (100 - s_0) exp(-k t)``, ``k = P / (E_cap (100 - s_t) / 100)`` per
 hour, which :func:`charge_time_h` and :func:`charge_energy_wh` solve exactly, so charging needs
-no time stepping. SoC is kept in ``[0, 100]``: a flat pack delivers nothing more, and each time a
-demand exceeds what is left is counted as a depletion.
+no time stepping. SoC is kept in ``[0, 100]``: a flat pack delivers nothing more. The first
+demand that exceeds what is left makes the pack *flat*: one depletion event (``depleted``),
+whatever is asked of it until it is charged again; the demand it could not meet is kept in
+``unserved_wh`` (the energy balance ``start + charged - consumed = end`` holds exactly, with
+``consumed`` the energy really drawn). The simulation strands a flat AGV where it stands
+(:meth:`agv_des.sim.agv.Agv.strand`).
 """
 
 from __future__ import annotations
@@ -81,6 +85,8 @@ class Battery:
     charged_wh: float = 0.0
     depleted: int = 0
     last_t: float = 0.0
+    unserved_wh: float = 0.0
+    flat: bool = False
 
     @property
     def soc(self) -> float:
@@ -124,7 +130,20 @@ class Battery:
             self._drain(idle_wh)
         self.charged_wh += gross
         self.last_t = max(self.last_t, t_end)
+        if self.energy_wh > 0:
+            self.flat = False
         return gross
+
+    def top_up(self, t: float, soc_to: float) -> float:
+        """Put energy into the pack at ``t`` up to ``soc_to`` % (a rescue: a mobile charger or
+        a battery swap); returns the Wh booked as charged."""
+        self.idle_until(t)
+        wh = max(soc_to / 100.0 * self.capacity_wh - self.energy_wh, 0.0)
+        self.energy_wh += wh
+        self.charged_wh += wh
+        if self.energy_wh > 0:
+            self.flat = False
+        return wh
 
     def time_to_charge_s(self, soc_to: float, *, power_w: float, taper_above_pct: float) -> float:
         """Seconds from the current SoC to ``soc_to`` at gross pack power ``power_w``."""
@@ -133,9 +152,13 @@ class Battery:
                                       power_w=net, taper_above_pct=taper_above_pct)
 
     def _drain(self, wh: float) -> None:
-        # A flat pack delivers no more: only the energy really drawn is booked.
+        # A flat pack delivers no more: only the energy really drawn is booked, the rest is
+        # kept as unserved, and running flat is one event until the next charge.
         drawn = min(wh, self.energy_wh)
-        if drawn < wh:
-            self.depleted += 1
+        if drawn < wh - 1e-12:
+            self.unserved_wh += wh - drawn
+            if not self.flat:
+                self.flat = True
+                self.depleted += 1
         self.consumed_wh += drawn
         self.energy_wh -= drawn

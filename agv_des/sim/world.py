@@ -304,6 +304,14 @@ class World:
                     a.book_energy()
                 if a.charging is not None:
                     a.charge_until(self.env.now)
+                if a.movable and a.battery.flat and a.state != "stranded":
+                    a.movable = False
+                    a.process.interrupt(("flat", None, None))
+                elif a.movable and a.wake is not None and not a.wake.triggered \
+                        and a.needs_charge():
+                    # an idle AGV whose idle draw took it below the threshold goes to charge
+                    self.dispatcher.withdraw(a)
+                    a.wake.succeed("charge")
                 b = a.battery
                 self.log.soc_samples.append(SocSample(self.env.now, a.idx, round(a.soc, 6),
                                                       round(b.consumed_wh, 6), round(b.charged_wh, 6)))

@@ -44,7 +44,16 @@ def test_energy_balance_and_flat_pack():
     b.drive(100, 400, 0.2)          # 1 Wh idle + 80 Wh driving
     assert b.energy_wh == pytest.approx(19)
     b.drive(200, 1000, 0.2)         # wants 201 Wh, 19 left: flat, counted
-    assert b.energy_wh == 0 and b.depleted == 1
-    b.charge(200, 3800, power_w=136, taper_above_pct=100)
+    assert b.energy_wh == 0 and b.depleted == 1 and b.flat
+    assert b.unserved_wh == pytest.approx(201 - 19)
+    b.drive(300, 10, 0.2)           # still flat: the same event, not a second one
+    b.idle_until(400)
+    assert b.depleted == 1
+    b.charge(400, 4000, power_w=136, taper_above_pct=100)
+    assert not b.flat
+    b.drive(500, 1e6, 0.2)          # flat again after a charge: a second event
+    assert b.depleted == 2
+    b.top_up(600, 20)
+    assert b.soc == pytest.approx(20) and not b.flat
     assert 100 + b.charged_wh - b.consumed_wh == pytest.approx(b.energy_wh)
     assert 0 <= b.soc <= 100

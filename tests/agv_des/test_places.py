@@ -305,3 +305,39 @@ def test_random_layouts_end_complete_or_are_refused_never_by_the_watchdog(tmp_pa
     assert "watchdog" not in kinds(log), log.reason
     assert log.complete, log.reason
     assert log.collisions == 0
+
+
+@pytest.mark.slow
+def test_an_agv_that_runs_flat_is_stranded_once_rescued_and_charged(tmp_path):
+    sites = """\
+        [stations]
+        P = [2, 3]
+        D = [13, 3]
+        [chargers.C1]
+        cells = [[7, 6]]
+        [depots]
+        D1 = [9, 6]
+        """
+    (tmp_path / "tasks.csv").write_text("time_s,from,to\n0,P,D\n100,D,P\n")
+    # 2 Wh at 5 % with a 400 W idle draw: gone in 18 s, long before the first trip ends (the
+    # task is dispatched: reserve 0 %, charging threshold 1 %); later the idle draw empties
+    # the pack of the idle AGV faster than the 60 s checks see it fall below the threshold
+    path = write_case(tmp_path, map_rows=HALL, sites=sites, count=1, hours=1.0, soc=5,
+                      capacity=40, tasks="[tasks]\nschedule = \"tasks.csv\"\n",
+                      extra="[policy]\ncharge_below_pct = 1\nresume_above_pct = 60\n"
+                            "reserve_pct = 0\nrescue_min = 10\n")
+    path.write_text(path.read_text().replace("capacity_wh = 40\n",
+                                             "capacity_wh = 40\nidle_w = 400\n"))
+    scenario, log = run(path, tmp_path)
+    assert log.complete, log.reason
+    stranded = [c for c in log.conflicts if c.kind == "stranded"]
+    assert len(stranded) == log.vehicles[0].depletions >= 1
+    spans = [sp for sp in log.spans if sp.state == "stranded"]
+    assert len(spans) == len(stranded)
+    assert all(sp.end_s - sp.start_s == pytest.approx(600) for sp in spans
+               if sp.end_s < 3600.0 - 1e-6)  # the rescue comes after rescue_min
+    assert log.charges  # rescued, then charged
+    v = log.vehicles[0]
+    start = v.soc_start_pct / 100 * scenario.fleet.capacity_wh
+    end = v.soc_end_pct / 100 * scenario.fleet.capacity_wh
+    assert start + v.energy_charged_wh - v.energy_consumed_wh == pytest.approx(end, abs=1e-6)
