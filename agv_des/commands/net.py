@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import os
 
-from agv_des.commands._args import positive_float
+from agv_des.commands._args import positive_float, writable_dir
 from agv_des.config import LayoutSpec, load_sites
 from agv_des.config.sites import network_sites
 from networks import build_network
@@ -30,7 +30,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help=f"cell size in metres (default {DEFAULT_PITCH_M:g}, as in the scenarios)")
     p.add_argument("--connectivity", type=int, choices=(4, 8), default=4,
                    help="4: orthogonal moves; 8: also diagonals (default 4)")
-    p.add_argument("--out", default=DEFAULT_OUT, metavar="DIR",
+    p.add_argument("--out", type=writable_dir, default=DEFAULT_OUT, metavar="DIR",
                    help=f"output directory (default {DEFAULT_OUT})")
     p.set_defaults(handler=run)
 

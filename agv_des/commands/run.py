@@ -7,7 +7,7 @@ import os
 import signal
 import sys
 
-from agv_des.commands._args import nonneg_int, positive_float
+from agv_des.commands._args import check_writable_dir, nonneg_int, positive_float, writable_dir
 from agv_des.errors import UsageError
 from planner.registry import FLEET_PLANNERS
 
@@ -18,7 +18,8 @@ __all__ = ["add_parser", "run", "default_out_dir"]
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("run", help="simulate one shift of a scenario and write its report")
     p.add_argument("scenario", help="scenario TOML file (see scenarios/README.md)")
-    p.add_argument("--out", metavar="DIR", help="report folder (default runs/<scenario>-<seed>)")
+    p.add_argument("--out", type=writable_dir, metavar="DIR",
+                   help="report folder (default runs/<scenario>-<seed>)")
     p.add_argument("--seed", type=nonneg_int, help="override the scenario's seed")
     p.add_argument("--hours", type=positive_float, help="shift length in hours (may be fractional)")
     p.add_argument("--planner", choices=tuple(FLEET_PLANNERS), help="override the scenario's planner")
@@ -57,7 +58,8 @@ def _run(args: argparse.Namespace, *, scenario, workers) -> int:
                                    ("planner", args.planner)) if v is not None}
     if overrides:
         scenario = scenario.with_overrides(**overrides)
-    out = args.out or default_out_dir(scenario.name, scenario.seed)
+    out = args.out if args.out is not None else check_writable_dir(
+        default_out_dir(scenario.name, scenario.seed))
     prepare_report(workers, scenario=scenario.name, seed=scenario.seed,
                    agvs=range(1, scenario.fleet.count + 1), hours=scenario.shift.hours,
                    **scenario.report_inputs())
