@@ -45,13 +45,15 @@ import numpy as np
 from agv_des.errors import SimulationError
 from networks.build import sumo_binary
 
-__all__ = ["Mover", "SumoBridge", "veh_id"]
+__all__ = ["Mover", "SumoBridge", "veh_id", "sumo_seed", "SUMO_MAX_SEED"]
 
 log = logging.getLogger(__name__)
 
 Cell = tuple[int, int]
 
 _PARK_S = 1.0e7  # an open-ended stop: longer than any shift
+#: SUMO reads ``--seed`` as a 32-bit signed integer: larger values are "not a valid integer".
+SUMO_MAX_SEED = 2**31 - 1
 #: Stops sit this far before the end of the edge into their cell. SUMO passes over a stop
 #: placed exactly at the lane end of a through route (measured with libsumo 1.28: the
 #: vehicle slows down and drives on); 1 mm before it holds. 1 cm is safe against rounding.
@@ -60,6 +62,18 @@ STOP_BACKOFF_M = 0.01
 #: exceeds this many edges is re-inserted where it stands (at a standstill, before its next
 #: route), which drops that history and keeps SUMO's memory flat over long shifts.
 HISTORY_EDGES = 2000
+
+
+def sumo_seed(seed: int) -> int:
+    """SUMO's ``--seed`` for a run's ``seed`` (0 to 2**63 - 1): the seed itself up to
+    :data:`SUMO_MAX_SEED`, so runs keep their SUMO seed; above it a value from
+    ``numpy.random.SeedSequence(seed)`` in 0 .. SUMO_MAX_SEED (SUMO takes no more)."""
+    seed = int(seed)
+    if seed < 0:
+        raise ValueError(f"seed: expected a non-negative integer, got {seed}")
+    if seed <= SUMO_MAX_SEED:
+        return seed
+    return int(np.random.SeedSequence(seed).generate_state(1, np.uint32)[0] >> 1)
 
 
 def veh_id(agv: int) -> str:
@@ -161,7 +175,7 @@ class SumoBridge:
         args = ["-n", net_file, "--step-length", f"{self.step_s}", "--begin", "0",
                 "--time-to-teleport", "-1", "--collision.action", "warn",
                 "--collision.mingap-factor", "0", "--collision.check-junctions", "true",
-                "--no-step-log", "true", "--no-warnings", "true", "--seed", str(int(seed)),
+                "--no-step-log", "true", "--no-warnings", "true", "--seed", str(sumo_seed(seed)),
                 "--default.action-step-length", f"{self.step_s}"]
         if add_file:
             args += ["-a", add_file]
