@@ -29,6 +29,8 @@ DISPATCH_RULES = ("nearest", "fcfs", "battery")
 PARK_RULES = ("depot",)
 #: Fleet planner names, from the one registry :data:`planner.registry.FLEET_PLANNERS`.
 PLANNERS = tuple(FLEET_PLANNERS)
+#: SUMO's shortest step (s): its clock counts whole milliseconds.
+MIN_SUMO_STEP_S = 0.001
 _SCENARIO_NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}\Z")
 
 # ----------------------------------------------------------------------------------------
@@ -336,9 +338,12 @@ class ShiftSpec(_Spec):
 
 @dataclass(frozen=True)
 class SumoSpec(_Spec):
-    """``[sumo]``: SUMO's step length and whether to open sumo-gui."""
+    """``[sumo]``: SUMO's step length and whether to open sumo-gui.
 
-    step_s: float = _f(_Num(0, 1, lo_open=True, unit="s"), 0.1)
+    SUMO counts time in whole milliseconds: a step below 1 ms is rounded to 0 and fails.
+    """
+
+    step_s: float = _f(_Num(MIN_SUMO_STEP_S, 1, unit="s"), 0.1)
     gui: bool = _f(_Bool(), False)
 
 
