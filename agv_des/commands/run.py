@@ -51,6 +51,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace, *, scenario, workers) -> int:
+    from agv_des.config import check_simulable
     from agv_des.sim import StopRequest, run_shift
     from reports import prepare_report, write_report
 
@@ -58,6 +59,7 @@ def _run(args: argparse.Namespace, *, scenario, workers) -> int:
                                    ("planner", args.planner)) if v is not None}
     if overrides:
         scenario = scenario.with_overrides(**overrides)
+    check_simulable(scenario)  # here, not in the simulation: the error names the line
     out = args.out if args.out is not None else check_writable_dir(
         default_out_dir(scenario.name, scenario.seed))
     prepare_report(workers, scenario=scenario.name, seed=scenario.seed,

@@ -9,7 +9,7 @@ and its hash), :mod:`~agv_des.config.loader` (scenario files), :mod:`~agv_des.co
 """
 
 from agv_des.config.checks import FrozenMap, InvalidField
-from agv_des.config.loader import load_scenario, parse_scenario
+from agv_des.config.loader import check_simulable, load_scenario, parse_scenario
 from agv_des.config.overrides import parse_param
 from agv_des.config.scenario import Scenario
 from agv_des.config.sites import load_sites
@@ -20,7 +20,7 @@ from agv_des.config.specs import (DISPATCH_RULES, PARK_RULES, PLANNERS, Breakdow
 
 __all__ = [
     "BreakdownSpec", "ChargerSpec", "DISPATCH_RULES", "FleetSpec", "FlowSpec", "FrozenMap",
-    "InvalidField", "LayoutSpec", "PARK_RULES", "PLANNERS", "PlannerSpec", "PolicySpec",
+    "InvalidField", "LayoutSpec", "check_simulable", "PARK_RULES", "PLANNERS", "PlannerSpec", "PolicySpec",
     "Scenario", "ScheduledTask", "ShiftSpec", "SumoSpec", "TaskSpec", "UniformSoc",
     "load_scenario", "load_sites", "parse_param", "parse_scenario", "schema_keys",
 ]

@@ -32,8 +32,11 @@ from agv_des.config.tomlpos import KeyPath, TomlPositions
 from agv_des.errors import AgvDesError, ScenarioError
 from planner.grid import parse_map
 
-__all__ = ["load_scenario", "parse_scenario"]
+__all__ = ["load_scenario", "parse_scenario", "check_simulable", "SIMULATED_CONNECTIVITY"]
 
+#: The move rule the simulation drives: the planner gives every move one step, while in SUMO
+#: a diagonal is sqrt(2) longer, so 8-connected execution would fall behind its plan.
+SIMULATED_CONNECTIVITY = 4
 #: Margin of the pitch rule (m): see the ``layout.pitch_m`` check in :func:`_build`.
 MIN_PITCH_MARGIN_M = 0.05
 
@@ -101,6 +104,28 @@ def parse_scenario(text: str, *, path: str | os.PathLike[str] = "<scenario>",
     if items:
         state = _with_items(state, path, items)
     return _build(path, state)
+
+
+def check_simulable(scenario: Scenario) -> Scenario:
+    """Raise :class:`ScenarioError` (``file:line: key: ...``) if the simulation cannot run
+    ``scenario``; returns it unchanged.
+
+    A scenario file may describe what ``agv-des plan`` and ``mapf`` also do (8-connected
+    moves); ``agv-des run`` checks this before any work, so the error names the line.
+
+    >>> check_simulable(load_scenario("scenarios/paper_map1.toml")).connectivity
+    4
+    """
+    if scenario.connectivity != SIMULATED_CONNECTIVITY:
+        state = scenario._state
+        src = _Source(os.fspath(scenario.path),
+                      state.positions if state is not None else TomlPositions(""),
+                      state.overridden if state is not None else frozenset())
+        raise src.error(("layout", "connectivity"),
+                        f"expected {SIMULATED_CONNECTIVITY}: the simulation moves AGVs "
+                        f"4-connected, got {scenario.connectivity} (8 is for 'agv-des plan' "
+                        f"and 'agv-des mapf')")
+    return scenario
 
 
 def _rebuild(scenario: Scenario, items: list[tuple[str, object]],

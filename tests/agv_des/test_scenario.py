@@ -941,3 +941,26 @@ def test_readme_documents_every_key():
             documented.add(f"{table}.{m.group(1)}")
     expected = set(schema_keys())
     assert documented == expected
+
+
+def test_connectivity_8_loads_but_run_refuses_it_naming_the_line(tiny, capsys, monkeypatch):
+    from agv_des.cli import main
+    from agv_des.config import check_simulable
+    import agv_des.sim.world as world
+
+    p = tiny / "s.toml"
+    p.write_text(edit('map = "tiny.map"', 'map = "tiny.map"\nconnectivity = 8'))
+    s = load_scenario(p)  # plan and mapf take 8-connected moves: the file is valid
+    reason = ("layout.connectivity: expected 4: the simulation moves AGVs 4-connected, got 8 "
+              "(8 is for 'agv-des plan' and 'agv-des mapf')")
+    with pytest.raises(ScenarioError) as info:
+        check_simulable(s)
+    assert str(info.value) == f"{p}:7: {reason}"
+    with pytest.raises(ScenarioError) as info:  # set by an override: no line to name
+        check_simulable(load_scenario(tiny / "s.toml", overrides={"layout.connectivity": 4})
+                        .with_overrides(params={"layout.connectivity": 8}))
+    assert str(info.value) == f"{p}: {reason} (from an override)"
+    monkeypatch.setattr(world, "start_sumo", lambda *a, **k: pytest.fail("SUMO started"))
+    assert main(["run", str(p), "--out", str(tiny / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err == f"agv-des: error: {p}:7: {reason}\n"
