@@ -21,7 +21,6 @@ from __future__ import annotations
 import importlib
 
 from agv_des.errors import AgvDesError, ScenarioError, SimulationError, UsageError
-from agv_des.version import package_version
 
 # Loaded on first use: ``import agv_des.config`` (which runs this file first) must not pull
 # in SimPy, SUMO or the report writers.
@@ -29,7 +28,6 @@ _LAZY = {"Scenario": "agv_des.config", "load_scenario": "agv_des.config",
          "StopRequest": "agv_des.sim", "run_shift": "agv_des.sim", "RunLog": "reports",
          "summary_row": "reports", "write_report": "reports"}
 
-__version__ = package_version()
 
 __all__ = [
     "AgvDesError", "RunLog", "Scenario", "ScenarioError", "SimulationError", "StopRequest",
@@ -38,6 +36,11 @@ __all__ = [
 
 
 def __getattr__(name: str) -> object:
+    if name == "__version__":  # importlib.metadata costs 60 ms: not on the CLI's start path
+        from agv_des.version import package_version
+
+        globals()[name] = value = package_version()
+        return value
     module = _LAZY.get(name)
     if module is None:
         raise AttributeError(f"module 'agv_des' has no attribute {name!r}")
@@ -47,4 +50,4 @@ def __getattr__(name: str) -> object:
 
 
 def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_LAZY))
+    return sorted(set(globals()) | set(_LAZY) | {"__version__"})

@@ -1,0 +1,59 @@
+"""Signals at any moment: Ctrl-C while the program starts (imports, numba kernels) is one
+line and exit 130, as it is mid-run (tests/agv_des/test_reliability.py)."""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+SCEN = ROOT / "scenarios"
+SCRIPT = pathlib.Path(sys.executable).parent / "agv-des"
+
+
+def _ours(stderr: str) -> bool:
+    """Whether a traceback went through agv-des's code (the console script or the tree):
+    one without is the interpreter's own start (site, .pth files), before agv-des runs."""
+    return str(SCRIPT) in stderr or str(ROOT) in stderr
+
+
+@pytest.mark.skipif(not SCRIPT.exists(), reason="the console script is not installed")
+@pytest.mark.parametrize("delay", [0.0, 0.05, 0.1, 0.2, 0.4])
+def test_ctrl_c_while_starting_is_one_line_and_130(tmp_path, delay):
+    proc = subprocess.Popen([str(SCRIPT), "run", str(SCEN / "paper_avoidance.toml"), "--hours",
+                             "0.01", "--out", str(tmp_path / "r")], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(delay)  # the moment is the point of this test
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=120)
+    lines = [l for l in stderr.splitlines() if l.strip()]
+    if proc.returncode == 0:  # finished before the signal
+        return
+    if proc.returncode == 130:
+        assert "Traceback" not in stderr and len(lines) == 1, stderr
+        assert lines[0].startswith("agv-des: "), stderr
+        return
+    # only before agv-des's first line runs (the interpreter itself starting) is Ctrl-C
+    # Python's: killed by the signal, or its start-up traceback; never one of ours
+    assert delay < 0.2, (proc.returncode, stderr)
+    assert proc.returncode in (-signal.SIGINT, 1) and not _ours(stderr), (proc.returncode, stderr)
+
+
+def test_python_dash_m_has_the_same_entry(tmp_path):
+    from agv_des.__main__ import main as entry
+
+    assert entry.__module__ == "agv_des.__main__"
+    proc = subprocess.Popen([sys.executable, "-m", "agv_des", "run",
+                             str(SCEN / "paper_avoidance.toml"), "--hours", "0.01", "--out",
+                             str(tmp_path / "r")], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode in (0, 130) and "Traceback" not in stderr, stderr
