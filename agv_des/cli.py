@@ -2,8 +2,9 @@
 
 ``build_parser()`` builds the parser; ``main(argv) -> int`` runs a command and turns every
 expected error into a one-line message on stderr and exit code 2 (1 when a planner gave up,
-130 on Ctrl-C). Each subcommand lives in ``agv_des/commands/<name>.py`` with
-``add_parser(subparsers)`` and ``run(args) -> int``.
+130 on Ctrl-C, 128 + the signal when a child such as netconvert was stopped by SIGTERM).
+Each subcommand lives in ``agv_des/commands/<name>.py`` with ``add_parser(subparsers)`` and
+``run(args) -> int``.
 """
 
 from __future__ import annotations
@@ -59,6 +60,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.handler(args))
     except _expected_errors() as exc:
+        signum = getattr(exc, "signum", None)  # a child stopped by SIGTERM: we were asked to end
+        if isinstance(signum, int):
+            print(f"agv-des: interrupted: {exc}", file=sys.stderr)
+            return 128 + signum
         print(f"agv-des: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

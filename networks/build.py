@@ -41,6 +41,7 @@ import math
 import os
 import shlex
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -49,7 +50,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from networks.additional import StoppingPlace, additional_tree, stopping_places, write_additional
-from networks.errors import EmptyNetworkError, NetconvertError, NetworkMismatchError
+from networks.errors import (EmptyNetworkError, NetconvertError, NetconvertInterrupted,
+                             NetworkMismatchError)
 from networks.errors import SumoNotFoundError, VehicleTypeError
 from networks.ids import edge_id, node_id
 from networks.plainxml import JUNCTION_TYPE, LANE_SPEED_MPS, GridGraph, grid_graph, write_plain
@@ -154,9 +156,26 @@ def run_netconvert(args: list[str], *, binary: str | None = None) -> subprocess.
     except OSError as exc:
         raise SumoNotFoundError(f"cannot run netconvert ({exe}): {exc.strerror or exc}; it "
                                 f"comes from the eclipse-sumo package") from None
+    if proc.returncode == -signal.SIGINT:  # Ctrl-C reached netconvert (and so the user's group)
+        raise KeyboardInterrupt
+    if -proc.returncode in _STOP_SIGNALS:
+        raise NetconvertInterrupted(-proc.returncode, cmd)
+    if proc.returncode < 0:
+        raise NetconvertError(proc.returncode, f"killed by {_signal_name(-proc.returncode)}", cmd)
     if proc.returncode != 0:
         raise NetconvertError(proc.returncode, _tail(proc.stderr), cmd)
     return proc
+
+
+#: Signals that ask a program to end (not a crash): netconvert ended by one is an interruption.
+_STOP_SIGNALS = frozenset(int(s) for s in (signal.SIGTERM, signal.SIGHUP))
+
+
+def _signal_name(signum: int) -> str:
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return f"signal {signum}"
 
 
 def _sumo_version() -> str:

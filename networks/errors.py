@@ -11,6 +11,7 @@ __all__ = [
     "NetworksError",
     "SumoNotFoundError",
     "NetconvertError",
+    "NetconvertInterrupted",
     "NetworkMismatchError",
     "EmptyNetworkError",
     "SitesError",
@@ -41,6 +42,21 @@ class NetconvertError(NetworksError):
         lines = [ln.strip() for ln in stderr_tail.strip().splitlines() if ln.strip()]
         tail = " | ".join(lines) or "(no output on stderr)"  # one line, for the CLI
         super().__init__(f"netconvert failed with exit code {returncode}: {tail}")
+
+
+class NetconvertInterrupted(NetconvertError):
+    """netconvert was stopped by a termination signal (SIGTERM, SIGHUP) sent to it, as to the
+    whole process group: the program should end as that signal says (exit ``128 + signum``),
+    not report a failed build. A SIGINT (Ctrl-C) raises :class:`KeyboardInterrupt` instead."""
+
+    def __init__(self, signum: int, command: list[str]) -> None:
+        import signal
+
+        self.signum = signum
+        self.returncode = -signum
+        self.stderr_tail = ""
+        self.command = command
+        NetworksError.__init__(self, f"netconvert stopped by {signal.Signals(signum).name}")
 
 
 class NetworkMismatchError(NetworksError):
