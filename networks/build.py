@@ -39,6 +39,7 @@ import json
 import logging
 import math
 import os
+import re
 import shlex
 import shutil
 import signal
@@ -317,7 +318,8 @@ def _read_manifest(path: Path) -> dict:
 
 
 def _atomic_write_json(path: Path, data: dict) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.{os.getpid()}.",
+                               suffix=".tmp")
     with os.fdopen(fd, "w", encoding="utf-8") as fh:
         json.dump(data, fh, indent=2, sort_keys=True)
     os.chmod(tmp, 0o644)  # mkstemp makes it private; it is an ordinary output file
@@ -362,6 +364,7 @@ def build_network(grid: Grid, *, out_dir: str | os.PathLike[str], connectivity: 
     out.mkdir(parents=True, exist_ok=True)
     net_file, add_file = out / f"{grid.name}.net.xml", out / f"{grid.name}.add.xml"
     manifest_file = out / f"{grid.name}.build.json"
+    _remove_leftovers(out, grid.name)
     net_key = _net_key(grid, connectivity)
     add_key = _digest({"net": net_key, "sites": sites.as_dict(), "vtype": vtype.as_dict(),
                        "format": FORMAT_VERSION})
@@ -405,7 +408,7 @@ def _cached_stats(manifest: dict, net_key: str, net_file: Path) -> NetStats | No
 
 
 def _build_net(graph: GridGraph, grid: Grid, net_file: Path) -> NetStats:
-    work = Path(tempfile.mkdtemp(dir=net_file.parent, prefix=f".{grid.name}-build-"))
+    work = Path(tempfile.mkdtemp(dir=net_file.parent, prefix=f".{grid.name}-build-{os.getpid()}-"))
     try:
         plain = write_plain(graph, grid, work / grid.name)
         tmp_net = work / net_file.name
@@ -417,3 +420,46 @@ def _build_net(graph: GridGraph, grid: Grid, net_file: Path) -> NetStats:
         return stats
     finally:
         shutil.rmtree(work, ignore_errors=True)
+
+
+def _leftover_patterns(name: str) -> tuple[re.Pattern[str], ...]:
+    """Names of this module's temporaries for map ``name``, each with its writer's pid."""
+    n = re.escape(name)
+    return (re.compile(rf"\.{n}-build-(\d+)-.+"),                      # netconvert's work dir
+            re.compile(rf"\.{n}\.add\.xml\.(\d+)\.tmp"),                 # additional file
+            re.compile(rf"\.{n}\.build\.json\.(\d+)\..+\.tmp"))          # manifest
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    except OverflowError:
+        return False
+    return True
+
+
+def _remove_leftovers(out: Path, name: str) -> None:
+    """Remove what a killed build of map ``name`` left in ``out`` (a half-built work folder,
+    temporary files); those of a build still running (its pid alive) are left alone."""
+    patterns = _leftover_patterns(name)
+    for entry in os.listdir(out):
+        for pattern in patterns:
+            m = pattern.fullmatch(entry)
+            if m is None or _pid_alive(int(m.group(1))):
+                continue
+            path = out / entry
+            log.info("removing %s, left by a build that was killed", path)
+            if path.is_dir() and not path.is_symlink():
+                shutil.rmtree(path, ignore_errors=True)
+            else:
+                try:
+                    path.unlink()
+                except FileNotFoundError:
+                    pass
+            break

@@ -1,7 +1,8 @@
 """Atomic, deterministic files: CSV with fixed number formatting, text and bytes.
 
-Every file is written to a temporary name in its folder and renamed into place, so a reader
-never sees a half-written file. Floats are written with 4 decimals (``-0.0000`` as
+Every file is written to a temporary name in its folder (``.tmp-<pid>-...``) and renamed
+into place, so a reader never sees a half-written file; :func:`remove_stale_temporaries`
+removes those a killed process left behind. Floats are written with 4 decimals (``-0.0000`` as
 ``0.0000``), NaN and ``None`` as an empty field, booleans as ``true``/``false``: the same rows
 give byte-identical files.
 """
@@ -12,10 +13,15 @@ import csv
 import io
 import math
 import os
+import re
 import tempfile
 from typing import Iterable, Sequence
 
-__all__ = ["fmt", "write_bytes_atomic", "write_csv", "write_text_atomic"]
+__all__ = ["fmt", "write_bytes_atomic", "write_csv", "write_text_atomic",
+           "remove_stale_temporaries", "pid_alive"]
+
+_TMP_PREFIX = ".tmp-"
+_TMP_PID = re.compile(r"\.tmp-(\d+)-")
 
 
 def fmt(value: object) -> str:
@@ -63,7 +69,7 @@ def write_bytes_atomic(path: str | os.PathLike[str], data: bytes) -> str:
     path = os.fspath(path)
     folder = os.path.dirname(os.path.abspath(path))
     os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", dir=folder)
+    fd, tmp = tempfile.mkstemp(prefix=f"{_TMP_PREFIX}{os.getpid()}-", dir=folder)
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
@@ -75,6 +81,45 @@ def write_bytes_atomic(path: str | os.PathLike[str], data: bytes) -> str:
             os.unlink(tmp)
         raise
     return path
+
+
+def pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` exists (this process counts as alive)."""
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's process
+        return True
+    except OverflowError:  # beyond any pid
+        return False
+    return True
+
+
+def remove_stale_temporaries(folder: str | os.PathLike[str]) -> list[str]:
+    """Remove the ``.tmp-*`` files in ``folder`` whose writer is gone (killed mid-write);
+    those of a live process are left alone. Returns the names removed."""
+    removed = []
+    try:
+        names = os.listdir(folder)
+    except FileNotFoundError:
+        return removed
+    for name in names:
+        if not name.startswith(_TMP_PREFIX):
+            continue
+        m = _TMP_PID.match(name)
+        if m is not None and pid_alive(int(m.group(1))):
+            continue
+        try:
+            os.unlink(os.path.join(folder, name))
+            removed.append(name)
+        except IsADirectoryError:
+            continue
+        except FileNotFoundError:
+            pass
+    return removed
 
 
 _UMASK: int | None = None

@@ -1,9 +1,14 @@
 """``write_report``: every file of one run's report, written next to each other.
 
 CSV tables first (:mod:`reports.shift` and the modules it gathers), then the plots
-(:mod:`reports.plots`), then ``report.html``, which shows the summary and the plots. The map
-pictures (routes and congestion) need the map: pass ``blocked`` (and the sites to label
-them); without it they are skipped.
+(:mod:`reports.plots`), then ``report.html``, which shows the summary and the plots, and
+``shift_summary.csv`` last. The map pictures (routes and congestion) need the map: pass
+``blocked`` (and the sites to label them); without it they are skipped.
+
+A folder holds one run's report, never a mix: the report files already in it (a previous
+run's) are removed first, ``shift_summary.csv`` first of all, and ``shift_summary.csv`` is
+written last, so its presence means the set is whole. ``.tmp-*`` files of a killed writer
+are removed too.
 """
 
 from __future__ import annotations
@@ -19,14 +24,14 @@ import numpy as np
 
 from reports.energy import CHARGER_COLUMNS
 from reports.errors import ReportError
-from reports.files import write_csv, write_text_atomic
+from reports.files import remove_stale_temporaries, write_csv, write_text_atomic
 from reports.html import report_html
 from reports.log import RunLog
 from reports.shift import CSV_FILES, Tables, build_tables
 from reports.states import CATEGORIES
 from reports.workers import PlotJob, PlotWorkers
 
-__all__ = ["write_report", "prepare_report", "PLOT_FILES"]
+__all__ = ["write_report", "prepare_report", "PLOT_FILES", "SUMMARY_FILE", "REPORT_FILES"]
 
 log = logging.getLogger(__name__)
 
@@ -40,6 +45,11 @@ PLOT_FILES = {
     "states.png": "Where each AGV's time went (share of the shift per state)",
     "hourly.png": "Tasks completed per hour, with that hour's lead time p50 and p95",
 }
+
+#: Written last: its presence means the report set beside it is whole.
+SUMMARY_FILE = "shift_summary.csv"
+#: Every file a report may consist of (removed from a folder before a new report is written).
+REPORT_FILES = (*CSV_FILES, *PLOT_FILES, "report.html")
 
 _HTML_VEHICLE_COLUMNS = (("agv", "tasks_done", "utilisation_pct")
                          + tuple(f"{c}_pct" for c in CATEGORIES)
@@ -78,7 +88,8 @@ def write_report(log_: RunLog, out_dir: str | os.PathLike[str], *,
                  depots: Mapping[str, Cell] | None = None,
                  charge_below_pct: float | None = None, resume_above_pct: float | None = None,
                  plots: bool = True, workers: PlotWorkers | None = None) -> list[str]:
-    """Write the report of one run into ``out_dir``; returns the paths written, in order.
+    """Write the report of one run into ``out_dir``; returns the paths written, in order
+    (``shift_summary.csv`` last: see the module docstring).
 
     ``blocked``: the map's obstacle mask, a bool array indexed ``[y, x]`` (needed for the
     routes and congestion pictures); ``pitch_m``: the cell size, shown on the map pictures;
@@ -137,17 +148,22 @@ def _write_report(log_: RunLog, out_dir: str | os.PathLike[str], *,
             tables = build_tables(log_, chargers=ch)
         return tables
 
+    def write_csv_file(name: str) -> None:
+        attr, cols = CSV_FILES[name]
+        rows = getattr(tabulate(), attr)
+        paths.append(write_csv(os.path.join(out_dir, name),
+                               [rows] if isinstance(rows, dict) else rows, columns=cols))
+
     def write_csvs() -> None:
-        tables = tabulate()
-        for name, (attr, cols) in CSV_FILES.items():
-            rows = getattr(tables, attr)
-            paths.append(write_csv(os.path.join(out_dir, name),
-                                   [rows] if isinstance(rows, dict) else rows, columns=cols))
+        for name in CSV_FILES:
+            if name != SUMMARY_FILE:  # last of all, after the pictures and the page
+                write_csv_file(name)
+
+    _clear_report(out_dir)
 
     images: list[tuple[str, str]] = []
     note = ""
     if plots:
-        os.makedirs(out_dir, exist_ok=True)
         # the map pictures need only the log: handed out before the tables are built
         first = _map_jobs(log_, out_dir, mask, pitch_m, st, ch or {}, dp)
         later: list[tuple[str, PlotJob]] = []
@@ -174,9 +190,23 @@ def _write_report(log_: RunLog, out_dir: str | os.PathLike[str], *,
                        station_columns=CSV_FILES.get("stations.csv", ("", None))[1],
                        policy=thresholds)
     paths.append(write_text_atomic(os.path.join(out_dir, "report.html"), page))
+    write_csv_file(SUMMARY_FILE)
     log.debug("report in %.3f s (CSV files and plots %.3f s, %d plot workers)",
               time.perf_counter() - t0, t1 - t0, len(workers))
     return paths
+
+
+def _clear_report(out_dir: str) -> None:
+    """Make ``out_dir`` hold no report: a previous run's files go before any new one is
+    written (the summary first, so a kill midway leaves a set without a summary, never a
+    mix), with the ``.tmp-*`` files of a killed writer. Other files are left alone."""
+    os.makedirs(out_dir, exist_ok=True)
+    remove_stale_temporaries(out_dir)
+    for name in (SUMMARY_FILE, *(f for f in REPORT_FILES if f != SUMMARY_FILE)):
+        try:
+            os.unlink(os.path.join(out_dir, name))
+        except FileNotFoundError:
+            pass
 
 
 def _thresholds(charge_below_pct: float | None,

@@ -83,3 +83,23 @@ def test_a_garbled_manifest_rebuilds(tmp_path, count_netconvert):
         (tmp_path / "shop.build.json").read_text().replace('"nodes"', '"knots"'))
     assert not build_network(grid, out_dir=tmp_path).from_cache
     assert len(count_netconvert) == 3
+
+
+def test_leftovers_of_a_killed_build_are_removed_by_the_next(tmp_path):
+    import os
+
+    dead = 2**22 + 12345  # above Linux's largest pid: no such process
+    half = tmp_path / f".shop-build-{dead}-x1y2"
+    half.mkdir()
+    (half / "shop.net.xml").write_text("<half")
+    stale = [tmp_path / f".shop.add.xml.{dead}.tmp", tmp_path / f".shop.build.json.{dead}.ab.tmp"]
+    for p in stale:
+        p.write_text("half")
+    live = tmp_path / f".shop-build-{os.getppid()}-x1y2"  # a build still running: kept
+    live.mkdir()
+    other = tmp_path / f".hall-build-{dead}-x1y2"  # another map's: not this build's business
+    other.mkdir()
+    build_network(Grid.from_strings(ROWS, name="shop"), out_dir=tmp_path)
+    assert not half.exists() and not any(p.exists() for p in stale)
+    assert live.exists() and other.exists()
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".shop") and p != live]

@@ -55,7 +55,8 @@ def run(tmp_path_factory):
 def test_every_file_is_written(run):
     _, _, out, paths = run
     names = [pathlib.Path(p).name for p in paths]
-    assert names == [*CSV_FILES, *PLOT_FILES, "report.html"]
+    others = [f for f in CSV_FILES if f != "shift_summary.csv"]
+    assert names == [*others, *PLOT_FILES, "report.html", "shift_summary.csv"]  # summary last
     assert not list(out.glob(".tmp-*"))
 
 

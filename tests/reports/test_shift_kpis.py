@@ -147,7 +147,8 @@ def test_written_files_are_deterministic_and_complete(tmp_path):
     write_report(toy(), b, chargers=CHARGERS, plots=False)
     for name in CSV_FILES:
         assert (a / name).read_bytes() == (b / name).read_bytes()
-    assert [p.rsplit("/", 1)[1] for p in pa] == [*CSV_FILES, "report.html"]
+    others = [f for f in CSV_FILES if f != "shift_summary.csv"]
+    assert [p.rsplit("/", 1)[1] for p in pa] == [*others, "report.html", "shift_summary.csv"]
     with open(a / "tasks.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
     assert rows[2]["delivered_s"] == "" and rows[0]["lead_time_s"] == "300.0000"
@@ -174,7 +175,9 @@ def test_an_empty_shift_still_writes_every_file(tmp_path):
     log = RunLog(scenario="empty", seed=0, fleet_size=0, shift_hours=0.5)
     paths = write_report(log, tmp_path, blocked=np.zeros((5, 6), bool), stations={"S1": (1, 1)},
                          chargers={"C1": (2, 2)}, depots={})
-    assert [p.rsplit("/", 1)[1] for p in paths] == [*CSV_FILES, *PLOT_FILES, "report.html"]
+    others = [f for f in CSV_FILES if f != "shift_summary.csv"]
+    assert [p.rsplit("/", 1)[1] for p in paths] == [*others, *PLOT_FILES, "report.html",
+                                                    "shift_summary.csv"]
     with open(tmp_path / "chargers.csv", newline="") as fh:
         (row,) = csv.DictReader(fh)
     assert (row["points"], row["sessions"], row["charge_s"]) == ("1", "0", "0.0000")

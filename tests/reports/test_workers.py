@@ -63,8 +63,8 @@ def _gone(pid: int, timeout: float = 10.0) -> bool:
 
 def test_workers_draw_the_same_bytes_as_the_calling_process(workers, in_process, tmp_path):
     paths = write_report(_log(), tmp_path, workers=workers, **SITES)
-    assert [os.path.basename(p) for p in paths][-len(PLOT_FILES) - 1:] == [*PLOT_FILES,
-                                                                          "report.html"]
+    assert [os.path.basename(p) for p in paths][-len(PLOT_FILES) - 2:] == [
+        *PLOT_FILES, "report.html", "shift_summary.csv"]  # the summary last
     assert _files(tmp_path) == in_process
     assert len(workers) == 2  # both still there for the next report
 
