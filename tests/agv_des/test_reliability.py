@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import os
 import pathlib
+import re
 import signal
 import subprocess
 import sys
@@ -16,6 +17,7 @@ import agv_des.sim.traffic as traffic_mod
 from agv_des.cli import main
 from agv_des.sim import WATCHDOG_S
 from reports import PLOT_FILES
+from tests.pictures import assert_drawn
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 SCEN = ROOT / "scenarios"
@@ -34,20 +36,23 @@ def test_signal_mid_run_writes_the_partial_report(tmp_path, sig, code, group):
     """``group``: the signal reaches every process of the run, the plot workers too, as a
     Ctrl-C at a terminal does; the partial report still has its pictures."""
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "agv_des", "run",
-                             str(SCEN / "paper_map1.toml"), "--out", str(out)],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=group)
-    # wait until the simulation runs (its network is built), then interrupt it mid-shift
-    deadline = time.monotonic() + 60
-    while not (out / "net" / "factory1.net.xml").exists() and time.monotonic() < deadline:
-        time.sleep(0.1)
-    time.sleep(1.5)
+    # stderr on a terminal: the run shows its progress bar over simulated minutes, the
+    # condition waited for (simulated time has moved), whatever the machine's load
+    proc, stderr_text = _start_on_a_terminal(
+        [sys.executable, "-m", "agv_des", "run", str(SCEN / "paper_map1.toml"), "--out",
+         str(out)], group=group)
+    progress = re.compile(r"\| *([1-9]\d*)/480 \[")  # sim min done of 480
+    deadline = time.monotonic() + 120
+    while not progress.search(stderr_text()):
+        assert proc.poll() is None, stderr_text()
+        assert time.monotonic() < deadline, "the shift never started: " + stderr_text()
+        time.sleep(0.02)
     if group:
         os.killpg(proc.pid, sig)
     else:
         proc.send_signal(sig)
-    stdout, stderr = proc.communicate(timeout=60)
+    proc.wait(timeout=60)
+    stderr = stderr_text(final=True)
     assert proc.returncode == code, stderr
     row = _summary(out)
     assert row["complete"] == "false"
@@ -56,7 +61,47 @@ def test_signal_mid_run_writes_the_partial_report(tmp_path, sig, code, group):
     assert "Traceback" not in stderr and "run incomplete" in stderr
     assert (out / "tasks.csv").exists() and (out / "vehicles.csv").exists()
     for name in PLOT_FILES:
-        assert (out / name).stat().st_size > 5000, name
+        assert_drawn(out / name)
+
+
+def _start_on_a_terminal(argv, *, group: bool):
+    """Start ``argv`` with stderr on a pseudo-terminal; returns the process and a function
+    giving what it wrote to stderr so far (``final=True``: all of it, once it ended)."""
+    import fcntl
+    import pty
+    import struct
+    import termios
+    import threading
+
+    master, slave = pty.openpty()
+    # a terminal 120 columns wide (a fresh pty is 0 x 0, on which tqdm draws nothing)
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 120, 0, 0))
+    proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=slave,
+                            start_new_session=group)
+    os.close(slave)
+    chunks: list[bytes] = []
+
+    def pump() -> None:
+        while True:
+            try:
+                data = os.read(master, 65536)
+            except OSError:  # EIO: the other side closed
+                break
+            if not data:
+                break
+            chunks.append(data)
+
+    reader = threading.Thread(target=pump, daemon=True)
+    reader.start()
+
+    def text(final: bool = False) -> str:
+        if final:
+            reader.join(timeout=30)
+            os.close(master)
+        return b"".join(chunks).decode("utf-8", "replace")
+
+    return proc, text
+
 
 
 def test_sumo_failure_ends_the_run_with_a_partial_report(tmp_path, capsys, monkeypatch):
@@ -188,7 +233,8 @@ def test_fuzzed_scenarios_never_give_a_traceback(tmp_path_factory):
         assert "Traceback" not in proc.stderr
         if proc.returncode == 2:
             errors = [l for l in proc.stderr.splitlines() if l.startswith("agv-des")]
-            assert len(errors) == 1 and str(path) in errors[0] or "SUMO" in errors[0], proc.stderr
+            assert len(errors) == 1, proc.stderr
+            assert str(path) in errors[0] or "SUMO" in errors[0], proc.stderr
 
     check()
 

@@ -16,6 +16,7 @@ from agv_des.sim import World, run_shift, task_stream
 from reports import PLOT_FILES, write_report
 from reports.shift import WALL_COLUMNS
 from reports.workers import default_worker_count
+from tests.pictures import assert_drawn
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 SCEN = ROOT / "scenarios"
@@ -96,10 +97,11 @@ def test_avoidance_scenario_agv2_yields_at_the_centre(tmp_path):
     shortest = {a: world.distance_m(legs[a][0][0], legs[a][0][-1]) / scenario.pitch_m for a in (1, 2)}
     assert centre in legs[1][0] and len(legs[1][0]) - 1 == pytest.approx(shortest[1])  # AGV 1 straight
     assert len(legs[2][0]) - 1 > shortest[2] + 0.5     # AGV 2 yields: it waits or detours
-    if centre in legs[2][0]:                           # if it crosses, then after AGV 1 has passed
-        t1 = min(t for c, t in zip(*legs[1]) if c == centre)
-        t2 = min(t for c, t in zip(*legs[2]) if c == centre)
-        assert t2 - t1 > scenario.dt_steps * scenario.plan_step_s
+    # Figure 4: AGV 2 crosses the centre too, once AGV 1 has passed it by more than dt
+    assert centre in legs[2][0]
+    t1 = min(t for c, t in zip(*legs[1]) if c == centre)
+    t2 = min(t for c, t in zip(*legs[2]) if c == centre)
+    assert t2 - t1 > scenario.dt_steps * scenario.plan_step_s
     check_invariants(log, scenario)
 
 
@@ -162,7 +164,7 @@ def test_cli_run_draws_the_pictures_in_the_plot_workers(tmp_path):
     loaded = default_worker_count() == 0  # one core: drawn in-process
     assert f"matplotlib loaded: {loaded}" in proc.stdout
     for name in PLOT_FILES:
-        assert (tmp_path / "r" / name).stat().st_size > 5000, name
+        assert_drawn(tmp_path / "r" / name)
 
 
 def test_cli_run_writes_the_report(tmp_path, capsys):
@@ -191,16 +193,29 @@ def test_reinserted_vehicles_keep_the_invariants_and_their_odometer(tmp_path, mo
     with a tiny limit it happens on almost every leg, and nothing else may change."""
     import agv_des.sumo.bridge as bridge
 
-    monkeypatch.setattr(bridge, "HISTORY_EDGES", 20)
     scenario = load_scenario(SCEN / "paper_map1.toml")
-    world = World(scenario, seed=1, hours=0.5, out_dir=str(tmp_path))
-    try:
-        log = world.run()
-        assert world.mover.reinsertions > 10
-    finally:
-        world.close()
+
+    def run(history_edges):
+        monkeypatch.setattr(bridge, "HISTORY_EDGES", history_edges)
+        trace: list = []
+        world = World(scenario, seed=1, hours=0.5, out_dir=str(tmp_path), trace=trace)
+        try:
+            return world.run(), world.mover.reinsertions, trace
+        finally:
+            world.close()
+
+    reference, none, _ = run(10**9)
+    log, reinsertions, trace = run(20)
+    assert none == 0 and reinsertions > 10
     check_invariants(log, scenario)
-    # the odometer runs on across re-insertions: each AGV drove at least its planned moves
+    # every move of every leg planned (log.routes holds distinct routes only: a route driven
+    # twice counts once there, so it is no measure of the distance)
+    planned: dict[int, int] = {}
+    for _, agv, cells, _ in trace:
+        planned[agv] = planned.get(agv, 0) + sum(1 for a, b in zip(cells, cells[1:]) if a != b)
+    ref = {v.agv: v.distance_m for v in reference.vehicles}
     for v in log.vehicles:
-        planned = sum(len(r) - 1 for r in log.routes[v.agv]) * scenario.pitch_m
-        assert v.distance_m >= 0.9 * planned > 0
+        # the odometer runs on across re-insertions: as far as without them (the runs drift
+        # apart by a few legs at most), and never beyond the moves planned
+        assert v.distance_m == pytest.approx(ref[v.agv], rel=0.03) and ref[v.agv] > 100
+        assert v.distance_m <= planned[v.agv] * scenario.pitch_m + 1e-6

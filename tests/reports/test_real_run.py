@@ -18,6 +18,7 @@ from agv_des.sim import run_shift
 from reports import CATEGORIES, PLOT_FILES, prepare_report, write_report
 from reports.shift import CSV_FILES, WALL_COLUMNS
 from reports.workers import PlotWorkers
+from tests.pictures import assert_drawn
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 HOURS = 0.3
@@ -131,8 +132,7 @@ def test_trace_conflicts_and_congestion_agree_with_the_log(run):
 def test_plots_exist_and_the_page_shows_them(run):
     _, _, out, _ = run
     for name in PLOT_FILES:
-        data = (out / name).read_bytes()
-        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000, name
+        assert_drawn(out / name)
     page = (out / "report.html").read_text()
     shown = set(re.findall(r'<img src="([^"]+)"', page))
     assert shown == set(PLOT_FILES)
@@ -184,5 +184,14 @@ def test_importing_reports_does_not_load_matplotlib():
     assert out.stdout.strip() == "False"
 
 
-def test_wall_columns_are_the_only_machine_dependent_ones():
-    assert WALL_COLUMNS == ("planner_seconds", "wall_seconds")
+def test_wall_columns_are_the_only_machine_dependent_ones(run, tmp_path):
+    """The same run measured on a slower machine: exactly the WALL_COLUMNS change."""
+    scenario, log, out, _ = run
+    slow = dataclasses.replace(log, planner_seconds=log.planner_seconds * 3 + 1.0,
+                               wall_seconds=log.wall_seconds * 3 + 1.0)
+    write_report(slow, tmp_path, plots=False, **site_kwargs(scenario))
+    a, b = _rows(out / "shift_summary.csv")[0], _rows(tmp_path / "shift_summary.csv")[0]
+    assert {k for k in a if a[k] != b[k]} == set(WALL_COLUMNS)
+    for name in CSV_FILES:  # nothing else of the report depends on them
+        if name != "shift_summary.csv":
+            assert (out / name).read_bytes() == (tmp_path / name).read_bytes(), name

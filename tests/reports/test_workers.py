@@ -144,14 +144,25 @@ def test_unknown_plot_names_are_refused(workers, tmp_path):
         workers.draw([("warm_up", str(tmp_path / "x.png"), (), {})])
 
 
+def _ignores(pid: int, sig: int) -> bool:
+    """Whether process ``pid`` has ``sig`` set to SIG_IGN (Linux: /proc/<pid>/status)."""
+    with open(f"/proc/{pid}/status") as fh:
+        mask = next(int(l.split()[1], 16) for l in fh if l.startswith("SigIgn:"))
+    return bool(mask >> (sig - 1) & 1)
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="reads the signal mask in /proc")
 def test_workers_ignore_ctrl_c_and_end_with_close(tmp_path, in_process):
     w = PlotWorkers(2)
     write_report(_log(), tmp_path / "first", workers=w, **SITES)  # both up (one forked)
     pids = _pids(w)
     assert len(pids) == 2 and len(set(pids)) == 2
     for pid in pids:
+        # ignored, not handled: the kernel drops the signal as it is sent, so nothing can be
+        # pending when the next report starts (no sleep needed, none would prove anything)
+        assert _ignores(pid, signal.SIGINT)
         os.kill(pid, signal.SIGINT)  # as a Ctrl-C at the terminal reaches the whole group
-    time.sleep(0.3)
+    assert len(_pids(w)) == 2
     write_report(_log(), tmp_path / "again", workers=w, **SITES)
     assert len(w) == 2 and _files(tmp_path / "again") == in_process
     assert sorted(os.path.basename(p) for p in w.stats["pictures"]) == sorted(PLOT_FILES)
