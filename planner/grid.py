@@ -27,6 +27,7 @@ import numpy as np
 from planner.errors import GridError, MapFormatError, ParameterError
 
 __all__ = [
+    "MAX_MAP_CELLS",
     "Cell",
     "Grid",
     "MOVES_4",
@@ -193,6 +194,11 @@ def _build_table(blocked: np.ndarray, offsets: tuple[Cell, ...],
     return nbr, cost
 
 
+#: Largest map (cells): the largest MovingAI benchmark maps (1024 x 1024) fit; the planners'
+#: per-cell tables and the colonies' per-ant arrays stay within memory below it.
+MAX_MAP_CELLS = 1024 * 1024
+
+
 def parse_map(text: str, *, source: str = "<map>", pitch: float = 1.0) -> Grid:
     """Parse MovingAI map text (``type``, ``height``, ``width``, ``map``, then rows).
 
@@ -235,6 +241,10 @@ def parse_map(text: str, *, source: str = "<map>", pitch: float = 1.0) -> Grid:
             raise MapFormatError(f"{key}: expected a positive integer, got {header[key]!r}",
                                  source=source, line=line)
     h, w = dims["height"], dims["width"]
+    if h * w > MAX_MAP_CELLS:
+        line = next(n for n, l in enumerate(lines, 1) if l.strip().startswith("height"))
+        raise MapFormatError(f"{w} x {h} = {h * w} cells: at most {MAX_MAP_CELLS} cells "
+                             f"(1024 x 1024) are supported", source=source, line=line)
     rows = lines[i:]
     while rows and not rows[-1].strip():
         rows.pop()

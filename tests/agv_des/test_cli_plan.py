@@ -77,3 +77,28 @@ def test_plan_no_path_is_one_line_exit_2(capsys, tmp_path):
         assert main(["plan", str(walled), "--start", "0,0", "--goal", "2,2", "--algo", algo]) == 2
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and "no path from (0, 0) to (2, 2)" in err
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--ants", "1000000000000", "--iterations", "1000000000000"],
+     "--ants: expected at most 10000, got 1000000000000"),
+    (["--iterations", "100001"], "--iterations: expected at most 100000, got 100001"),
+    (["--ants", "10000", "--iterations", "100000"],
+     "--ants x --iterations: expected at most 10000000 walks, got 10000 x 100000"),
+])
+def test_colony_limits_are_checked_before_any_work(capsys, monkeypatch, args, words):
+    import agv_des.commands.plan as plan_cmd
+
+    monkeypatch.setattr(plan_cmd, "read_map", lambda *a, **k: pytest.fail("work started"))
+    assert main(["plan", str(MAP1), "--start", "4,28", "--goal", "19,14", *args]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and words in err, err
+
+
+def test_ants_times_cells_is_bounded_on_big_maps(capsys, tmp_path):
+    big = tmp_path / "big.map"
+    big.write_text("type octile\nheight 1000\nwidth 1000\nmap\n" + ("." * 1000 + "\n") * 1000)
+    assert main(["plan", str(big), "--start", "0,0", "--goal", "999,999", "--ants", "500",
+                 "--iterations", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "500 ants on a map of 1000000 cells" in err and "at most 200 ants" in err, err

@@ -80,3 +80,15 @@ def test_require_free_messages():
         g.require_free((5, 0), "start")
     with pytest.raises(GridError, match=r"goal \(1, 0\) is on an obstacle"):
         g.require_free((1, 0), "goal")
+
+
+def test_maps_beyond_the_size_limit_are_refused_at_the_header():
+    from planner.grid import MAX_MAP_CELLS, parse_map
+
+    assert MAX_MAP_CELLS == 1024 * 1024
+    text = "type octile\nheight 2000\nwidth 2000\nmap\n"  # the rows are never read
+    with pytest.raises(MapFormatError) as info:
+        parse_map(text, source="huge.map")
+    assert str(info.value) == ("huge.map:2: 2000 x 2000 = 4000000 cells: at most 1048576 cells "
+                               "(1024 x 1024) are supported")
+    parse_map("type octile\nheight 1\nwidth 1024\nmap\n" + "." * 1024 + "\n")  # inside
