@@ -7,7 +7,8 @@ import os
 import signal
 import sys
 
-from agv_des.commands._args import nonneg_float, nonneg_int, positive_float
+from agv_des.commands._args import (check_writable_dir, nonneg_float, nonneg_int,
+                                    positive_float, writable_dir)
 from agv_des.errors import UsageError
 from planner.registry import FLEET_PLANNERS
 
@@ -18,7 +19,8 @@ __all__ = ["add_parser", "run", "default_out_dir"]
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("run", help="simulate one shift of a scenario and write its report")
     p.add_argument("scenario", help="scenario TOML file (see scenarios/README.md)")
-    p.add_argument("--out", metavar="DIR", help="report folder (default runs/<scenario>-<seed>)")
+    p.add_argument("--out", type=writable_dir, metavar="DIR",
+                   help="report folder (default runs/<scenario>-<seed>)")
     p.add_argument("--seed", type=nonneg_int, help="override the scenario's seed")
     p.add_argument("--hours", type=positive_float, help="shift length in hours (may be fractional)")
     p.add_argument("--planner", choices=tuple(FLEET_PLANNERS), help="override the scenario's planner")
@@ -64,6 +66,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace, *, scenario, workers) -> int:
+    from agv_des.config import check_simulable
     from agv_des.sim import StopRequest, run_shift
     from reports import prepare_report, write_report
 
@@ -71,7 +74,9 @@ def _run(args: argparse.Namespace, *, scenario, workers) -> int:
                                    ("planner", args.planner)) if v is not None}
     if overrides:
         scenario = scenario.with_overrides(**overrides)
-    out = args.out or default_out_dir(scenario.name, scenario.seed)
+    check_simulable(scenario)  # here, not in the simulation: the error names the line
+    out = args.out if args.out is not None else check_writable_dir(
+        default_out_dir(scenario.name, scenario.seed))
     prepare_report(workers, scenario=scenario.name, seed=scenario.seed,
                    agvs=range(1, scenario.fleet.count + 1), hours=scenario.shift.hours,
                    **scenario.report_inputs())

@@ -14,9 +14,9 @@ import signal
 import sys
 import time
 
-from agv_des.commands._args import positive_float, positive_int
+from agv_des.commands._args import check_writable_dir, positive_float, positive_int, writable_dir
 
-__all__ = ["add_parser", "run", "default_out_dir", "check_out_dir"]
+__all__ = ["add_parser", "run", "default_out_dir"]
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -40,7 +40,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="run on this Dask distributed scheduler (tcp://host:8786), or 'local' "
                         "for a LocalCluster; default: a local process pool")
-    p.add_argument("--out", metavar="DIR", help="sweep folder (default runs/<scenario>-sweep); "
+    p.add_argument("--out", metavar="DIR", type=writable_dir, help="sweep folder (default runs/<scenario>-sweep); "
                                                 "rerunning into it skips finished runs")
     p.add_argument("--run-timeout", type=positive_float, metavar="S",
                    help="stop a run still going after S seconds of wall time and record it "
@@ -81,12 +81,10 @@ def run(args: argparse.Namespace) -> int:
         from agv_des.errors import UsageError
 
         raise UsageError(f"--within: expected a percentage from 0 to below 100, got {args.within:g}")
-    if args.out is not None:
-        check_out_dir(args.out)
     scenario = load_scenario(args.scenario)
     plan = plan_sweep(scenario, fleets=fleets, seeds=args.seeds, params=params, hours=args.hours)
     out = args.out or default_out_dir(plan.name)
-    check_out_dir(out, create=True)
+    check_writable_dir(out)
     quiet = _QuietDask()
     if not logging.getLogger().isEnabledFor(logging.INFO):
         for handler in logging.getLogger().handlers:
@@ -130,41 +128,6 @@ def run(args: argparse.Namespace) -> int:
               file=sys.stderr)
         return 1
     return 0
-
-
-def check_out_dir(path: str, *, create: bool = False) -> str:
-    """Refuse an ``--out`` that cannot be a writable folder, before any work: one line
-    naming the path and the reason (:class:`~agv_des.errors.UsageError`, exit 2).
-
-    Without ``create`` only what can be seen is checked (a file in the way, above it or at
-    it; the nearest existing folder not writable); with it the folder is also made, since
-    only trying tells a virtual or read-only file system (``/proc``, ``/sys``) apart.
-    """
-    from agv_des.errors import UsageError
-
-    if not path or not path.strip():
-        raise UsageError("--out: expected a folder, got an empty path")
-    p = os.path.abspath(path)
-    if os.path.exists(p) and not os.path.isdir(p):
-        raise UsageError(f"--out {path}: exists and is not a folder")
-    up = p
-    while not os.path.exists(up):
-        up = os.path.dirname(up)
-    if not os.path.isdir(up):
-        raise UsageError(f"--out {path}: cannot create the folder: {up} is a file")
-    if not os.access(up, os.W_OK | os.X_OK):
-        raise UsageError(f"--out {path}: cannot write in {up} (permission denied)")
-    if create:
-        try:
-            os.makedirs(os.path.join(p, "runs"), exist_ok=True)
-            probe = os.path.join(p, ".agv-des-write-test")
-            with open(probe, "w"):
-                pass
-            os.unlink(probe)
-        except OSError as exc:
-            raise UsageError(f"--out {path}: cannot create the folder "
-                             f"({exc.strerror or type(exc).__name__})") from None
-    return p
 
 
 def _clock(seconds: float) -> str:

@@ -19,6 +19,8 @@ from agv_des.sweep.store import SWEEP_WALL_COLUMNS, Sweep
 from agv_des.version import package_version
 
 __all__ = [
+    "LARGEST_WARNING", "MAX_FLEET", "MAX_FLEET_SIZES", "MAX_RUNS", "MAX_SEEDS", "SOC_RULE",
+    "STABILITY_RULE", "backlog", "cycled_soc", "default_run_timeout_s", "spread", "stability",
     "METRICS", "RULE", "SWEEP_WALL_COLUMNS", "Recommendation", "RunResult", "RunSpec", "RunTask",
     "Sweep", "SweepPlan", "default_workers", "execute_run", "mean_ci", "package_version",
     "parse_fleet", "parse_param_values", "plan_sweep", "recommend", "rule_text", "summarize",

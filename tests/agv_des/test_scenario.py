@@ -214,6 +214,10 @@ def test_unknown_keys_suggest_the_closest(tiny):
     ("[tasks]", '[policy]\ndispatch = "closest"\n[tasks]',
      '13: policy.dispatch: expected one of "nearest", "fcfs", "battery", got "closest"'),
     ("[tasks]", "[sumo]\ngui = 1\n[tasks]", "13: sumo.gui: expected true or false, got 1"),
+    ("[tasks]", "[sumo]\nstep_s = 0.0005\n[tasks]",
+     "13: sumo.step_s: expected a number from 0.001 to 1 (s), got 0.0005"),
+    ("[tasks]", "[sumo]\nstep_s = 1e-300\n[tasks]",
+     "13: sumo.step_s: expected a number from 0.001 to 1 (s), got 1e-300"),
     ("[tasks]", "[policy]\nurgent_agvs = [1, 3]\n[tasks]",
      "13: policy.urgent_agvs[1]: expected an AGV number from 1 to 2 (fleet.count), got 3"),
     ("[tasks]", "[policy]\nurgent_agvs = [1, 1]\n[tasks]",
@@ -952,3 +956,26 @@ def test_shift_start_is_an_optional_clock_time_that_changes_no_hash():
     for bad in ('"6:30"', '"24:00"', '"06:60"', "630"):
         with pytest.raises(ScenarioError, match='shift.start: expected a clock time "HH:MM"'):
             base.with_overrides(params={"shift.start": bad})
+
+
+def test_connectivity_8_loads_but_run_refuses_it_naming_the_line(tiny, capsys, monkeypatch):
+    from agv_des.cli import main
+    from agv_des.config import check_simulable
+    import agv_des.sim.world as world
+
+    p = tiny / "s.toml"
+    p.write_text(edit('map = "tiny.map"', 'map = "tiny.map"\nconnectivity = 8'))
+    s = load_scenario(p)  # plan and mapf take 8-connected moves: the file is valid
+    reason = ("layout.connectivity: expected 4: the simulation moves AGVs 4-connected, got 8 "
+              "(8 is for 'agv-des plan' and 'agv-des mapf')")
+    with pytest.raises(ScenarioError) as info:
+        check_simulable(s)
+    assert str(info.value) == f"{p}:7: {reason}"
+    with pytest.raises(ScenarioError) as info:  # set by an override: no line to name
+        check_simulable(load_scenario(tiny / "s.toml", overrides={"layout.connectivity": 4})
+                        .with_overrides(params={"layout.connectivity": 8}))
+    assert str(info.value) == f"{p}: {reason} (from an override)"
+    monkeypatch.setattr(world, "start_sumo", lambda *a, **k: pytest.fail("SUMO started"))
+    assert main(["run", str(p), "--out", str(tiny / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err == f"agv-des: error: {p}:7: {reason}\n"

@@ -582,12 +582,14 @@ def test_the_default_run_timeout_grows_with_the_shift():
 
 
 @pytest.mark.parametrize("make, message", [
-    (lambda d: (d / "afile").write_text("x") and "afile", "--out afile: exists and is not a folder"),
+    (lambda d: (d / "afile").write_text("x") and "afile",
+     "argument --out: cannot use 'afile' as a folder: it exists and is not a folder"),
     (lambda d: (d / "afile").write_text("x") and "afile/sub",
-     "--out afile/sub: cannot create the folder: "),
-    (lambda d: "/dev/null", "--out /dev/null: exists and is not a folder"),
-    (lambda d: "/proc/agv-des-out", "--out /proc/agv-des-out: cannot create the folder ("),
-    (lambda d: "", "--out: expected a folder, got an empty path"),
+     "argument --out: cannot write into folder 'afile/sub': "),
+    (lambda d: "/dev/null",
+     "argument --out: cannot use '/dev/null' as a folder: it exists and is not a folder"),
+    (lambda d: "/proc/agv-des-out", "argument --out: cannot write into folder '/proc/agv-des-out'"),
+    (lambda d: "", "argument --out: expected a folder path, got ''"),
 ])
 def test_an_out_folder_that_cannot_be_made_is_one_line_before_any_work(make, message, tmp_path,
                                                                      capsys, monkeypatch):
