@@ -32,6 +32,8 @@ STATE_COLOURS: dict[str, tuple[int, int, int, int]] = {
     "unloading": (27, 94, 32, 255),
     "to_charger": (255, 179, 0, 255),
     "waiting_charger": (255, 112, 67, 255),
+    "waiting_queue": (240, 98, 146, 255),
+    "stranded": (0, 0, 0, 255),
     "charging": (253, 216, 53, 255),
     "waiting_traffic": (229, 57, 53, 255),
     "waiting_station": (171, 71, 188, 255),
