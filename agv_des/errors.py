@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 
-__all__ = ["AgvDesError", "ScenarioError", "SimulationError", "UsageError"]
+__all__ = ["AgvDesError", "RunStopped", "ScenarioError", "SimulationError", "UsageError"]
 
 
 class AgvDesError(Exception):
@@ -35,3 +35,8 @@ class ScenarioError(AgvDesError):
 
 class SimulationError(AgvDesError):
     """The simulation could not continue (SUMO failed, a process raised)."""
+
+
+class RunStopped(AgvDesError):
+    """A stop request (a signal) ended a long step of the run, e.g. SUMO catching up a long
+    idle stretch; the run ends with its partial report."""

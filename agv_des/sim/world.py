@@ -23,7 +23,7 @@ from typing import Callable
 import numpy as np
 import simpy
 
-from agv_des.errors import SimulationError
+from agv_des.errors import RunStopped, SimulationError
 from agv_des.sim.agv import Agv
 from agv_des.sim.arrivals import task_stream
 from agv_des.sim.battery import Battery
@@ -123,6 +123,7 @@ class World:
                                should_stop=self._should_stop)
         self.dispatcher = Dispatcher(self, self.policy.dispatch)
         self.mover = start_sumo(scenario, out_dir, gui=gui, seed=self.seed)
+        self.mover.should_stop = self._should_stop
         socs = self.fleet.initial_socs(np.random.default_rng(soc_seq))
         self.agvs: list[Agv] = []
         depot_names = list(self.fleet.depots)
@@ -338,12 +339,15 @@ class World:
                     break
                 if env.peek() >= end:
                     env.run(until=end)
+                    # SUMO catches up to the end of the shift here, where a stop request
+                    # still ends the run (an idle stretch can be hundreds of hours)
+                    self.mover.advance(end)
                     break
                 env.step()
         except SimulationError as exc:
             self.abort(str(exc))
             self.sumo_failed = True
-        except PlanningInterrupted:
+        except (PlanningInterrupted, RunStopped):
             signum = self.stop.signum if self.stop is not None else None
             self.abort(f"interrupted by {signal.Signals(signum).name}" if signum else
                        "planning interrupted", signum=signum)
@@ -370,7 +374,9 @@ class World:
                                f"{self.hours:g} h)")
             self.log.shift_hours = end / 3600.0  # the KPIs cover the simulated part
         sumo = not self.sumo_failed
-        if sumo:
+        if sumo and (self._abort_reason is None or self.mover.moving_count()):
+            # (a run stopped while SUMO caught up an idle stretch has nothing left to move)
+            self.mover.should_stop = None
             self.mover.advance(end)
         for a in self.agvs:
             if a.charging is not None:

@@ -39,11 +39,11 @@ import logging
 import math
 import os
 from dataclasses import dataclass, field
-from typing import Protocol, Sequence
+from typing import Callable, Protocol, Sequence
 
 import numpy as np
 
-from agv_des.errors import SimulationError
+from agv_des.errors import RunStopped, SimulationError
 from networks.build import sumo_binary
 
 __all__ = ["Mover", "SumoBridge", "veh_id", "sumo_seed", "SUMO_MAX_SEED"]
@@ -63,6 +63,9 @@ STOP_BACKOFF_M = 0.01
 #: exceeds this many edges is re-inserted where it stands (at a standstill, before its next
 #: route), which drops that history and keeps SUMO's memory flat over long shifts.
 HISTORY_EDGES = 2000
+#: Longest idle stretch SUMO catches up in one call (s of simulated time): a small fraction of
+#: a second of wall time, so a stop request is seen at once even on a 720 h shift.
+IDLE_CHUNK_S = 3600.0
 
 
 def sumo_seed(seed: int) -> int:
@@ -134,6 +137,8 @@ class SumoBridge:
                  measure: bool = True, max_speed_mps: float = 1.0) -> None:
         self.step_s = float(step_s)
         self.measure = bool(measure)  # False: no per-step safety queries (benchmark replays)
+        #: a stop request the long idle catch-ups look at (set by the world)
+        self.should_stop: Callable[[], bool] | None = None
         # two centres approach each other by at most this much per step
         self._closing_per_step = 2.0 * float(max_speed_mps) * self.step_s
         self._next_check = 0
@@ -153,6 +158,7 @@ class SumoBridge:
         self._vehicles: dict[int, _Vehicle] = {}
         self._by_vid: dict[str, _Vehicle] = {}
         self._step = 0
+        self._idle_chunk = max(1, int(IDLE_CHUNK_S / self.step_s))
         self.collisions = 0
         self.teleports = 0
         self.min_separation_m = math.inf
@@ -408,9 +414,13 @@ class SumoBridge:
                 v.depart_at = None
                 self._next_check = min(self._next_check, self._step + 1)
             if not self._moving:
-                # nobody moves until the next departure: let SUMO run that stretch in one call
-                self._step = target
-                sim_step(self._step * self.step_s)
+                # nobody moves until the next departure: SUMO runs that stretch in few calls
+                # (IDLE_CHUNK_S each), looking at the stop request between them
+                while self._step < target:
+                    if self.should_stop is not None and self.should_stop():
+                        raise RunStopped("stop requested while SUMO caught up an idle stretch")
+                    self._step = min(target, self._step + self._idle_chunk)
+                    sim_step(self._step * self.step_s)
                 break
             self._step += 1
             sim_step(self._step * self.step_s)

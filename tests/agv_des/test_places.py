@@ -341,3 +341,39 @@ def test_an_agv_that_runs_flat_is_stranded_once_rescued_and_charged(tmp_path):
     start = v.soc_start_pct / 100 * scenario.fleet.capacity_wh
     end = v.soc_end_pct / 100 * scenario.fleet.capacity_wh
     assert start + v.energy_charged_wh - v.energy_consumed_wh == pytest.approx(end, abs=1e-6)
+
+
+@pytest.mark.slow
+def test_a_signal_during_a_long_idle_stretch_stops_the_run_within_seconds(tmp_path):
+    """A 720 h shift whose 6 tasks end after minutes: hundreds of idle hours follow (SimPy's
+    samples, SUMO's catch-up in chunks of ``IDLE_CHUNK_S``); SIGINT must end the run at once
+    (exit 130, the partial report), not when the stretch ends."""
+    import signal
+    import sys
+    import time
+
+    from tests.agv_des.test_reliability import _start_on_a_terminal
+
+    root = pathlib.Path(__file__).resolve().parents[2]
+    text = (root / "scenarios" / "paper_avoidance.toml").read_text()
+    text = text.replace('"maps/avoidance.map"', f'"{root}/scenarios/maps/avoidance.map"')
+    text = text.replace('"paper_avoidance.tasks.csv"', f'"{root}/scenarios/paper_avoidance.tasks.csv"')
+    text = text.replace("hours = 0.25 ", "hours = 720 ")
+    assert "hours = 720" in text
+    (tmp_path / "long.toml").write_text(text)
+    out = tmp_path / "out"
+    proc, stderr = _start_on_a_terminal([sys.executable, "-m", "agv_des", "run",
+                                         str(tmp_path / "long.toml"), "--out", str(out)],
+                                        group=False)
+    deadline = time.monotonic() + 120
+    while "6 tasks done" not in stderr() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)  # a condition: every task delivered, only idle hours are left
+    assert proc.poll() is None, stderr(final=True)
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    proc.wait(timeout=60)
+    assert time.monotonic() - t0 < 5.0, "the signal waited for the idle stretch to end"
+    err = stderr(final=True)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    assert "interrupted by SIGINT" in (out / "shift_summary.csv").read_text()
