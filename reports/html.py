@@ -123,8 +123,8 @@ _VEHICLE_HEADS = {
     "idle_pct": "Idle %",
     "broken_pct": "Broken %", "stranded_pct": "Flat %", "distance_m": "Dist. m", "distance_loaded_m": "Dist. loaded m",
     "distance_empty_m": "Dist. empty m", "energy_consumed_wh": "Used Wh",
-    "energy_charged_wh": "Charged Wh", "wh_per_task": "Wh / task", "soc_start_pct": "SoC start %",
-    "soc_end_pct": "SoC end %", "soc_min_pct": "SoC min %", "charge_sessions": "Charge sessions",
+    "energy_charged_wh": "Charged Wh", "wh_per_task": "Wh / task", "soc_start_pct": "SoC in %",
+    "soc_end_pct": "SoC out %", "soc_min_pct": "SoC min %", "charge_sessions": "Charge sessions",
     "depletions": "Ran flat",
 }
 #: whole Wh per AGV: five digits and a decimal do not fit a column of the vehicles table

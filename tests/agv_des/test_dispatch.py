@@ -77,8 +77,12 @@ def test_reserve_pct_refuses_agvs_that_could_not_finish_with_the_reserve(tmp_pat
     (task,) = log.tasks
     assert task.agv is None and task.assigned_s is None
     at_10 = {s.agv: s.state for s in log.spans if s.start_s == pytest.approx(10.0)}
-    assert at_10 == {1: "to_charger", 2: "to_charger", 3: "to_charger",
-                     4: "waiting_charger"}  # three charging points: AGV 4 waits at its depot
+    assert at_10 == {1: "to_charger", 2: "to_charger", 3: "to_charger", 4: "to_charger"}
+    # three charging points: AGV 4 waits in the charger's line (at the free place nearest to
+    # the charger) while the others charge
+    states_4 = [s.state for s in log.spans if s.agv == 4]
+    assert "waiting_charger" in states_4 and "charging" not in states_4[:states_4.index(
+        "waiting_charger")]
 
 
 def test_a_pp_astar_shift(tmp_path, capsys):

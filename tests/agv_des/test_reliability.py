@@ -41,7 +41,7 @@ def test_signal_mid_run_writes_the_partial_report(tmp_path, sig, code, group):
     proc, stderr_text = _start_on_a_terminal(
         [sys.executable, "-m", "agv_des", "run", str(SCEN / "paper_map1.toml"), "--out",
          str(out)], group=group)
-    progress = re.compile(r"\| *([1-9]\d*)/480 \[")  # sim min done of 480
+    progress = re.compile(r"sim (0:0[1-9]|0:[1-5]\d|[1-7]:\d\d):\d\d / 8:00:00")  # >= 1 sim min
     deadline = time.monotonic() + 120
     while not progress.search(stderr_text()):
         assert proc.poll() is None, stderr_text()
