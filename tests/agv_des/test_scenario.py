@@ -979,3 +979,24 @@ def test_connectivity_8_loads_but_run_refuses_it_naming_the_line(tiny, capsys, m
     assert main(["run", str(p), "--out", str(tiny / "out")]) == 2
     err = capsys.readouterr().err
     assert err == f"agv-des: error: {p}:7: {reason}\n"
+
+
+def test_a_scenario_that_is_a_fifo_or_a_device_or_too_big_is_refused_at_once(tmp_path):
+    import os
+    import threading
+
+    fifo = tmp_path / "s.toml"
+    os.mkfifo(fifo)
+    result: list = []
+    # nobody writes to the FIFO: opening it would block forever; the loader must not open it
+    worker = threading.Thread(target=lambda: result.append(error(fifo)), daemon=True)
+    worker.start()
+    worker.join(timeout=10)
+    assert not worker.is_alive(), "the loader blocked on a FIFO"
+    assert result[0] == f"{fifo}: expected a regular file, got a pipe, socket or device"
+    assert error(pathlib.Path("/dev/zero")) == \
+        "/dev/zero: expected a regular file, got a pipe, socket or device"
+    big = tmp_path / "big.toml"
+    with open(big, "wb") as fh:
+        fh.truncate(65 * 2**20)  # sparse: 65 MiB of zeros
+    assert error(big) == f"{big}: expected a file of at most 64 MiB, got 65 MiB"

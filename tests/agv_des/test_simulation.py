@@ -38,6 +38,7 @@ def check_invariants(log, scenario) -> None:
         assert start + v.energy_charged_wh - v.energy_consumed_wh == pytest.approx(end, rel=1e-3, abs=0.1)
         assert 0.0 <= v.soc_end_pct <= 100.0
     assert all(0.0 <= s.soc_pct <= 100.0 for s in log.soc_samples)
+    assert [v.depletions for v in log.vehicles] == [0] * len(log.vehicles)  # nobody ran flat
     for a in log.vehicles:  # the state spans of every AGV tile the shift
         spans = sorted((s for s in log.spans if s.agv == a.agv), key=lambda s: s.start_s)
         assert spans[0].start_s == 0.0 and spans[-1].end_s == pytest.approx(log.shift_hours * 3600)
