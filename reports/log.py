@@ -138,6 +138,7 @@ class RunLog:
     cell_visits: dict[tuple[int, int], int] = field(default_factory=dict)
     cell_waits: dict[tuple[int, int], int] = field(default_factory=dict)  # planned wait steps
     station_visits: list[StationVisit] = field(default_factory=list)
+    arrival_lags: list[float] = field(default_factory=list)  # SUMO arrival - planned arrival (s)
     stations: tuple[str, ...] = ()      # station names, in file order (rows of stations.csv)
     soc_sample_s: float = 60.0          # interval of ``soc_samples``
     collisions: int = 0

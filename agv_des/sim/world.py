@@ -88,6 +88,7 @@ class World:
         self._abort_reason: str | None = None
         self._last_progress = 0.0
         self._distance_cache: dict[Cell, np.ndarray] = {}
+        self._planned_arrival: dict[int, float] = {}
 
         self.env = simpy.Environment()
         self.log = RunLog(scenario=scenario.name, seed=self.seed, fleet_size=self.fleet.count,
@@ -190,6 +191,7 @@ class World:
         for done in self.mover.advance(self.env.now):  # catch SUMO up before the new route
             self._arrived(done)
         self.mover.drive(agv, route.cells, route.times)
+        self._planned_arrival[agv] = route.arrival_s
         if self.trace is not None:
             self.trace.append((self.env.now, agv, route.cells, route.times))
         if not self._motion.triggered:
@@ -198,6 +200,9 @@ class World:
     def _arrived(self, agv_idx: int) -> None:
         self._last_progress = self.env.now
         agv = self.agvs[agv_idx - 1]
+        planned = self._planned_arrival.pop(agv_idx, None)
+        if planned is not None:  # lateness against the plan at the leg's end (s; < 0: early)
+            self.log.arrival_lags.append(self.mover.stopped_at(agv_idx) - planned)
         if agv.arrival is not None and not agv.arrival.triggered:
             agv.arrival.succeed()
 

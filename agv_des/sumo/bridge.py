@@ -104,6 +104,7 @@ class Mover(Protocol):
     def distance_m(self, agv: int) -> float: ...
     def moving_count(self) -> int: ...
     def set_state_colour(self, agv: int, state: str) -> None: ...
+    def stopped_at(self, agv: int) -> float: ...
     def close(self) -> None: ...
 
 
@@ -368,6 +369,10 @@ class SumoBridge:
 
     def moving_count(self) -> int:
         return len(self._moving)
+
+    def stopped_at(self, agv: int) -> float:
+        """SUMO time (s) at which AGV ``agv`` last came to its goal stop."""
+        return self._vehicles[agv].stopped_step * self.step_s
 
     @property
     def step_index(self) -> int:

@@ -39,6 +39,13 @@ def check_invariants(log, scenario) -> None:
         assert 0.0 <= v.soc_end_pct <= 100.0
     assert all(0.0 <= s.soc_pct <= 100.0 for s in log.soc_samples)
     assert [v.depletions for v in log.vehicles] == [0] * len(log.vehicles)  # nobody ran flat
+    # lateness against the plan at every leg's end: never early; late by what starting from
+    # and stopping at a standstill costs (v / 2a + v / 2b) plus SUMO's step granularity
+    f = scenario.fleet
+    assert log.arrival_lags and min(log.arrival_lags) >= 0.0
+    bound = f.speed_mps / (2 * f.accel_mps2) + f.speed_mps / (2 * f.decel_mps2) \
+        + 3 * scenario.sumo.step_s
+    assert max(log.arrival_lags) <= bound + 1e-9, (max(log.arrival_lags), bound)
     for a in log.vehicles:  # the state spans of every AGV tile the shift
         spans = sorted((s for s in log.spans if s.agv == a.agv), key=lambda s: s.start_s)
         assert spans[0].start_s == 0.0 and spans[-1].end_s == pytest.approx(log.shift_hours * 3600)
