@@ -30,10 +30,40 @@ def heuristic(a: Cell, b: Cell, connectivity: int) -> float:
 
 def astar(grid: Grid, start: Cell, goal: Cell, *, connectivity: int = 8,
           corner_cutting: bool = False, agent: object = None) -> PathResult:
-    """Shortest path from ``start`` to ``goal``.
+    """Shortest path from ``start`` to ``goal`` (A*, the optimal reference).
 
-    Raises :class:`~planner.errors.GridError` when start or goal is blocked or outside the
-    map and :class:`~planner.errors.NoPathError` when the goal is unreachable.
+    Parameters
+    ----------
+    grid : Grid
+        The occupancy grid.
+    start, goal : (x, y)
+        Free cells; x = column, y = row from the top.
+    connectivity : 4 or 8
+        Orthogonal moves of cost 1, or also diagonals of cost sqrt(2).
+    corner_cutting : bool
+        Whether a diagonal may pass a blocked corner (never by default).
+    agent : object, optional
+        Named in the error message.
+
+    Returns
+    -------
+    PathResult
+        ``cells`` (start to goal) and ``length`` in cells.
+
+    Raises
+    ------
+    GridError
+        ``start`` or ``goal`` is blocked or outside the map.
+    NoPathError
+        The goal cannot be reached.
+
+    Examples
+    --------
+    >>> from planner import Grid
+    >>> grid = Grid.from_strings(["...", ".@.", "..."])
+    >>> r = astar(grid, (0, 0), (2, 2), connectivity=4)
+    >>> r.length, r.cells[0], r.cells[-1]
+    (4.0, (0, 0), (2, 2))
     """
     start = grid.require_free(start, "start")
     goal = grid.require_free(goal, "goal")

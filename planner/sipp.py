@@ -268,10 +268,46 @@ def sipp(grid: Grid, start: Cell, goal: Cell, *, reservations: ReservationTable 
          avoid: object = None, max_expansions: int | None = None) -> Plan:
     """The earliest-arrival plan of ``agent`` from ``start`` (at ``start_time``) to ``goal``.
 
-    The plan avoids every reservation of other agents in ``reservations`` (window included)
-    and the cells of ``avoid`` (lower-priority start cells, Algorithm 1), waits where
-    waiting pays, and ends in the goal's last safe interval. Raises
-    :class:`~planner.errors.NoPathError` (``reason`` says why) when no such plan exists.
+    Safe-interval path planning: optimal under the reservations, with waits where waiting
+    pays; the plan ends in the goal's last safe interval (the agent may stay there).
+
+    Parameters
+    ----------
+    grid : Grid
+        The occupancy grid.
+    start, goal : (x, y)
+        Free cells.
+    reservations : ReservationTable, optional
+        Other agents' reservations, safety window dt included; ``None``: an empty table.
+    agent : int, optional
+        Whose plan this is (its own reservations are ignored).
+    start_time : int
+        The step at which the agent leaves ``start``.
+    connectivity : 4 or 8
+        The move rule.
+    avoid : cells, optional
+        Cells the plan must not enter (the start cells of lower-priority agents, Algorithm 1).
+    max_expansions : int, optional
+        A bound on the search (``NoPathError`` beyond it).
+
+    Returns
+    -------
+    Plan
+        ``cells[i]`` is occupied at step ``start_time + i``.
+
+    Raises
+    ------
+    NoPathError
+        No conflict-free plan exists (``reason`` says why).
+
+    Examples
+    --------
+    >>> from planner import Grid, ReservationTable, Plan
+    >>> grid = Grid.from_strings(["....."])
+    >>> table = ReservationTable(grid, dt_steps=1)   # agent 1 waits one step, then leaves east
+    >>> table.reserve(Plan(1, 0, [(2, 0), (2, 0), (3, 0), (4, 0)]))
+    >>> sipp(grid, (0, 0), (3, 0), reservations=table, agent=2).cells  # waits one step at (1, 0)
+    ((0, 0), (1, 0), (1, 0), (2, 0), (3, 0))
     """
     table, start, goal, t0 = check_request(grid, start, goal, reservations, start_time,
                                            connectivity)

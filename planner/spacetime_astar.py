@@ -30,7 +30,29 @@ def spacetime_astar(grid: Grid, start: Cell, goal: Cell, *,
                     reservations: ReservationTable | None = None, agent: int | None = None,
                     start_time: int = 0, connectivity: int = 4, avoid: object = None,
                     max_expansions: int | None = None) -> Plan:
-    """The earliest-arrival plan, like :func:`planner.sipp.sipp` (same arguments and errors)."""
+    """The earliest-arrival plan by space-time A* (the slow reference of SIPP).
+
+    Parameters
+    ----------
+    grid, start, goal, reservations, agent, start_time, connectivity, avoid, max_expansions
+        As :func:`planner.sipp.sipp`.
+
+    Returns
+    -------
+    Plan
+        The same arrival step as SIPP's plan.
+
+    Raises
+    ------
+    NoPathError
+        No conflict-free plan exists.
+
+    Examples
+    --------
+    >>> from planner import Grid
+    >>> spacetime_astar(Grid.from_strings(["..."]), (0, 0), (2, 0)).cells
+    ((0, 0), (1, 0), (2, 0))
+    """
     table, start, goal, t0 = check_request(grid, start, goal, reservations, start_time,
                                            connectivity)
     mask = avoid_mask(grid, avoid)

@@ -160,7 +160,40 @@ def violations(grid: Grid, plans: Mapping[object, Plan] | Iterable[Plan], *,
 def validate(grid: Grid, plans: Mapping[object, Plan] | Iterable[Plan], *,
              agents: Sequence[object] | None = None, connectivity: int = 4,
              dt_steps: int = 0) -> None:
-    """Raise :class:`~planner.errors.ValidationError` for the earliest violation, if any."""
+    """Check plans against the conflict model; the test oracle of every planner.
+
+    Parameters
+    ----------
+    grid : Grid
+        The occupancy grid.
+    plans : mapping id -> Plan, or iterable of Plan
+        The plans; an agent stays on its goal after its plan ends.
+    agents : sequence of Agent, optional
+        When given, every agent must have a plan from its start to its goal.
+    connectivity : 4 or 8
+        The move rule.
+    dt_steps : int
+        The safety window: a cell is blocked for others ``dt_steps`` steps either side.
+
+    Returns
+    -------
+    None
+
+    Raises
+    ------
+    ValidationError
+        The earliest violation (illegal move, vertex, swap or crossing conflict, window).
+
+    Examples
+    --------
+    >>> from planner import Grid, Plan
+    >>> grid = Grid.from_strings(["...."])
+    >>> validate(grid, [Plan(1, 0, [(0, 0), (1, 0)]), Plan(2, 0, [(3, 0), (2, 0)])])
+    >>> validate(grid, [Plan(1, 0, [(0, 0), (1, 0)]), Plan(2, 0, [(2, 0), (1, 0)])])
+    Traceback (most recent call last):
+    ...
+    planner.errors.ValidationError: ...
+    """
     found = violations(grid, plans, agents=agents, connectivity=connectivity, dt_steps=dt_steps)
     if found:
         v = found[0]

@@ -11,7 +11,8 @@ import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 MODULES = ["agv_des", "agv_des.config.loader", "agv_des.sim.shift", "agv_des.version",
-           "planner", "planner.registry"]
+           "planner", "planner.registry", "planner.astar", "planner.sipp",
+           "planner.spacetime_astar", "planner.validate"]
 
 
 @pytest.mark.parametrize("name", MODULES)
