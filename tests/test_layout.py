@@ -45,16 +45,21 @@ def test_packages_import_only_what_the_layering_allows():
     assert not bad, "\n".join(bad)
 
 
-def test_planner_loads_no_simulation_or_plotting_module():
+def _modules_loaded_by_importing_all_of(package: str) -> set[str]:
+    """``sys.modules`` of a fresh interpreter after importing every module of ``package``."""
     code = (
-        "import importlib, json, pkgutil, sys, planner\n"
-        "for m in pkgutil.walk_packages(planner.__path__, 'planner.'):\n"
+        f"import importlib, json, pkgutil, sys, {package} as p\n"
+        f"for m in pkgutil.walk_packages(p.__path__, '{package}.'):\n"
         "    importlib.import_module(m.name)\n"
         "print(json.dumps(sorted(sys.modules)))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
                          check=True)
-    loaded = set(json.loads(out.stdout))
+    return set(json.loads(out.stdout))
+
+
+def test_planner_loads_no_simulation_or_plotting_module():
+    loaded = _modules_loaded_by_importing_all_of("planner")
     hits = [m for m in loaded if m.split(".")[0] in FORBIDDEN_IN_PLANNER]
     assert hits == []
     assert "planner.astar" in loaded  # the walk really imported the modules
@@ -123,15 +128,7 @@ def test_the_rooms_exist_and_the_flat_modules_are_gone():
 
 
 def test_config_loads_no_simulation_sumo_or_plotting_module():
-    code = (
-        "import importlib, json, pkgutil, sys, agv_des.config as c\n"
-        "for m in pkgutil.walk_packages(c.__path__, 'agv_des.config.'):\n"
-        "    importlib.import_module(m.name)\n"
-        "print(json.dumps(sorted(sys.modules)))\n"
-    )
-    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
-                         check=True)
-    loaded = set(json.loads(out.stdout))
+    loaded = _modules_loaded_by_importing_all_of("agv_des.config")
     assert "agv_des.config.loader" in loaded
     hits = [m for m in loaded if m.split(".")[0] in ("simpy", "libsumo", "traci", "matplotlib")
             or m.startswith(("agv_des.sim", "agv_des.sumo", "agv_des.sweep"))]
