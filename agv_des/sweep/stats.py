@@ -6,18 +6,22 @@
 **Backlog of a run** (:func:`backlog`, columns of ``sweep.csv``): ``delivered_share_pct`` =
 tasks delivered in the measured period / (tasks open at its start + tasks arrived in it),
 a true share (every task delivered in the period was one of those), so at most 100 %;
+``delivered_per_arrival_pct`` = tasks delivered in the period / tasks arrived in it, the
+throughput's keep-up ratio (above 100 % while a backlog drains);
 ``open_trend_per_hour`` = least-squares slope of the number of open tasks (arrived, not
 delivered, not abandoned), sampled every 60 s over the period, and
 ``open_trend_pct_of_arrivals`` = that slope / the arrival rate of the period: the share of
 arriving work that piles up.
 
 **Stability** of a fleet size (:data:`STABILITY_RULE`), over its seeds (all complete):
-*stable* when the mean delivered share is at least :data:`MIN_DELIVERED_PCT` (95 %) and the
-open-task trend is not significantly above :data:`MAX_TREND_PCT` (5 % of arrivals): with 3
-seeds or more, the lower end of the 95 % interval of the mean trend is at most 5 %; with 1 or 2
-seeds (no interval), not every seed's trend is above 5 %. Otherwise *overloaded*. A period much
-shorter than the lead time cannot reach 95 % (the work in progress at its end is undelivered):
-measure long enough.
+*stable* when the fleet delivers at least :data:`MIN_DELIVERED_PCT` (95 %) of what arrives in
+the period (mean ``delivered_per_arrival_pct``) and the open-task trend is not significantly
+above :data:`MAX_TREND_PCT` (5 % of arrivals): with 3 seeds or more, the lower end of the 95 %
+interval of the mean trend is at most 5 %; with 1 or 2 seeds (no interval), not every seed's
+trend is above 5 %. Otherwise *overloaded*. The ratio, not the delivered share, decides: a
+stable floor always has work in progress (Little's law: arrival rate x lead time tasks), which
+a short period leaves undelivered at its end, so its delivered share stays below 100 % however
+many AGVs there are (factory_20, 16 AGVs, 0.5 h measured: share 90 %, ratio 99 %).
 
 **Spreads over seeds** (:func:`spread`): the mean always; a Student-t 95 % interval only from
 :data:`MIN_SEEDS_FOR_CI` (3) seeds up, and only when it stays inside what the quantity can be
@@ -50,19 +54,22 @@ __all__ = ["BOUNDS", "MAX_TREND_PCT", "METRICS", "MIN_DELIVERED_PCT", "MIN_SEEDS
 
 #: KPIs summarised per fleet size (columns of ``sweep.csv``, named as in ``shift_summary.csv``).
 METRICS = ("throughput_per_hour", "lead_time_p95_s", "utilisation_pct", "wh_per_task",
-           "delivered_share_pct", "open_trend_per_hour", "open_trend_pct_of_arrivals")
+           "delivered_share_pct", "delivered_per_arrival_pct", "open_trend_per_hour",
+           "open_trend_pct_of_arrivals")
 #: what each quantity can be: (lowest, highest); an interval leaving it is not shown
 BOUNDS = {"throughput_per_hour": (0.0, math.inf), "lead_time_p95_s": (0.0, math.inf),
           "utilisation_pct": (0.0, 100.0), "wh_per_task": (0.0, math.inf),
-          "delivered_share_pct": (0.0, 100.0), "open_trend_per_hour": (-math.inf, math.inf),
+          "delivered_share_pct": (0.0, 100.0), "delivered_per_arrival_pct": (0.0, math.inf),
+          "open_trend_per_hour": (-math.inf, math.inf),
           "open_trend_pct_of_arrivals": (-math.inf, math.inf),
           "marginal_throughput_per_agv": (-math.inf, math.inf)}
 MIN_SEEDS_FOR_CI = 3
 MIN_DELIVERED_PCT = 95.0
 MAX_TREND_PCT = 5.0
 #: the stability rule, as written into the recommendation file
-STABILITY_RULE = (f"stable when the mean delivered share of the measured period is at least "
-                  f"{MIN_DELIVERED_PCT:g} % of the work (open at its start + arrived) and the "
+STABILITY_RULE = (f"stable when the tasks delivered in the measured period are at least "
+                  f"{MIN_DELIVERED_PCT:g} % of the tasks that arrived in it (mean over seeds) "
+                  f"and the "
                   f"open-task trend is not significantly above {MAX_TREND_PCT:g} % of the "
                   f"arrival rate (3+ seeds: the 95 % interval's lower end; 1-2 seeds: not "
                   f"every seed above); else overloaded")
@@ -120,6 +127,7 @@ def backlog(tasks: Iterable, *, start_s: float, end_s: float,
         "tasks_arrived_measured": arrived,
         "tasks_delivered_measured": done,
         "delivered_share_pct": 100.0 * done / work if work else math.nan,
+        "delivered_per_arrival_pct": 100.0 * done / arrived if arrived else math.nan,
         "open_tasks_at_measure_end": int(open_n[-1]),
         "open_trend_per_hour": slope,
         "open_trend_pct_of_arrivals": 100.0 * slope / rate if rate > 0 else math.nan,
@@ -229,7 +237,7 @@ def stability(runs: Sequence[Mapping]) -> tuple[bool | None, str]:
     ``None`` when it cannot be judged (no runs, or no task arrived in the measured period)."""
     if not runs:
         return None, "not judged: no complete run"
-    share = [_num(r, "delivered_share_pct") for r in runs]
+    share = [_num(r, "delivered_per_arrival_pct") for r in runs]
     trend = [_num(r, "open_trend_pct_of_arrivals") for r in runs]
     per_h = [_num(r, "open_trend_per_hour") for r in runs]
     if any(math.isnan(v) for v in share + trend):
@@ -241,13 +249,13 @@ def stability(runs: Sequence[Mapping]) -> tuple[bool | None, str]:
         growing = low > MAX_TREND_PCT
     else:
         growing = min(trend) > MAX_TREND_PCT
-    facts = (f"delivered {share_m:.1f} % of the work, open tasks {per_h_m:+.1f}/h "
+    facts = (f"delivered {share_m:.1f} % of the arrivals, open tasks {per_h_m:+.1f}/h "
              f"({trend_m:+.1f} % of arrivals)")
     if share_m >= MIN_DELIVERED_PCT and not growing:
         return True, f"stable: {facts}"
     why = []
     if share_m < MIN_DELIVERED_PCT:
-        why.append(f"delivered share below {MIN_DELIVERED_PCT:g} %")
+        why.append(f"delivered below {MIN_DELIVERED_PCT:g} % of the arrivals")
     if growing:
         why.append(f"open tasks grow by more than {MAX_TREND_PCT:g} % of arrivals")
     return False, f"overloaded ({' and '.join(why)}): {facts}"

@@ -297,7 +297,7 @@ class Sweep:
                 row[k] = r[k]
             row.update({
                 "verdict": r["verdict"],
-                "delivered share": _value_text(r, "delivered_share_pct", "%", 1),
+                "delivered / arrived": _value_text(r, "delivered_per_arrival_pct", "%", 1),
                 "open-task trend": _value_text(r, "open_trend_per_hour", "/h", 1),
                 "throughput": _value_text(r, "throughput_per_hour", "tasks/h", 1),
                 "lead time p95": _value_text(r, "lead_time_p95_s", "s", 0),

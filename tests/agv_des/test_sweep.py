@@ -109,14 +109,14 @@ def test_pool_sweep_writes_rows_summary_plot_and_recommendation(pool2, capsys):
     assert summary[1]["marginal_throughput_per_agv_mean"] != ""
     # 3 simulated minutes cannot show a stable size: half the work is still in progress
     assert [s["stable"] for s in summary] == ["false", "false"]
-    assert all(s["verdict"].startswith("overloaded (delivered share below 95 %") for s in summary)
+    assert all(s["verdict"].startswith("overloaded (delivered below 95 % of the arrivals") for s in summary)
     assert sum(s["recommended"] == "true" for s in summary) == 0
     png = (pool2 / "sweep_plot.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 5000
     text = (pool2 / "sweep_recommendation.txt").read_text()
     lines = text.splitlines()
     assert lines[0] == "measured period: 0.05 h per run (0.05 h shift - 0 h warm-up)"
-    assert lines[1].startswith("stability: stable when the mean delivered share")
+    assert lines[1].startswith("stability: stable when the tasks delivered in the measured period")
     assert lines[2].startswith("rule: the smallest stable fleet size")
     assert lines[3].startswith("spread: means over 2 seeds; no confidence interval below 3")
     assert lines[-1].startswith("fleet.initial_soc_pct=50: no recommendation: overloaded at "
@@ -279,7 +279,8 @@ def test_summary_means_intervals_and_paired_marginal_gain():
     thr = {(2, 0): 50.0, (2, 1): 52.0, (2, 2): 54.0, (4, 0): 80.0, (4, 1): 86.0, (4, 2): 86.0}
     rows = [{"fleet_size": n, "seed": s, "complete": True, "throughput_per_hour": v,
              "lead_time_p95_s": 100.0 * s, "utilisation_pct": 50.0, "wh_per_task": None,
-             "delivered_share_pct": 99.0, "open_trend_per_hour": 0.0,
+             "delivered_share_pct": 99.0, "delivered_per_arrival_pct": 99.5,
+             "open_trend_per_hour": 0.0,
              "open_trend_pct_of_arrivals": 0.0, "measured_hours": 1.0}
             for (n, s), v in thr.items()]
     rows.append({"fleet_size": 4, "seed": 3, "complete": False, "throughput_per_hour": 1.0})
@@ -297,7 +298,7 @@ def test_summary_means_intervals_and_paired_marginal_gain():
     assert a["stable"] is None and b["stable"] is None
     assert a["verdict"] == b["verdict"] == "not judged: 2 of 5 seeds did not complete"
     full = summarize(_plan((2,), 3), [r for r in rows if r["fleet_size"] == 2])
-    assert full[0]["stable"] is True and full[0]["verdict"].startswith("stable: delivered 99.0 %")
+    assert full[0]["stable"] is True and full[0]["verdict"].startswith("stable: delivered 99.5 % of the arrivals")
     assert math.isnan(a["marginal_throughput_per_agv_mean"])
     # per seed (80-50)/2, (86-52)/2, (86-54)/2 = 15, 17, 16
     assert b["marginal_throughput_per_agv_mean"] == pytest.approx(16.0)
@@ -396,6 +397,7 @@ def test_backlog_counts_the_measured_period_only():
     assert (b["tasks_open_at_measure_start"], b["tasks_arrived_measured"],
             b["tasks_delivered_measured"]) == (2, 4, 3)
     assert b["delivered_share_pct"] == pytest.approx(100 * 3 / 6)
+    assert b["delivered_per_arrival_pct"] == pytest.approx(100 * 3 / 4)
     assert b["open_tasks_at_measure_end"] == 2  # task 2 and task 5 (the failed one left)
     # a queue that never grows has no trend; one that grows 60 per hour has 60 / h
     flat = [_task(60.0 * i, 60.0 * i + 30) for i in range(60)]
@@ -409,10 +411,10 @@ def test_backlog_counts_the_measured_period_only():
 
 def test_stability_rule():
     def run(share, trend):
-        return {"delivered_share_pct": share, "open_trend_pct_of_arrivals": trend,
+        return {"delivered_per_arrival_pct": share, "open_trend_pct_of_arrivals": trend,
                 "open_trend_per_hour": trend}
     assert sweep_mod.stability([run(99, 0.0), run(98, 1.0)])[0] is True
-    assert sweep_mod.stability([run(90, 0.0)])[1].startswith("overloaded (delivered share below")
+    assert sweep_mod.stability([run(90, 0.0)])[1].startswith("overloaded (delivered below 95 % of the arrivals")
     # 2 seeds: growing only when every seed grows beyond 5 %
     assert sweep_mod.stability([run(99, 30.0), run(99, 2.0)])[0] is True
     assert sweep_mod.stability([run(99, 30.0), run(99, 20.0)])[0] is False
@@ -643,24 +645,33 @@ def test_progress_is_a_bar_with_time_left_on_a_terminal():
 
 
 @pytest.mark.slow
-def test_factory_20_sweep_of_2_seeds_is_overloaded_everywhere_and_has_no_interval(tmp_path,
-                                                                                capsys):
-    """The sweep of issue 15: every size is overloaded; 2 seeds give min-max, no interval."""
+def test_factory_20_sweep_of_2_seeds_states_its_conditions_and_has_no_interval(tmp_path, capsys):
+    """The sweep of issue 15: every size judged with the facts behind it (the old model left
+    every size overloaded; with station queues the floor keeps up), the recommendation only
+    among stable sizes, and 2 seeds give min-max, no interval."""
     argv = ["sweep", str(SCEN / "factory_20.toml"), "--fleet", "8:16:4", "--seeds", "2",
             "--hours", "1", "--out", str(tmp_path)]
     assert cli.main(argv) == 0
     out = capsys.readouterr().out
     assert "measured period: 0.5 h per run (1 h shift - 0.5 h warm-up)" in out
-    assert "factory_20: no recommendation: overloaded at every size tried" in out
     assert "95 % CI" not in out and "min-max" in out
     summary = _read(tmp_path / "sweep_summary.csv")
-    assert [s["stable"] for s in summary] == ["false"] * 3
     for s in summary:
+        stable = float(s["delivered_per_arrival_pct_mean"]) >= 95.0
+        assert s["stable"] == ("true" if stable else "false")
+        assert s["verdict"].startswith("stable: delivered" if stable else "overloaded")
+        assert f"factory_20, {s['fleet_size']} AGVs: {s['verdict']}" in out
         for m in ("throughput_per_hour", "lead_time_p95_s", "utilisation_pct"):
             assert s[f"{m}_ci95_low"] == s[f"{m}_ci95_high"] == "" and s[f"{m}_band"] == "min-max"
             assert float(s[f"{m}_min"]) >= 0
         assert float(s["utilisation_pct_max"]) <= 100
         assert 0 <= float(s["delivered_share_pct_max"]) <= 100
+    chosen = [s for s in summary if s["recommended"] == "true"]
+    assert all(s["stable"] == "true" for s in chosen)
+    if chosen:
+        assert f"factory_20: recommended fleet size {chosen[0]['fleet_size']} " in out
+    else:
+        assert "factory_20: no recommendation: overloaded at every size tried" in out
 
 
 @pytest.mark.slow
