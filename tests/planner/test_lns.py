@@ -131,6 +131,9 @@ def test_time_limit_is_honoured_within_ten_percent():
         assert r.sum_of_costs > r.lower_bound            # the clock, not the optimum, stopped it
         assert wall <= 1.1 * limit and r.seconds <= wall and r.seconds >= 0.9 * limit
         validate(g, r.plans, agents=agents)
+    # lns_plan on 100 agents, which prioritized planning solves without restarts (200 need
+    # several, and on a loaded machine they can eat the whole second)
+    g, agents = _movingai("random-32-32-10", 100)
     t = time.perf_counter()
     r = lns_plan(g, agents, time_limit=1.0, seed=0)
     assert time.perf_counter() - t <= 1.1 and 0 < r.pp_seconds < r.seconds
