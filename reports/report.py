@@ -100,6 +100,36 @@ def write_report(log_: RunLog, out_dir: str | os.PathLike[str], *,
     processes (:class:`reports.workers.PlotWorkers`, started when the run started) that draw
     the pictures while the CSV files are written; without them the pictures are drawn here.
     The files are the same either way.
+
+    Parameters
+    ----------
+    log_ : RunLog
+        The log of a run.
+    out_dir : path
+        The run folder (created; an old report in it is removed first).
+    blocked, pitch_m, stations, chargers, depots, charge_below_pct, resume_above_pct,
+    plots, workers
+        As above; ``Scenario.report_inputs()`` gives the first seven for a scenario.
+
+    Returns
+    -------
+    list of str
+        The files written, ``shift_summary.csv`` last.
+
+    Raises
+    ------
+    ReportError
+        A file could not be written or a table not computed.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> from reports import RunLog
+    >>> log = RunLog(scenario="demo", seed=1, fleet_size=1, shift_hours=1.0)
+    >>> with tempfile.TemporaryDirectory() as out:
+    ...     paths = write_report(log, out, plots=False)
+    ...     [os.path.basename(p) for p in paths][-2:]
+    ['report.html', 'shift_summary.csv']
     """
     with _caller_heap_frozen():
         return _write_report(log_, out_dir, blocked=blocked, pitch_m=pitch_m, stations=stations,

@@ -204,7 +204,37 @@ def vehicle_rows(log: RunLog, *, times: Mapping[int, AgvTime] | None = None,
 
 def summary_row(log: RunLog, *, tables: Tables | None = None,
                 chargers: Mapping[str, Sequence[object]] | None = None) -> dict[str, object]:
-    """The one row of ``shift_summary.csv``."""
+    """The one row of ``shift_summary.csv``: the run's identity and every KPI as a scalar.
+
+    Parameters
+    ----------
+    log : RunLog
+        The log of a run (:func:`agv_des.run_shift` returns one).
+    tables : Tables, optional
+        Already computed tables (:func:`build_tables`); the row is theirs.
+    chargers : mapping name -> point cells, optional
+        Lists chargers that had no session.
+
+    Returns
+    -------
+    dict
+        Column -> value, in the file's column order (``reports/README.md`` defines each).
+
+    Raises
+    ------
+    ReportError
+        The log is inconsistent (e.g. a state span outside the shift).
+
+    Examples
+    --------
+    >>> from reports import RunLog, TaskRecord
+    >>> log = RunLog(scenario="demo", seed=1, fleet_size=1, shift_hours=1.0)
+    >>> log.tasks.append(TaskRecord(id=1, origin="A", destination="B", created_s=0.0,
+    ...                             delivered_s=120.0))
+    >>> row = summary_row(log)
+    >>> row["tasks_completed"], row["lead_time_mean_s"], row["complete"]
+    (1, 120.0, True)
+    """
     if tables is not None:
         return tables.summary
     return build_tables(log, chargers=chargers).summary

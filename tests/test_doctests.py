@@ -12,7 +12,8 @@ import pytest
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 MODULES = ["agv_des", "agv_des.config.loader", "agv_des.sim.shift", "agv_des.version",
            "planner", "planner.registry", "planner.astar", "planner.sipp",
-           "planner.spacetime_astar", "planner.validate"]
+           "planner.spacetime_astar", "planner.validate", "agv_des.sim.stop", "reports.shift",
+           "reports.report"]
 
 
 @pytest.mark.parametrize("name", MODULES)
