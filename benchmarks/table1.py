@@ -44,7 +44,6 @@ import pathlib
 import platform
 import sys
 import time
-import tomllib
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
@@ -97,12 +96,13 @@ class Leg:
 
 
 def sites_route(name: str) -> list[Cell]:
-    """The cells of AGV 3's trip on map ``name``."""
-    with open(MAPS / f"{name}.sites.toml", "rb") as fh:
-        sites = tomllib.load(fh)
+    """The cells of AGV 3's trip on map ``name`` (read by the one sites loader)."""
+    from agv_des.config.sites import load_sites
+
+    sites = load_sites(MAPS / f"{name}.sites.toml", read_map(MAPS / f"{name}.map"))
     depot, station, charger = ROUTES[name]
-    return [tuple(sites["depots"][depot]), tuple(sites["stations"][station]),
-            tuple(sites["chargers"][charger]["cells"][0])]
+    return [sites.depots[depot], sites.stations[station],
+            tuple(sites.chargers[charger].cells[0])]
 
 
 def legs_of(name: str, pitch: float) -> list[Leg]:
