@@ -45,6 +45,10 @@ code runs per ant or per step; a variant module only resolves its constants into
   a chain of moves from the move-rule table.
 * **RNG.** The engine owns its generator: ``numpy.random.default_rng(seed)`` draws the four
   64-bit words that seed a xoshiro256** generator inside the kernel. Same seed, same result.
+* **Early stop.** ``patience`` (0 = off) ends the colony after that many iterations without a
+  shorter route; ``stop_length`` (of :func:`solve`) ends it as soon as the best route is that
+  short, e.g. the A* optimum, which no route can beat, so stopping there loses nothing. The
+  iteration in which it stops completes, pheromone update included.
 * **Warm start.** Pass a :class:`Pheromone` as ``pheromone=``: an empty one is filled with the
   pheromone the colony ends with; a filled one replaces the variant's initial pheromone on
   the next call for the same goal, grid size, move rule and algorithm (start and blocked cells
@@ -83,6 +87,7 @@ UPDATE_IAC = 2
 #: With a stop request, the colony runs in chunks of about this much wall time between checks.
 _CHUNK_SECONDS = 0.1
 
+_U64_MAX = np.iinfo(np.uint64).max
 _HEURISTICS = ("detour", "octile", "euclidean")
 _DEAD_ENDS = ("backtrack", "discard")
 
@@ -104,8 +109,8 @@ def _is_real(v: object) -> bool:
 @dataclass(frozen=True)
 class ColonyParams:
     """Options every variant shares. Paper defaults: 40 ants, 200 iterations, alpha 1,
-    beta 6, rho 0.1; ``heuristic``, ``eta_scale``, ``dead_end`` and ``shorten`` are the
-    engine's (module docstring). Validated on construction (:class:`ParameterError`)."""
+    beta 6, rho 0.1; ``heuristic``, ``eta_scale``, ``dead_end``, ``shorten`` and
+    ``patience`` are the engine's (module docstring). Validated on construction (:class:`ParameterError`)."""
 
     ants: int = 40
     iterations: int = 200
@@ -116,6 +121,7 @@ class ColonyParams:
     eta_scale: float = 4.0
     dead_end: Literal["backtrack", "discard"] = "backtrack"
     shorten: int = 4
+    patience: int = 0
 
     def __post_init__(self) -> None:
         _check(_is_int(self.ants) and self.ants >= 1, "ants", "a positive integer", self.ants)
@@ -130,6 +136,8 @@ class ColonyParams:
         _check(self.dead_end in _DEAD_ENDS, "dead_end", f"one of {_DEAD_ENDS}", self.dead_end)
         _check(_is_int(self.shorten) and self.shorten >= 0, "shorten", "an integer >= 0",
                self.shorten)
+        _check(_is_int(self.patience) and self.patience >= 0, "patience",
+               "an integer >= 0 (0 = never stop early)", self.patience)
 
 
 @dataclass(frozen=True)
@@ -237,7 +245,7 @@ def seed_state(seed: object) -> np.ndarray:
     SeedSequence or a Generator, e.g. a child generator spawned by the caller).
     """
     rng = np.random.default_rng(seed)  # type: ignore[arg-type]
-    state = rng.integers(0, np.iinfo(np.uint64).max, size=4, dtype=np.uint64, endpoint=True)
+    state = rng.integers(0, _U64_MAX, size=4, dtype=np.uint64, endpoint=True)
     if not state.any():
         state[0] = 1
     return state
@@ -270,12 +278,18 @@ def eta_beta(grid: Grid, goal: Cell, connectivity: int, corner_cutting: bool, he
 def solve(grid: Grid, start: Cell, goal: Cell, *, connectivity: int, corner_cutting: bool,
           seed: object, params: ColonyParams, rules: Rules, algorithm: str,
           pheromone: Pheromone | None = None,
-          should_stop: Callable[[], bool] | None = None) -> PathResult:
+          should_stop: Callable[[], bool] | None = None, stop_length: float | None = None,
+          tables: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> PathResult:
     """Run one colony; the variants' public functions end here.
 
     ``should_stop`` is called between chunks of iterations (about ``_CHUNK_SECONDS`` of
     work each); when it returns True, :class:`~planner.errors.PlanningInterrupted` is raised
     and ``pheromone`` is left as it was. Chunking does not change the result.
+    ``stop_length``: end the colony once its best route is at most this long (a lower bound
+    such as the A* length; None = run every iteration). ``tables``: ``(nbr, cost, eta_b)``
+    precomputed by the caller for this grid's move rule and goal (:func:`eta_beta`), so
+    that a caller planning often on one map pays for them once; ``grid`` then only gives
+    the shape and checks the endpoints.
     """
     if should_stop is not None and not callable(should_stop):
         raise ParameterError(f"should_stop: expected a callable or None, got {should_stop!r}")
@@ -285,7 +299,13 @@ def solve(grid: Grid, start: Cell, goal: Cell, *, connectivity: int, corner_cutt
         raise ParameterError(f"corner_cutting: expected True or False, got {corner_cutting!r}")
     if start == goal:  # nothing to learn: the one-cell route, no iterations
         return PathResult(cells=(start,), length=0.0, algorithm=algorithm)
-    nbr, cost = grid.neighbor_table(connectivity, corner_cutting=corner_cutting)
+    if stop_length is not None and not _is_real(stop_length):
+        raise ParameterError(f"stop_length: expected a number or None, got {stop_length!r}")
+    if tables is None:
+        nbr, cost = grid.neighbor_table(connectivity, corner_cutting=corner_cutting)
+        eta_b = None
+    else:
+        nbr, cost, eta_b = tables
     n, k = nbr.shape
     size = n * k if rules.on_moves else n
     state = seed_state(seed)
@@ -294,8 +314,9 @@ def solve(grid: Grid, start: Cell, goal: Cell, *, connectivity: int, corner_cutt
     tau = pheromone._load(key) if pheromone is not None else None
     if tau is None:
         tau = _initial_tau(size, rules, state)
-    eta_b = eta_beta(grid, goal, connectivity, corner_cutting, params.heuristic,
-                     float(params.beta), float(params.eta_scale))
+    if eta_b is None:
+        eta_b = eta_beta(grid, goal, connectivity, corner_cutting, params.heuristic,
+                         float(params.beta), float(params.eta_scale))
     iters = int(params.iterations)
     backtrack = params.dead_end == "backtrack"
     best_path = np.zeros(n, dtype=np.int32)
@@ -309,8 +330,9 @@ def solve(grid: Grid, start: Cell, goal: Cell, *, connectivity: int, corner_cutt
              float(rules.lmax_floor), float(rules.tau_min), float(rules.tau_max),
              float(rules.pbest), float(rules.mutation), bool(rules.reclamp), int(rules.restart),
              float(rules.c), int(params.shorten), _OFFSETS[connectivity], grid.width, state,
-             best_path, best_mv, hist_best, hist_mean)
-    best_n, length, last_gain = 0, np.inf, 0
+             best_path, best_mv, hist_best, hist_mean,
+             -np.inf if stop_length is None else float(stop_length), int(params.patience))
+    best_n, length, last_gain, last_better = 0, np.inf, 0, 0
     n_iter = 0
     # without a stop request one call runs every iteration; with one, chunks of about
     # _CHUNK_SECONDS (the first chunk is one iteration, to time it)
@@ -318,8 +340,11 @@ def solve(grid: Grid, start: Cell, goal: Cell, *, connectivity: int, corner_cutt
     while n_iter < iters and best_n >= 0:
         began = time.perf_counter()
         done = n_iter
-        best_n, n_iter, length, last_gain = _colony(*fixed, n_iter, min(iters, n_iter + chunk),
-                                                    best_n, length, last_gain)
+        until = min(iters, n_iter + chunk)
+        best_n, n_iter, length, last_gain, last_better = _colony(
+            *fixed, n_iter, until, best_n, length, last_gain, last_better)
+        if best_n > 0 and n_iter < until:
+            break  # stopped early: the route reached stop_length, or patience ran out
         if should_stop is not None and best_n >= 0:
             per = (time.perf_counter() - began) / max(n_iter - done, 1)
             chunk = max(1, int(_CHUNK_SECONDS / max(per, 1e-9)))
@@ -328,8 +353,8 @@ def solve(grid: Grid, start: Cell, goal: Cell, *, connectivity: int, corner_cutt
                                           f"after {n_iter} of {iters} iterations")
     if best_n == 0 and not backtrack:
         # no ant arrived at all: one rescue iteration with backtracking ants
-        best_n, n_iter, length, last_gain = _colony(*fixed, iters, iters + 1, best_n, length,
-                                                    last_gain)
+        best_n, n_iter, length, last_gain, last_better = _colony(
+            *fixed, iters, iters + 1, best_n, length, last_gain, last_better)
     if best_n <= 0:
         raise NoPathError(start, goal, reason="the goal is unreachable under the move rule")
     if n_iter > iters:
@@ -338,7 +363,7 @@ def solve(grid: Grid, start: Cell, goal: Cell, *, connectivity: int, corner_cutt
     if pheromone is not None:
         pheromone._store(key, tau)
     w = grid.width
-    cells = tuple((int(i) % w, int(i) // w) for i in best_path[:best_n])
+    cells = tuple((i % w, i // w) for i in best_path[:best_n].tolist())
     hb = hist_best[:n_iter]
     so_far = np.minimum.accumulate(hb)
     converged = int(np.argmax(so_far <= length + 1e-9)) + 1
@@ -661,13 +686,17 @@ def _shorten(route, mv, n, nbr, cost, width, conn8, move_of, offsets, run, pos, 
 def _colony(nbr, cost, eta_b, tau, start, goal, ants, iterations, alpha, on_moves, backtrack,
             q0, xi, tau0, update, rho, q, m, deposit_all, lmax_floor, tau_min, tau_max, pbest,
             mutation, reclamp, restart, c_init, shorten, offsets, width, s, best_path, best_mv,
-            hist_best, hist_mean, it_first, it_stop, best_n, best_len, last_gain):
+            hist_best, hist_mean, stop_len, patience, it_first, it_stop, best_n, best_len,
+            last_gain, last_better):
     """Run iterations ``it_first .. it_stop - 1`` of the colony (``iterations`` is the total;
     an iteration at or past it is the rescue iteration). The colony's state lives in
     ``tau``, ``s``, ``best_path`` / ``best_mv`` and the carried ``best_n``, ``best_len`` and
-    ``last_gain``, so consecutive chunks run exactly as one call would.
+    ``last_gain`` / ``last_better``, so consecutive chunks run exactly as one call would.
+    The run ends before ``it_stop`` once the best route is at most ``stop_len`` long or
+    ``patience`` (> 0) iterations passed without a shorter one (``last_better``).
 
-    Returns ``(cells in the best route, next iteration, its length, last_gain)``, with
+    Returns ``(cells in the best route, next iteration, its length, last_gain,
+    last_better)``, with
     ``-1`` cells when a backtracking ant proved the goal unreachable; the best route goes to
     ``best_path``, per-iteration best and mean lengths to the histories (``inf`` where no ant
     arrived)."""
@@ -697,6 +726,10 @@ def _colony(nbr, cost, eta_b, tau, start, goal, ants, iterations, alpha, on_move
     stamp = 0
     it = it_first
     while it < it_stop:
+        # checked before each iteration, so that a chunk that follows a stop returns at once
+        if best_n > 0 and (best_len <= stop_len + 1e-9
+                           or (patience > 0 and it - 1 - last_better >= patience)):
+            break
         walk_back = backtrack or it >= iterations  # the rescue iteration backtracks
         ib = -1
         ib_len = np.inf
@@ -710,7 +743,7 @@ def _colony(nbr, cost, eta_b, tau, start, goal, ants, iterations, alpha, on_move
             counts[a] = c
             if c == 0:
                 if walk_back:  # a depth-first ant found no way: the goal is unreachable
-                    return -1, it + 1, np.inf, last_gain
+                    return -1, it + 1, np.inf, last_gain, last_better
                 continue
             length = plens[c - 1]
             lens[a] = length
@@ -756,6 +789,7 @@ def _colony(nbr, cost, eta_b, tau, start, goal, ants, iterations, alpha, on_move
         hist_mean[it] = total / arrived if arrived > 0 else np.inf
         if ib >= 0 and ib_len < best_len - 1e-9:
             last_gain = it
+            last_better = it
         if ib >= 0 and ib_len < best_len:
             best_len = ib_len
             best_n = counts[ib]
@@ -811,4 +845,4 @@ def _colony(nbr, cost, eta_b, tau, start, goal, ants, iterations, alpha, on_move
             _fill_uniform(tau, c_init, s)
             last_gain = it
         it += 1
-    return best_n, it, best_len, last_gain
+    return best_n, it, best_len, last_gain, last_better

@@ -57,16 +57,17 @@ def acs(grid: Grid, start: Cell, goal: Cell, *, connectivity: int = 8,
         q0: float = 0.9, xi: float = 0.1, tau0: float | None = None,
         dead_end: Literal["backtrack", "discard"] = "backtrack",
         heuristic: Literal["detour", "octile", "euclidean"] = "detour",
-        eta_scale: float = 4.0, shorten: int = 4,
-        pheromone: Pheromone | None = None,
+        eta_scale: float = 4.0, shorten: int = 4, patience: int = 0,
+        stop_length: float | None = None, pheromone: Pheromone | None = None,
         should_stop: Callable[[], bool] | None = None) -> PathResult:
     """Best route from ``start`` to ``goal`` by ACS (algorithm ``"acs"``).
 
-    Errors, ``seed``, ``pheromone`` and ``should_stop`` as in :func:`planner.aco.iac`.
+    Errors, ``seed``, ``pheromone``, ``should_stop``, ``patience`` and ``stop_length`` as
+    in :func:`planner.aco.iac`.
     """
     params = ACSParams(ants=ants, iterations=iterations, alpha=alpha, beta=beta, rho=rho,
                        heuristic=heuristic, eta_scale=eta_scale, dead_end=dead_end,
-                       shorten=shorten, q0=q0, xi=xi, tau0=tau0)
+                       shorten=shorten, patience=patience, q0=q0, xi=xi, tau0=tau0)
     start = grid.require_free(start, "start")
     goal = grid.require_free(goal, "goal")
     dx, dy = abs(start[0] - goal[0]), abs(start[1] - goal[1])
@@ -74,4 +75,4 @@ def acs(grid: Grid, start: Cell, goal: Cell, *, connectivity: int = 8,
     rules = params.rules(_lower_bound(start, goal, connectivity), steps)
     return solve(grid, start, goal, connectivity=connectivity, corner_cutting=corner_cutting,
                  seed=seed, params=params, rules=rules, algorithm="acs", pheromone=pheromone,
-                 should_stop=should_stop)
+                 should_stop=should_stop, stop_length=stop_length)

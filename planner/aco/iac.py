@@ -127,7 +127,8 @@ def iac(grid: Grid, start: Cell, goal: Cell, *, connectivity: int = 8,
         lmax_floor: float = 0.5, reclamp: bool = True, restart: int = 50,
         dead_end: Literal["backtrack", "discard"] = "backtrack",
         heuristic: Literal["detour", "octile", "euclidean"] = "detour", eta_scale: float = 4.0,
-        shorten: int = 4, pheromone: Pheromone | None = None,
+        shorten: int = 4, patience: int = 0, stop_length: float | None = None,
+        pheromone: Pheromone | None = None,
         should_stop: Callable[[], bool] | None = None) -> PathResult:
     """Shortest route the IAC colony finds from ``start`` to ``goal`` (algorithm ``"iac"``).
 
@@ -135,19 +136,21 @@ def iac(grid: Grid, start: Cell, goal: Cell, *, connectivity: int = 8,
     :class:`~planner.aco.Pheromone` to warm-start from and store into. ``should_stop``: a
     callable asked between chunks of iterations (at least every 0.1 s or so of colony
     work); when it returns True the call raises :class:`~planner.errors.PlanningInterrupted`
-    (the result is the same as without it otherwise). Raises
+    (the result is the same as without it otherwise). ``patience`` (> 0) stops the colony
+    after that many iterations without a shorter route; ``stop_length`` stops it once the
+    best route is at most that long (e.g. the A* length, which no route beats). Raises
     :class:`~planner.errors.GridError` for a blocked or outside endpoint,
     :class:`~planner.errors.ParameterError` for an option out of range and
     :class:`~planner.errors.NoPathError` when the goal is unreachable.
     """
     params = IACParams(ants=ants, iterations=iterations, alpha=alpha, beta=beta, rho=rho,
                        heuristic=heuristic, eta_scale=eta_scale, dead_end=dead_end,
-                       shorten=shorten, m=m, c=c, tau_min=tau_min, tau_max=tau_max,
-                       mutation=mutation, placement=placement, deposit=deposit,
+                       shorten=shorten, patience=patience, m=m, c=c, tau_min=tau_min,
+                       tau_max=tau_max, mutation=mutation, placement=placement, deposit=deposit,
                        lmax_floor=lmax_floor, reclamp=reclamp, restart=restart)
     return solve(grid, start, goal, connectivity=connectivity, corner_cutting=corner_cutting,
                  seed=seed, params=params, rules=params.rules(), algorithm="iac",
-                 pheromone=pheromone, should_stop=should_stop)
+                 pheromone=pheromone, should_stop=should_stop, stop_length=stop_length)
 
 
 def iac_paper(grid: Grid, start: Cell, goal: Cell, *, connectivity: int = 8,

@@ -57,19 +57,20 @@ def mmas(grid: Grid, start: Cell, goal: Cell, *, connectivity: int = 8,
          q: float = 15.0, pbest: float = 0.05, c: float | None = None,
          dead_end: Literal["backtrack", "discard"] = "backtrack",
          heuristic: Literal["detour", "octile", "euclidean"] = "detour",
-         eta_scale: float = 4.0, shorten: int = 4,
-         pheromone: Pheromone | None = None,
+         eta_scale: float = 4.0, shorten: int = 4, patience: int = 0,
+         stop_length: float | None = None, pheromone: Pheromone | None = None,
         should_stop: Callable[[], bool] | None = None) -> PathResult:
     """Best route from ``start`` to ``goal`` by MMAS (algorithm ``"mmas"``).
 
-    Errors, ``seed``, ``pheromone`` and ``should_stop`` as in :func:`planner.aco.iac`.
+    Errors, ``seed``, ``pheromone``, ``should_stop``, ``patience`` and ``stop_length`` as
+    in :func:`planner.aco.iac`.
     """
     params = MMASParams(ants=ants, iterations=iterations, alpha=alpha, beta=beta, rho=rho,
                         heuristic=heuristic, eta_scale=eta_scale, dead_end=dead_end,
-                        shorten=shorten, q=q, pbest=pbest, c=c)
+                        shorten=shorten, patience=patience, q=q, pbest=pbest, c=c)
     start = grid.require_free(start, "start")
     goal = grid.require_free(goal, "goal")
     rules = params.rules(_lower_bound(start, goal, connectivity))
     return solve(grid, start, goal, connectivity=connectivity, corner_cutting=corner_cutting,
                  seed=seed, params=params, rules=rules, algorithm="mmas", pheromone=pheromone,
-                 should_stop=should_stop)
+                 should_stop=should_stop, stop_length=stop_length)

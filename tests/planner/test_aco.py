@@ -236,6 +236,9 @@ def test_seed_state_is_deterministic_and_nonzero():
     (iac, dict(deposit="some"), "deposit"),
     (iac, dict(lmax_floor=-1), "lmax_floor"),
     (iac, dict(restart=-1), "restart"),
+    (iac, dict(patience=-1), "patience: expected an integer >= 0"),
+    (mmas, dict(patience=1.5), "patience"),
+    (acs, dict(stop_length="short"), "stop_length: expected a number or None"),
     (iac, dict(heuristic="manhattan"), "heuristic"),
     (iac, dict(eta_scale=0), "eta_scale"),
     (mmas, dict(dead_end="die"), "dead_end"),
@@ -404,3 +407,61 @@ def test_a_stop_request_ends_a_long_colony_within_a_second():
     assert time.perf_counter() - t < 5.0
     with pytest.raises(ParameterError, match="should_stop"):
         acs(g, start, goal, should_stop="soon")
+
+
+# -- early stop ------------------------------------------------------------------------------
+def _table1_legs():
+    """The legs of the paper's Table 1 route (benchmarks/table1.py), per factory map."""
+    import tomllib
+
+    legs = []
+    for name, (depot, station, charger) in {"factory1": ("D3", "S5", "C1"),
+                                            "factory2": ("D3", "S2", "C1")}.items():
+        with open(MAPS / f"{name}.sites.toml", "rb") as fh:
+            sites = tomllib.load(fh)
+        at = sites["stations"][station]       # [x, y] or { cell = [x, y], queue = ... }
+        cells = [tuple(sites["depots"][depot]), tuple(at["cell"] if isinstance(at, dict) else at),
+                 tuple(sites["chargers"][charger]["cells"][0])]
+        grid = read_map(MAPS / f"{name}.map")
+        legs += [pytest.param(grid, a, b, id=f"{name}-{a}-{b}") for a, b in zip(cells, cells[1:])]
+    return legs
+
+
+@pytest.mark.parametrize("grid, a, b", _table1_legs())
+@pytest.mark.parametrize("name", ["iac", "acs", "mmas"])
+def test_stopping_at_the_astar_length_never_gives_a_longer_route(grid, a, b, name):
+    best = astar(grid, a, b).length
+    for seed in range(3):
+        full = ALGORITHMS[name](grid, a, b, seed=seed)          # the paper's 40 ants x 200
+        early = ALGORITHMS[name](grid, a, b, seed=seed, stop_length=best)
+        _valid(grid, early, a, b)
+        assert early.length <= full.length + 1e-9
+        assert len(early.history_best) <= len(full.history_best)
+        if full.length <= best + 1e-9:
+            # the best route only changes when a shorter one turns up: stopping at the first
+            # optimal route returns exactly the route the full run ends with
+            assert early.cells == full.cells and early.converged_at == full.converged_at
+            assert len(early.history_best) == full.converged_at
+
+
+def test_patience_stops_after_iterations_without_a_shorter_route():
+    g = read_map(MAPS / "factory1.map")
+    r = iac(g, (4, 28), (19, 14), seed=1, iterations=200, patience=10)
+    hb = np.minimum.accumulate(np.array(r.history_best))
+    assert len(hb) < 200 and len(hb) - r.converged_at == 10
+    assert hb[-1] == hb[-11] and r.length == hb[-1]
+
+
+def test_early_stops_are_the_same_when_chunked():
+    g = read_map(MAPS / "factory1.map")
+    best = astar(g, (4, 28), (19, 14)).length
+    never, _ = _stop_after(10 ** 9)
+    chunk = _engine._CHUNK_SECONDS
+    for options in (dict(stop_length=best), dict(patience=7)):
+        plain = iac(g, (4, 28), (19, 14), seed=2, **options)
+        try:
+            _engine._CHUNK_SECONDS = 0.0
+            chunked = iac(g, (4, 28), (19, 14), seed=2, should_stop=never, **options)
+        finally:
+            _engine._CHUNK_SECONDS = chunk
+        assert chunked == plain
