@@ -9,7 +9,8 @@ The public names (the colonies load on first use; they compile with numba):
 - one agent: :func:`astar`, :func:`sipp`, :func:`spacetime_astar`, the colonies :func:`iac`
   (the paper's improved ant colony), :func:`acs`, :func:`mmas` with :class:`Pheromone`;
 - the fleet: :func:`prioritized_plan` (the paper's Algorithm 1) with :class:`Agent`,
-  :class:`ReservationTable` and :class:`Plan`; :func:`improve` and :func:`lns_plan` (anytime
+  :class:`ReservationTable` and :class:`Plan` (:class:`ColonyCache` keeps the colony's
+  state across the calls of a simulation); :func:`improve` and :func:`lns_plan` (anytime
   large neighbourhood search, MAPF-LNS); :func:`validate` (the oracle);
   :data:`FLEET_PLANNERS` (the registry of fleet planner names);
 - errors: :class:`PlannerError` and its subclasses.
@@ -47,7 +48,7 @@ from planner.validate import validate
 # load on first use (their numba engine is the heavy part).
 #: public name -> the module that defines it (imported on first use)
 _LAZY = {"iac": "planner.aco", "acs": "planner.aco", "mmas": "planner.aco",
-         "Pheromone": "planner.aco"}
+         "Pheromone": "planner.aco", "ColonyCache": "planner.pp_iac"}
 
 __all__ = ["Agent", "FLEET_PLANNERS", "Grid", "GridError", "LnsResult", "MapFormatError",
            "NoPathError", "PPResult", "ParameterError", "Plan", "PlannerError",

@@ -20,32 +20,191 @@ The cheapest timed plan found is returned; it is conflict-free by construction (
 every step against the table; the validator confirms it in the tests) but not optimal: the
 route ignores time and repairs are local. Failure raises
 :class:`~planner.errors.NoPathError` with the reason.
+
+A simulation plans thousands of routes on one map, mostly between the same few sites. A
+:class:`ColonyCache`, created once per simulation and passed as ``colony_cache=``, keeps
+what one call can hand to the next (see its docstring): the move tables and eta per goal,
+a pheromone memory per goal (the warm start of :class:`planner.aco.Pheromone`), and the
+colony's routes per (start, goal). With it the colony stops as soon as its route is as
+short as the shortest route on the AGV's own map (the start cells of lower-priority agents
+and the conflict points removed), which no route can beat, and a route the colony found
+before is used again while it is still legal and that short. Same seed, same sequence of
+calls, same plans.
 """
 
 from __future__ import annotations
 
 import bisect
+import heapq
 import inspect
+import math
 import time
+from collections import OrderedDict
 from typing import Callable
 
 import numpy as np
+from numba import njit
 
 from planner.errors import NoPathError, ParameterError, PlanningInterrupted
-from planner.grid import Cell, Grid
+from planner.grid import Cell, Grid, moves
 from planner.reservations import FOREVER, Plan, ReservationTable
 from planner.sipp import avoid_mask, check_request, explain_failure, sipp
 
-__all__ = ["pp_iac"]
+__all__ = ["ColonyCache", "pp_iac"]
 
 _FIXED = {"grid", "start", "goal", "connectivity", "seed", "corner_cutting", "pheromone",
-          "should_stop"}
+          "should_stop", "stop_length"}
+_ALLOWED: frozenset[str] | None = None
 
 
 def _colony():
     from planner.aco.iac import iac
 
     return iac
+
+
+def _colony_options() -> frozenset[str]:
+    global _ALLOWED
+    if _ALLOWED is None:
+        _ALLOWED = frozenset(set(inspect.signature(_colony()).parameters) - _FIXED)
+    return _ALLOWED
+
+
+class ColonyCache:
+    """What :func:`pp_iac` keeps between calls on one grid: create one per simulation.
+
+    Pass it to every call (``pp_iac(..., colony_cache=cache)`` or
+    ``prioritized_plan(..., planner="iac", colony_cache=cache)``). It holds:
+
+    * the move table of the grid and eta**beta (Section 3, the colony's heuristic) per goal,
+      computed once; the AGV's own map (lower-priority start cells and conflict points
+      removed) is the grid's table with those cells patched out;
+    * with ``warm_start``, one :class:`planner.aco.Pheromone` per goal: every route to a
+      destination starts from the pheromone the previous one ended with;
+    * with ``reuse``, the colony's last routes per (start, goal): a route that is still
+      legal on the AGV's own map and as short as the shortest route there is taken again
+      without running the colony;
+    * with ``stop_at_optimum``, the colony stops once its route is as short as the shortest
+      route on the AGV's own map (an A* length: the colony cannot beat it, so the route is
+      never longer than without the stop).
+
+    ``max_goals`` bounds the goals remembered (least recently used forgotten first), four
+    routes are kept per (start, goal). The state depends only on the sequence of calls, so
+    the same seeds and calls give the same plans. ``stats`` counts colony runs, reused
+    routes and colony iterations.
+
+    >>> from planner import Agent, Grid, ReservationTable, prioritized_plan
+    >>> from planner.pp_iac import ColonyCache
+    >>> grid = Grid.from_strings(["......", ".@@@@.", "......"])
+    >>> cache, table = ColonyCache(grid), ReservationTable(grid)
+    >>> trips = [((0, 0), (5, 2), 0), ((5, 2), (0, 0), 20), ((0, 0), (5, 2), 40)]
+    >>> for start, goal, k0 in trips:
+    ...     res = prioritized_plan(grid, [Agent(1, start, goal, battery=50.0, start_time=k0)],
+    ...                            reservations=table, planner="iac", connectivity=4, seed=1,
+    ...                            colony_cache=cache)
+    >>> cache.stats["colonies"], cache.stats["reused"]   # the third trip reuses the first route
+    (2, 1)
+    """
+
+    def __init__(self, grid: Grid, *, warm_start: bool = True, reuse: bool = True,
+                 stop_at_optimum: bool = True, max_goals: int = 256) -> None:
+        if not isinstance(grid, Grid):
+            raise ParameterError(f"grid: expected a planner.grid.Grid, got {type(grid).__name__}")
+        for name, v in (("warm_start", warm_start), ("reuse", reuse),
+                        ("stop_at_optimum", stop_at_optimum)):
+            if not isinstance(v, bool):
+                raise ParameterError(f"{name}: expected True or False, got {v!r}")
+        if isinstance(max_goals, bool) or not isinstance(max_goals, int) or max_goals < 1:
+            raise ParameterError(f"max_goals: expected a positive integer, got {max_goals!r}")
+        self.grid = grid
+        self.warm_start = warm_start
+        self.reuse = reuse
+        self.stop_at_optimum = stop_at_optimum
+        self.max_goals = max_goals
+        self._eta: OrderedDict[tuple, np.ndarray] = OrderedDict()
+        self._pheromone: OrderedDict[tuple, object] = OrderedDict()
+        self._routes: OrderedDict[tuple, list[tuple[np.ndarray, tuple[Cell, ...]]]] = OrderedDict()
+        self._params: dict[tuple, tuple] = {}
+        self.stats = {"colonies": 0, "reused": 0, "iterations": 0}
+
+    def __repr__(self) -> str:
+        return (f"ColonyCache({self.grid.name}, goals={len(self._pheromone)}, "
+                f"routes={sum(len(r) for r in self._routes.values())}, stats={self.stats})")
+
+    def _lru(self, store: OrderedDict, key: tuple, make: Callable[[], object],
+             limit: int) -> object:
+        value = store.get(key)
+        if value is None:
+            value = store[key] = make()
+            if len(store) > limit:
+                store.popitem(last=False)
+        else:
+            store.move_to_end(key)
+        return value
+
+    def _colony_params(self, colony: dict) -> tuple:
+        key = tuple(sorted(colony.items()))
+        got = self._params.get(key)
+        if got is None:
+            from planner.aco.iac import IACParams
+
+            params = IACParams(**colony)
+            got = self._params[key] = (params, params.rules())
+        return got
+
+    def route(self, start: Cell, goal: Cell, blocked: np.ndarray, *, connectivity: int,
+              seed: object, should_stop: Callable[[], bool] | None,
+              colony: dict) -> tuple[Cell, ...]:
+        """The colony route from ``start`` to ``goal`` avoiding the extra cells ``blocked``
+        (flat bool, the AGV's own obstacles on top of the grid's); raises
+        :class:`~planner.errors.NoPathError` when they cut the goal off."""
+        from planner.aco._engine import eta_beta, solve
+
+        grid = self.grid
+        params, rules = self._colony_params(colony)
+        nbr, cost = grid.neighbor_table(connectivity)
+        extra = np.flatnonzero(blocked)
+        if extra.size:
+            nbr = _own_table(nbr, blocked, extra.astype(np.int64),
+                             np.array(moves(connectivity), dtype=np.int64), grid.width)
+        s, g = grid.index(start), grid.index(goal)
+        best = _shortest(nbr, cost, np.int64(s), np.int64(g), np.int64(grid.width))
+        if not math.isfinite(best):
+            raise NoPathError(start, goal, reason="the avoided cells cut the goal off")
+        pair = (s, g, connectivity)
+        if self.reuse:
+            for flat, cells in self._routes.get(pair, ()):
+                if _route_length(nbr, cost, flat) <= best + 1e-9:
+                    self._routes.move_to_end(pair)
+                    self.stats["reused"] += 1
+                    return cells
+        goal_key = (g, connectivity)
+        eta_key = goal_key + (params.heuristic, float(params.beta), float(params.eta_scale))
+        eta_b = self._lru(self._eta, eta_key, lambda: eta_beta(
+            grid, goal, connectivity, False, params.heuristic, float(params.beta),
+            float(params.eta_scale)), self.max_goals)
+        memory = None
+        if self.warm_start:
+            from planner.aco import Pheromone
+
+            memory = self._lru(self._pheromone, goal_key, Pheromone, self.max_goals)
+        result = solve(grid, start, goal, connectivity=connectivity, corner_cutting=False,
+                       seed=seed, params=params, rules=rules, algorithm="iac",
+                       pheromone=memory, should_stop=should_stop,
+                       stop_length=best if self.stop_at_optimum else None,
+                       tables=(nbr, cost, eta_b))
+        self.stats["colonies"] += 1
+        self.stats["iterations"] += len(result.history_best)
+        if self.reuse:
+            flat = _flat(grid, result.cells)
+            kept = self._lru(self._routes, pair, list, 16 * self.max_goals)
+            kept[:] = [(flat, result.cells)] + [r for r in kept if r[1] != result.cells][:3]
+        return result.cells
+
+
+def _flat(grid: Grid, cells: tuple[Cell, ...]) -> np.ndarray:
+    xy = np.array(cells, dtype=np.int64).reshape(-1, 2)
+    return xy[:, 1] * grid.width + xy[:, 0]
 
 
 def _seed_for(seed: object, agent: object, attempt: int) -> object:
@@ -65,7 +224,14 @@ class _Timer:
         self.agent = agent
         self.t0 = t0
         self._iv: dict[Cell, tuple[list[int], list[int]]] = {}
-        self.still = max(t0, table.horizon()) + 1
+        self._still: int | None = None
+
+    @property
+    def still(self) -> int:
+        """After this step nothing moves any more: waiting longer cannot help."""
+        if self._still is None:
+            self._still = max(self.t0, self.table.horizon()) + 1
+        return self._still
 
     def free(self, cell: Cell, t: int) -> bool:
         iv = self._iv.get(cell)
@@ -98,7 +264,8 @@ def pp_iac(grid: Grid, start: Cell, goal: Cell, *, reservations: ReservationTabl
            agent: int | None = None, start_time: int = 0, connectivity: int = 4,
            avoid: object = None, seed: object = None, attempts: int = 10,
            max_wait: int | None = 0, corridor: int = 1, deadline: float | None = None,
-           should_stop: Callable[[], bool] | None = None, **colony: object) -> Plan:
+           should_stop: Callable[[], bool] | None = None,
+           colony_cache: ColonyCache | None = None, **colony: object) -> Plan:
     """A conflict-free plan from an IAC route repaired by waits and obstacles (module doc).
 
     ``attempts`` bounds the IAC routes tried, ``max_wait`` the steps of waiting and side
@@ -108,10 +275,11 @@ def pp_iac(grid: Grid, start: Cell, goal: Cell, *, reservations: ReservationTabl
     stream per agent and attempt. ``deadline`` is a :func:`time.perf_counter` value after
     which no new attempt starts. ``should_stop`` is asked before each attempt and by the
     colony between its chunks of iterations; True raises
-    :class:`~planner.errors.PlanningInterrupted`.
+    :class:`~planner.errors.PlanningInterrupted`. ``colony_cache``: a :class:`ColonyCache`
+    of this grid, kept across calls (None: every call starts from scratch).
     """
     iac = _colony()
-    allowed = set(inspect.signature(iac).parameters) - _FIXED
+    allowed = _colony_options()
     unknown = sorted(set(colony) - allowed)
     if unknown:
         raise ParameterError(f"pp-iac: unknown option(s) {', '.join(unknown)} "
@@ -123,6 +291,11 @@ def pp_iac(grid: Grid, start: Cell, goal: Cell, *, reservations: ReservationTabl
     if max_wait is not None and (isinstance(max_wait, bool) or not isinstance(max_wait, int)
                                  or max_wait < 0):
         raise ParameterError(f"max_wait: expected a non-negative integer or None, got {max_wait!r}")
+    if colony_cache is not None and not isinstance(colony_cache, ColonyCache):
+        raise ParameterError(f"colony_cache: expected a planner.pp_iac.ColonyCache or None, "
+                             f"got {type(colony_cache).__name__}")
+    if colony_cache is not None and colony_cache.grid is not grid:
+        raise ParameterError("colony_cache: the cache belongs to another grid")
     table, start, goal, t0 = check_request(grid, start, goal, reservations, start_time,
                                            connectivity)
     mask = avoid_mask(grid, avoid)
@@ -153,17 +326,23 @@ def pp_iac(grid: Grid, start: Cell, goal: Cell, *, reservations: ReservationTabl
         if should_stop is not None and should_stop():
             raise PlanningInterrupted(f"agent {agent}: pp-iac interrupted by a stop request "
                                       f"before attempt {attempt + 1}")
-        own = Grid(blocked, pitch=grid.pitch, name=grid.name)
         try:
-            route = iac(own, start, goal, connectivity=connectivity,
-                        seed=_seed_for(seed, agent, attempt), should_stop=should_stop,
-                        **colony).cells
+            if colony_cache is None:
+                own = Grid(blocked, pitch=grid.pitch, name=grid.name)
+                route = iac(own, start, goal, connectivity=connectivity,
+                            seed=_seed_for(seed, agent, attempt), should_stop=should_stop,
+                            **colony).cells
+            else:
+                route = colony_cache.route(start, goal, (blocked & ~grid.blocked).ravel(),
+                                           connectivity=connectivity,
+                                           seed=_seed_for(seed, agent, attempt),
+                                           should_stop=should_stop, colony=colony)
         except NoPathError:
             what = f"the conflict points {obstacles}" if obstacles else "the avoided start cells"
             why = f"{what} cut the route to the goal (pp-iac, attempt {attempt + 1})"
             break
         outside = np.ones(grid.width * grid.height, dtype=bool)
-        outside[[grid.index(c) for c in route]] = False
+        outside[_flat(grid, route)] = False
         for _ in range(corridor):
             outside[nbr[~outside][nbr[~outside] >= 0]] = False
         try:
@@ -201,3 +380,93 @@ def _deviation(plan: Plan, route: tuple[Cell, ...]) -> Cell:
         if plan.at(plan.start_time + k) != cell:
             return cell
     return route[-1]
+
+
+@njit(cache=True)
+def _own_table(nbr, extra, cells, offsets, width):
+    """The move table ``nbr`` with the cells ``cells`` (flags ``extra``) blocked as well:
+    what :meth:`Grid.neighbor_table` gives for the grid with them blocked (no corner
+    cutting), patched around those cells only."""
+    out = nbr.copy()
+    n, k = nbr.shape
+    height = n // width
+    for b in cells:
+        bx, by = b % width, b // width
+        for y in range(max(by - 1, 0), min(by + 2, height)):
+            for x in range(max(bx - 1, 0), min(bx + 2, width)):
+                u = y * width + x
+                for m in range(k):
+                    v = out[u, m]
+                    if v < 0:
+                        continue
+                    dx, dy = offsets[m, 0], offsets[m, 1]
+                    if extra[u] or extra[v] or (dx != 0 and dy != 0 and (
+                            extra[u + dx] or extra[u + dy * width])):
+                        out[u, m] = -1
+    return out
+
+
+@njit(cache=True)
+def _shortest(nbr, cost, start, goal, width):
+    """The length of a shortest route: breadth-first when 4-connected (every move costs 1),
+    else A* with the octile bound; inf if there is none."""
+    n, k = nbr.shape
+    if k == 4:
+        dist = np.full(n, -1, dtype=np.int64)
+        queue = np.empty(n, dtype=np.int64)
+        dist[start] = 0
+        queue[0] = start
+        head, tail = 0, 1
+        while head < tail:
+            u = queue[head]
+            head += 1
+            if u == goal:
+                return float(dist[u])
+            for m in range(k):
+                v = nbr[u, m]
+                if v >= 0 and dist[v] < 0:
+                    dist[v] = dist[u] + 1
+                    queue[tail] = v
+                    tail += 1
+        return np.inf
+    gx, gy = goal % width, goal // width
+    best = np.full(n, np.inf)
+    best[start] = 0.0
+    heap = [(0.0, 0.0, start)]
+    while len(heap) > 0:
+        _, d, u = heapq.heappop(heap)
+        if u == goal:
+            return d
+        if d > best[u]:
+            continue
+        for m in range(k):
+            v = np.int64(nbr[u, m])
+            if v < 0:
+                continue
+            nd = d + cost[u, m]
+            if nd < best[v] - 1e-12:
+                best[v] = nd
+                dx = abs(v % width - gx)
+                dy = abs(v // width - gy)
+                h = dx + dy + (math.sqrt(2.0) - 2.0) * min(dx, dy)
+                heapq.heappush(heap, (nd + h - 1e-9, nd, v))
+    return np.inf
+
+
+@njit(cache=True)
+def _route_length(nbr, cost, cells):
+    """The length of the route ``cells`` (flat indices) under ``nbr``; inf if a move of it
+    is not legal there."""
+    k = nbr.shape[1]
+    total = 0.0
+    for j in range(1, cells.shape[0]):
+        u, v = cells[j - 1], cells[j]
+        ok = False
+        for m in range(k):
+            if nbr[u, m] == v:
+                total += cost[u, m]
+                ok = True
+                break
+        if not ok:
+            return np.inf
+    return total

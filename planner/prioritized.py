@@ -173,7 +173,8 @@ def prioritized_plan(grid: Grid, agents: Sequence[Agent], *,
                      connectivity: int = 4, priority: str = "battery", urgent: Sequence[int] = (),
                      restarts: int = 0, seed: int | None = None, time_limit: float | None = None,
                      commit: bool = True, avoid_starts: bool = True,
-                     should_stop: Callable[[], bool] | None = None, **options: object) -> PPResult:
+                     should_stop: Callable[[], bool] | None = None,
+                     colony_cache: object = None, **options: object) -> PPResult:
     """Plan ``agents`` one after another in priority order (Algorithm 1).
 
     ``reservations`` holds the higher-priority traffic already planned (parked AGVs
@@ -191,7 +192,10 @@ def prioritized_plan(grid: Grid, agents: Sequence[Agent], *,
     ant colonies of ``planner="iac"``); when it returns True the table is restored and
     :class:`~planner.errors.PlanningInterrupted` is raised. ``options`` go to the
     single-agent planner (``max_expansions`` for sipp and astar; the colony and repair
-    options of :func:`planner.pp_iac.pp_iac` for iac).
+    options of :func:`planner.pp_iac.pp_iac` for iac). ``colony_cache`` (iac only): a
+    :class:`planner.pp_iac.ColonyCache` of ``grid`` that the caller keeps for a whole
+    simulation, so that the colony reuses its tables, pheromone and routes across batches
+    (None: every batch starts from scratch, as before).
 
     Input errors raise (:class:`~planner.errors.ParameterError`,
     :class:`~planner.errors.GridError`, :class:`~planner.errors.NoPathError` for a goal not
@@ -215,6 +219,10 @@ def prioritized_plan(grid: Grid, agents: Sequence[Agent], *,
         unknown = sorted(set(options) - allowed)
         if unknown:
             raise ParameterError(f"planner {planner!r}: unknown option(s) {', '.join(unknown)}")
+    if colony_cache is not None and planner != "iac":
+        raise ParameterError(f"colony_cache: only planner 'iac' uses it, not {planner!r}")
+    if colony_cache is not None and getattr(colony_cache, "grid", None) is not grid:
+        raise ParameterError("colony_cache: the cache belongs to another grid")
     table = reservations if reservations is not None else ReservationTable(grid)
     if table.grid is not grid:
         raise ParameterError("reservations: the table belongs to another grid")
@@ -279,6 +287,7 @@ def prioritized_plan(grid: Grid, agents: Sequence[Agent], *,
                 if planner == "iac":
                     kwargs["deadline"] = deadline
                     kwargs["should_stop"] = should_stop
+                    kwargs["colony_cache"] = colony_cache
                 try:
                     plan = best_traj(grid, a.start, a.goal, reservations=table, agent=i,
                                      start_time=a.start_time, connectivity=connectivity,

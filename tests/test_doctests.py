@@ -11,7 +11,7 @@ import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 MODULES = ["agv_des", "agv_des.config.loader", "agv_des.sim.shift", "agv_des.version",
-           "planner", "planner.registry"]
+           "planner", "planner.pp_iac", "planner.registry"]
 
 
 @pytest.mark.parametrize("name", MODULES)

@@ -8,7 +8,8 @@ pytest.importorskip("planner.aco.iac")
 
 from planner.errors import NoPathError, ParameterError  # noqa: E402
 from planner.grid import Grid, read_map  # noqa: E402
-from planner.pp_iac import pp_iac  # noqa: E402
+from planner.path import path_length  # noqa: E402
+from planner.pp_iac import ColonyCache, pp_iac  # noqa: E402
 from planner.prioritized import Agent, prioritized_plan  # noqa: E402
 from planner.reservations import Plan, ReservationTable  # noqa: E402
 from planner.validate import validate  # noqa: E402
@@ -136,3 +137,162 @@ def test_a_stop_request_reaches_the_colony_and_leaves_the_table_alone():
         prioritized_plan(g, agents, reservations=table, planner="iac", seed=0, ants=20,
                          iterations=100_000, should_stop=stop)
     assert len(table) == 0 and len(calls) == 6 and time.perf_counter() - calls[-1] < 1.0
+
+
+# -- the colony cache kept across calls (ColonyCache) ---------------------------------------
+MAPS = pathlib.Path(__file__).resolve().parents[2] / "scenarios" / "maps"
+FACTORY = dict(ants=20, iterations=30, alpha=1.0, beta=7.0, rho=0.3, attempts=5)  # factory_20
+
+
+def _factory_sites():
+    import tomllib
+
+    with open(MAPS / "factory_large.sites.toml", "rb") as fh:
+        sites = tomllib.load(fh)
+    # few destinations, as on a shop floor: trips between the same sites repeat
+    cells = [tuple(s["cell"]) for s in sites["stations"].values()]
+    cells += [tuple(sites["chargers"]["C1"]["cells"][0]), tuple(sites["waiting"]["W09"])]
+    return cells, [tuple(c) for c in sites["depots"].values()]
+
+
+def _dispatch(grid, cache, *, n_agvs=8, batches=30, seed=5, connectivity=4, dt=1):
+    """A shift in miniature: AGVs leave their depots, and every AGV that has arrived gets a
+    new site as goal in the next batch, as the simulation's dispatcher does. Returns the
+    plans of every batch and each AGV's whole timeline (one stitched plan per AGV)."""
+    sites, depots = _factory_sites()
+    rng = np.random.default_rng(seed)
+    table = ReservationTable(grid, dt_steps=dt)
+    where = {i: depots[i] for i in range(n_agvs)}
+    free_at = {i: 0 for i in range(n_agvs)}
+    timeline = {i: [depots[i]] for i in range(n_agvs)}
+    for i, c in where.items():
+        table.park(i, c, from_time=0)
+    out = []
+    k0 = 0
+    for b in range(batches):
+        k0 = max(k0, min(free_at.values()))              # someone has arrived
+        ready = sorted(i for i in where if free_at[i] <= k0)
+        taken = set(where.values())
+        agents = []
+        for i in ready:
+            choices = [c for c in sites if c not in taken]
+            goal = choices[int(rng.integers(len(choices)))]
+            taken.add(goal)
+            agents.append(Agent(i, where[i], goal, battery=float(rng.integers(20, 90)),
+                                start_time=k0))
+        res = prioritized_plan(grid, agents, reservations=table, planner="iac",
+                               connectivity=connectivity, seed=seed + b, restarts=2,
+                               colony_cache=cache, **FACTORY)
+        out.append((k0, res.solved, dict(res.plans)))
+        for i, plan in res.plans.items():
+            line = timeline[i]
+            line += [line[-1]] * (k0 - len(line) + 1)     # parked until the re-plan
+            line[k0:] = list(plan.cells)
+            where[i], free_at[i] = plan.goal, plan.end_time
+        k0 += int(rng.integers(2, 8))
+    whole = {i: Plan(i, 0, cells) for i, cells in timeline.items()}
+    return out, whole
+
+
+def test_cache_plans_are_valid_across_batches():
+    g = read_map(MAPS / "factory_large.map")
+    cache = ColonyCache(g)
+    batches, whole = _dispatch(g, cache)
+    assert sum(solved for _, solved, _ in batches) >= len(batches) - 1
+    validate(g, whole, connectivity=4, dt_steps=1)      # every batch against all the others
+    assert cache.stats["colonies"] > 0 and cache.stats["reused"] >= 0
+
+
+def test_cache_same_seed_same_sequence_same_plans():
+    g = read_map(MAPS / "factory_large.map")
+    a, _ = _dispatch(g, ColonyCache(g))
+    b, _ = _dispatch(g, ColonyCache(g))
+    assert a == b
+
+
+def test_cache_with_everything_off_plans_as_without_a_cache():
+    """The cache's own map (the grid's move table patched around the avoided cells) and its
+    tables are exactly what a call without it builds: same plans, call for call."""
+    g = read_map(MAPS / "factory_large.map")
+    off = ColonyCache(g, warm_start=False, reuse=False, stop_at_optimum=False)
+    assert _dispatch(g, off)[0] == _dispatch(g, None)[0]
+
+
+def test_stopping_at_the_optimum_alone_changes_no_plan():
+    """Without warm starts the colony's best route is the first optimal one it finds, so
+    stopping there returns exactly what the full run returns, in far fewer iterations."""
+    g = read_map(MAPS / "factory_large.map")
+    stop = ColonyCache(g, warm_start=False, reuse=False)
+    full = ColonyCache(g, warm_start=False, reuse=False, stop_at_optimum=False)
+    assert _dispatch(g, stop)[0] == _dispatch(g, full)[0]
+    assert stop.stats["iterations"] < full.stats["iterations"] / 5
+
+
+@pytest.mark.parametrize("warm_start", [False, True])
+def test_cache_routes_are_never_longer_than_the_colony_alone(warm_start):
+    """On the Table 1 legs of both factory maps: the cached colony (stopping at the optimum,
+    warm-started, reusing routes) never returns a longer route than a full colony run."""
+    from planner.astar import astar
+    from planner.aco import iac
+
+    from tests.planner.test_aco import _table1_legs
+
+    for leg in _table1_legs():
+        grid, a, b = leg.values
+        cache = ColonyCache(grid, warm_start=warm_start)
+        free = np.zeros(grid.width * grid.height, dtype=bool)
+        for seed in range(3):
+            route = cache.route(a, b, free, connectivity=8, seed=seed, should_stop=None,
+                                colony={})
+            full = iac(grid, a, b, seed=seed)
+            assert route[0] == a and route[-1] == b
+            assert path_length(route) <= full.length + 1e-9
+            assert path_length(route) == pytest.approx(astar(grid, a, b).length)
+        # the first route is optimal and stays legal: the next two calls reuse it
+        assert cache.stats == {"colonies": 1, "reused": 2, "iterations": cache.stats["iterations"]}
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 10**6), conn=st.sampled_from([4, 8]), k=st.integers(0, 6))
+def test_own_table_is_the_table_of_the_grid_with_the_cells_blocked(seed, conn, k):
+    from planner.astar import astar
+    from planner.grid import moves
+    from planner.pp_iac import _own_table, _shortest
+
+    rng = np.random.default_rng(seed)
+    g = Grid.from_array(rng.random((7, 9)) < 0.2)
+    free = g.free_cells()
+    extra = np.zeros(g.width * g.height, dtype=bool)
+    for i in rng.permutation(len(free))[:k]:
+        extra[g.index(free[i])] = True
+    nbr, cost = g.neighbor_table(conn)
+    own = _own_table(nbr, extra, np.flatnonzero(extra).astype(np.int64),
+                     np.array(moves(conn), dtype=np.int64), g.width)
+    blocked = g.blocked | extra.reshape(g.height, g.width)
+    want = Grid.from_array(blocked).neighbor_table(conn)[0]
+    assert np.array_equal(own, want)
+    cells = [c for c in free if not extra[g.index(c)]]
+    if len(cells) >= 2:
+        a, b = cells[0], cells[-1]
+        got = _shortest(own, cost, np.int64(g.index(a)), np.int64(g.index(b)), np.int64(g.width))
+        try:
+            best = astar(Grid.from_array(blocked), a, b, connectivity=conn).length
+        except NoPathError:
+            best = np.inf
+        assert got == pytest.approx(best)
+
+
+def test_cache_option_errors():
+    g = read_map(MAPS / "factory_large.map")
+    other = Grid.from_strings(["...", "..."])
+    agents = [Agent(1, (8, 11), (50, 36), battery=50.0)]
+    with pytest.raises(ParameterError, match="only planner 'iac'"):
+        prioritized_plan(g, agents, planner="sipp", colony_cache=ColonyCache(g))
+    with pytest.raises(ParameterError, match="another grid"):
+        prioritized_plan(g, agents, planner="iac", colony_cache=ColonyCache(other))
+    with pytest.raises(ParameterError, match="colony_cache: expected"):
+        pp_iac(g, (8, 11), (50, 36), colony_cache={})
+    with pytest.raises(ParameterError, match="max_goals"):
+        ColonyCache(g, max_goals=0)
+    with pytest.raises(ParameterError, match="reuse"):
+        ColonyCache(g, reuse=1)
