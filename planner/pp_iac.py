@@ -48,7 +48,8 @@ from numba import njit
 from planner.errors import NoPathError, ParameterError, PlanningInterrupted
 from planner.grid import Cell, Grid, moves
 from planner.reservations import FOREVER, Plan, ReservationTable
-from planner.sipp import avoid_mask, check_request, explain_failure, sipp
+from planner.sipp import (_fill_intervals, _move_blocked, _agent_key, avoid_mask,
+                          check_request, explain_failure, sipp)
 
 __all__ = ["ColonyCache", "pp_iac"]
 
@@ -88,8 +89,9 @@ class ColonyCache:
       route on the AGV's own map (an A* length: the colony cannot beat it, so the route is
       never longer than without the stop).
 
-    ``max_goals`` bounds the goals remembered (least recently used forgotten first), four
-    routes are kept per (start, goal). The state depends only on the sequence of calls, so
+    ``max_goals`` bounds the goals remembered (least recently used forgotten first; each
+    costs two arrays of cells x moves floats, 0.6 MB on a 161 x 63 warehouse 4-connected),
+    four routes are kept per (start, goal). The state depends only on the sequence of calls, so
     the same seeds and calls give the same plans. ``stats`` counts colony runs, reused
     routes and colony iterations.
 
@@ -107,7 +109,7 @@ class ColonyCache:
     """
 
     def __init__(self, grid: Grid, *, warm_start: bool = True, reuse: bool = True,
-                 stop_at_optimum: bool = True, max_goals: int = 256) -> None:
+                 stop_at_optimum: bool = True, max_goals: int = 128) -> None:
         if not isinstance(grid, Grid):
             raise ParameterError(f"grid: expected a planner.grid.Grid, got {type(grid).__name__}")
         for name, v in (("warm_start", warm_start), ("reuse", reuse),
@@ -244,20 +246,13 @@ class _Timer:
     def conflict(self, route: tuple[Cell, ...], goal_from: int) -> Cell:
         """The conflicting point of ``route``: the first cell a greedy follower (move when
         possible, wait while its own cell stays free) cannot enter in time."""
-        t = self.t0
-        i = 0
-        while i < len(route) - 1:
-            u, v = route[i], route[i + 1]
-            into_goal = i + 1 == len(route) - 1
-            if (self.free(v, t + 1) and not self.table.move_blocked(u, v, t, agent=self.agent)
-                    and (not into_goal or t + 1 >= goal_from)):
-                t += 1
-                i += 1
-            elif self.free(u, t + 1) and t < self.still:
-                t += 1
-            else:
-                return u if into_goal else v
-        return route[-1]
+        table = self.table
+        cnt, lo, hi, ag = table.arrays()
+        scratch = np.empty(2 * (int(cnt.max()) + 2), dtype=np.int64)
+        k = _follow(_flat(table.grid, route), np.int64(self.t0), np.int64(goal_from),
+                    np.int64(self.still), cnt, lo, hi, ag, np.int64(table.dt_steps),
+                    np.int64(_agent_key(self.agent)), np.int64(table.grid.width), scratch)
+        return route[k]
 
 
 def pp_iac(grid: Grid, start: Cell, goal: Cell, *, reservations: ReservationTable | None = None,
@@ -470,3 +465,57 @@ def _route_length(nbr, cost, cells):
         if not ok:
             return np.inf
     return total
+
+
+@njit(cache=True)
+def _free_until(c, t, cnt, lo, hi, ag, dt, own, t0, scratch):
+    """The last step of the safe interval of cell ``c`` holding step ``t``; -1 if none."""
+    half = scratch.shape[0] // 2
+    k = _fill_intervals(c, cnt, lo, hi, ag, dt, own, t0, scratch[:half], scratch[half:], 0)
+    for j in range(k):
+        if scratch[j] <= t and t <= scratch[half + j]:
+            return scratch[half + j]
+    return -1
+
+
+@njit(cache=True)
+def _next_free(c, t, cnt, lo, hi, ag, dt, own, t0, scratch):
+    """The first step at or after ``t`` at which cell ``c`` is free; FOREVER if none."""
+    half = scratch.shape[0] // 2
+    k = _fill_intervals(c, cnt, lo, hi, ag, dt, own, t0, scratch[:half], scratch[half:], 0)
+    for j in range(k):
+        if scratch[half + j] >= t:
+            return max(t, scratch[j])
+    return FOREVER
+
+
+@njit(cache=True)
+def _follow(route, t0, goal_from, still, cnt, lo, hi, ag, dt, own, width, scratch):
+    """:meth:`_Timer.conflict` compiled: the index in ``route`` (flat cells) of the first
+    cell the greedy follower cannot enter in time (the last index if it arrives).
+
+    Waits jump from one possible departure to the next (the next step the cell ahead is
+    free; for the goal, the step from which it can be kept), so a long wait costs a few
+    interval look-ups, not one check per step."""
+    n = route.shape[0]
+    t = t0
+    i = 0
+    while i < n - 1:
+        u, v = route[i], route[i + 1]
+        into_goal = i + 1 == n - 1
+        diagonal = (u % width != v % width) and (u // width != v // width)
+        if (_free_until(v, t + 1, cnt, lo, hi, ag, dt, own, t0, scratch) >= t + 1
+                and not _move_blocked(u, v, t, diagonal, width, cnt, lo, hi, ag, dt, own)
+                and (not into_goal or t + 1 >= goal_from)):
+            t += 1
+            i += 1
+            continue
+        # the follower may wait on u up to step `last`: while u stays free, not past `still`
+        last = min(_free_until(u, t + 1, cnt, lo, hi, ag, dt, own, t0, scratch), still)
+        nxt = max(t + 1, _next_free(v, t + 2, cnt, lo, hi, ag, dt, own, t0, scratch) - 1)
+        if into_goal:
+            nxt = max(nxt, goal_from - 1)
+        if last <= t or nxt > last:
+            return i if into_goal else i + 1
+        t = nxt
+    return n - 1

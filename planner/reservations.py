@@ -446,13 +446,8 @@ class ReservationTable:
 
     def horizon(self) -> int:
         """The last finite step of any run, plus the window (``pruned_before`` if none)."""
-        mask = (np.arange(self._lo.shape[1])[None, :] < self._cnt[:, None]) & (self._hi < FOREVER)
-        finite = self._hi[mask]
-        top = int(finite.max()) if finite.size else self._pruned_before
-        starts = self._lo[np.arange(self._lo.shape[1])[None, :] < self._cnt[:, None]]
-        if starts.size:
-            top = max(top, int(starts.max()))
-        return top + self.dt_steps
+        return int(_horizon(self._cnt, self._lo, self._hi, np.int64(self._pruned_before))) \
+            + self.dt_steps
 
     # -- distance fields shared by the planners --------------------------------------------
     def step_distances(self, goal: Cell, connectivity: int) -> np.ndarray:
@@ -498,3 +493,23 @@ def _bfs(nbr, source):
                 tail += 1
     return dist
 
+
+
+@njit(cache=True)
+def _horizon(cnt, lo, hi, none):
+    """The largest finite run end or run start (``none`` if there is no run)."""
+    top = none
+    seen_end = False
+    first = True
+    start_top = none
+    for c in range(cnt.shape[0]):
+        for e in range(cnt[c]):
+            if hi[c, e] < FOREVER and (not seen_end or hi[c, e] > top):
+                top = hi[c, e]
+                seen_end = True
+            if first or lo[c, e] > start_top:
+                start_top = lo[c, e]
+                first = False
+    if not first and start_top > top:
+        top = start_top
+    return top

@@ -296,3 +296,49 @@ def test_cache_option_errors():
         ColonyCache(g, max_goals=0)
     with pytest.raises(ParameterError, match="reuse"):
         ColonyCache(g, reuse=1)
+
+
+def _conflict_step_by_step(timer, route, goal_from):
+    """The greedy follower one step at a time: the reference for the compiled one."""
+    t, i = timer.t0, 0
+    while i < len(route) - 1:
+        u, v = route[i], route[i + 1]
+        into_goal = i + 1 == len(route) - 1
+        if (timer.free(v, t + 1) and not timer.table.move_blocked(u, v, t, agent=timer.agent)
+                and (not into_goal or t + 1 >= goal_from)):
+            t, i = t + 1, i + 1
+        elif timer.free(u, t + 1) and t < timer.still:
+            t += 1
+        else:
+            return u if into_goal else v
+    return route[-1]
+
+
+@settings(max_examples=80, deadline=None)
+@given(seed=st.integers(0, 10**6), conn=st.sampled_from([4, 8]), dt=st.sampled_from([0, 1, 2]))
+def test_compiled_follower_finds_the_conflict_point_of_the_step_by_step_one(seed, conn, dt):
+    from planner.astar import astar
+    from planner.pp_iac import _Timer
+
+    rng = np.random.default_rng(seed)
+    g = Grid.from_array(rng.random((6, 7)) < 0.15)
+    free = g.free_cells()
+    if len(free) < 8:
+        return
+    cells = [free[i] for i in rng.permutation(len(free))[:8]]
+    table = ReservationTable(g, dt_steps=dt)
+    others = [Agent(i, cells[2 * i], cells[2 * i + 1], battery=float(i)) for i in range(3)]
+    try:
+        prioritized_plan(g, others, reservations=table, connectivity=conn)
+    except NoPathError:
+        return
+    start, goal = cells[6], cells[7]
+    try:
+        route = astar(g, start, goal, connectivity=conn).cells
+    except NoPathError:
+        return
+    t0 = int(rng.integers(0, 4))
+    goal_from = table.free_from(goal, agent=9)
+    timer = _Timer(table, 9, t0)
+    assert timer.conflict(tuple(route), goal_from) == \
+        _conflict_step_by_step(_Timer(table, 9, t0), tuple(route), goal_from)
