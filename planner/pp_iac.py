@@ -89,7 +89,7 @@ class ColonyCache:
       route on the AGV's own map (an A* length: the colony cannot beat it, so the route is
       never longer than without the stop).
 
-    ``max_goals`` bounds the goals remembered (least recently used forgotten first; each
+    ``max_goals`` bounds the destinations remembered (least recently used forgotten first; each
     costs two arrays of cells x moves floats, 0.6 MB on a 161 x 63 warehouse 4-connected),
     four routes are kept per (start, goal). The state depends only on the sequence of calls, so
     the same seeds and calls give the same plans. ``stats`` counts colony runs, reused
@@ -109,7 +109,7 @@ class ColonyCache:
     """
 
     def __init__(self, grid: Grid, *, warm_start: bool = True, reuse: bool = True,
-                 stop_at_optimum: bool = True, max_goals: int = 128) -> None:
+                 stop_at_optimum: bool = True, max_goals: int = 256) -> None:
         if not isinstance(grid, Grid):
             raise ParameterError(f"grid: expected a planner.grid.Grid, got {type(grid).__name__}")
         for name, v in (("warm_start", warm_start), ("reuse", reuse),

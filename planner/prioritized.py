@@ -34,7 +34,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
+from typing import TYPE_CHECKING, Callable, Sequence
 
 import numpy as np
 from numba import njit
@@ -45,6 +45,9 @@ from planner.priority import PRIORITIES, priority_order
 from planner.reservations import Plan, ReservationTable
 from planner.sipp import sipp
 from planner.spacetime_astar import spacetime_astar
+
+if TYPE_CHECKING:
+    from planner.pp_iac import ColonyCache
 
 __all__ = ["Agent", "PLANNERS", "PPResult", "Plan", "prioritized_plan"]
 
@@ -174,7 +177,7 @@ def prioritized_plan(grid: Grid, agents: Sequence[Agent], *,
                      restarts: int = 0, seed: int | None = None, time_limit: float | None = None,
                      commit: bool = True, avoid_starts: bool = True,
                      should_stop: Callable[[], bool] | None = None,
-                     colony_cache: object = None, **options: object) -> PPResult:
+                     colony_cache: "ColonyCache | None" = None, **options: object) -> PPResult:
     """Plan ``agents`` one after another in priority order (Algorithm 1).
 
     ``reservations`` holds the higher-priority traffic already planned (parked AGVs
