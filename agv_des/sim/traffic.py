@@ -51,6 +51,7 @@ from typing import Callable
 import simpy
 
 from planner.grid import Cell, Grid
+from planner.pp_iac import ColonyCache
 from planner.prioritized import Agent, prioritized_plan
 from planner.reservations import ReservationTable
 
@@ -118,6 +119,8 @@ class Traffic:
         self._blockers = blockers
         self._on_aside = on_aside
         self._should_stop = should_stop
+        # pp-iac: move tables, heuristics, pheromone and routes kept across the shift's batches
+        self.colony_cache = ColonyCache(grid) if planner == "iac" else None
         self.fail_streak: dict[int, int] = {}
         self.batteries: dict[int, float] = {}
         self.calls = 0
@@ -165,7 +168,8 @@ class Traffic:
                                    planner=self.planner, connectivity=self.connectivity,
                                    priority="battery", urgent=urgent,
                                    seed=self.seed + self._batches, commit=True,
-                                   should_stop=self._should_stop, **self.options)
+                                   should_stop=self._should_stop, colony_cache=self.colony_cache,
+                                   **self.options)
             elapsed = time.perf_counter() - t0
             self.seconds += elapsed
             self.calls += 1
@@ -233,7 +237,7 @@ class Traffic:
                                connectivity=self.connectivity, priority="given",
                                restarts=RESOLVE_RESTARTS, seed=self.seed + self._batches,
                                commit=True, avoid_starts=False, should_stop=self._should_stop,
-                               **self._resolve_options())
+                               colony_cache=self.colony_cache, **self._resolve_options())
         self.seconds += time.perf_counter() - t0
         self.calls += 1
         self._batches += 1
