@@ -116,6 +116,7 @@ class _Vehicle:
     route_base: int = 0          # SUMO's route index of ``route[0]`` (SUMO keeps the past)
     stopped_step: int = 1        # SUMO step in which the vehicle's current stop began
     pending: tuple | None = None  # (route, [(edge, until)], depart_at) not yet given to SUMO
+    legs: list = field(default_factory=list)  # the plan's later legs, in order (see _segments)
     still_pt: tuple[float, float] | None = None  # centre while standing (cached)
     history: int = 0             # edges driven since the vehicle was (re-)inserted
     odometer_m: float = 0.0      # distance driven before the last re-insertion
@@ -168,6 +169,9 @@ class SumoBridge:
         self._still_min = math.inf                       # closest pair of standing vehicles
         self._reinserts = 0
         self.reinsertions = 0
+        #: plans split where SUMO's stops would be ambiguous but the plan does not wait (the
+        #: vehicle halts there and leaves at the planned time: a little late)
+        self.forced_halts = 0
         self._traci = None
         self._gui = False
         self._start(net_file, add_file, gui, seed, extra_args)
@@ -312,9 +316,15 @@ class SumoBridge:
                 route.append(self._edges[(a, b)])
             except KeyError:
                 raise SimulationError(f"AGV {agv}: no SUMO edge for the move {a} -> {b}") from None
-        waits = [(route[k], legs[k][2]) for k in range(1, len(legs) - 1)
-                 if legs[k][2] > legs[k][1] + 1e-9]  # a stop only where the plan waits
-        v.pending = (route, waits, legs[0][2])
+        segments = _segments(route, [k for k in range(1, len(legs) - 1)
+                                     if legs[k][2] > legs[k][1] + 1e-9])
+        v.legs = []
+        for a, b, waits, forced in segments:
+            # a stop only where the plan waits; a leg after the first leaves at the planned
+            # departure from the cell where the previous leg ended
+            v.legs.append((route[a:b + 1], [(route[k], legs[k][2]) for k in waits], legs[a][2]))
+            self.forced_halts += forced
+        v.pending = v.legs.pop(0)
         v.cell = legs[-1][0]
         v.edge_in = route[-1]
         v.moving = True
@@ -420,6 +430,11 @@ class SumoBridge:
                 if (v is not None and v.moving and v.pending is None
                         and tr.vehicle.getRoadID(vid) == v.route[-1]
                         and len(tr.vehicle.getStops(vid, 2)) == 1):
+                    if v.legs:  # the end of a leg: the next one follows once it stands
+                        v.stopped_step = self._step
+                        v.pending = v.legs.pop(0)
+                        self._to_apply.append(v)
+                        continue
                     v.moving = False
                     v.stopped_step = self._step
                     del self._moving[v.agv]
@@ -546,7 +561,45 @@ class SumoBridge:
         return (ax + ux * pos, ay + uy * pos)
 
 
-@functools.lru_cache(maxsize=64)
+def _segments(route: Sequence[str], waits: Sequence[int]) -> list[tuple[int, int, list[int], int]]:
+    """Split a route (``route[0]``: the edge the vehicle stands on) into legs in which no
+    edge appears twice.
+
+    SUMO places a stop on the first occurrence of its edge after the previous stop, and
+    ``setStop`` on a lane and position where the vehicle already has a stop *changes* that
+    stop instead of adding one (``MSBaseVehicle::addTraciStop``). A plan that comes back to
+    an edge (wait in a pocket, step out, step back in) would so park the vehicle at the
+    first visit for good, and the simulation would wait for an arrival that never comes
+    while others are planned through the cell (measured: two AGVs 0.02 m apart). Legs
+    without repeated edges are unambiguous; they are given to SUMO one after another, each
+    once the vehicle stands at the end of the one before.
+
+    ``waits`` are the route indexes where the plan waits. A leg ends at the latest wait
+    that makes the next leg free of repeats; where there is none, at the cell before the
+    repeat (a *forced* halt: the vehicle stops there and leaves at the planned time).
+
+    Returns ``(first, last, waits inside, forced)`` per leg: the leg is ``route[first:last +
+    1]``, ``forced`` is 1 when the leg ends without a planned wait.
+    """
+    wait_set = set(waits)
+    out: list[tuple[int, int, list[int], int]] = []
+    start, seen = 0, {route[0]: 0}
+    for k in range(1, len(route)):
+        e = route[k]
+        if e in seen:
+            first_e = seen[e]   # e occurs once in route[start:k]
+            split = next((w for w in range(k - 1, first_e, -1) if w in wait_set), None)
+            forced = split is None
+            if forced:
+                split = k - 1
+            out.append((start, split, [w for w in waits if start < w < split], int(forced)))
+            start = split
+            seen = {route[j]: j for j in range(split, k)}
+        seen[e] = k
+    out.append((start, len(route) - 1, [w for w in waits if start < w < len(route) - 1], 0))
+    return out
+
+
 class _GuiTraci:
     """traci for sumo-gui, closed without waiting: the window stays open at the end (no
     ``--quit-on-end``) while the run writes its report and the command ends."""
@@ -563,6 +616,7 @@ class _GuiTraci:
         self._mod.close(wait=False)
 
 
+@functools.lru_cache(maxsize=64)
 def _lower_inf(n: int) -> np.ndarray:
     """n x n: inf on and below the diagonal, 0 above (each pair counted once)."""
     return np.where(np.triu(np.ones((n, n), dtype=bool), k=1), 0.0, np.inf)
