@@ -46,7 +46,7 @@ import numpy as np
 from agv_des.errors import SimulationError
 from networks.build import sumo_binary
 
-__all__ = ["Mover", "SumoBridge", "veh_id", "sumo_seed", "SUMO_MAX_SEED"]
+__all__ = ["Mover", "SumoBridge", "closest_pair", "veh_id", "sumo_seed", "SUMO_MAX_SEED"]
 
 log = logging.getLogger(__name__)
 
@@ -120,6 +120,7 @@ class _Vehicle:
     still_pt: tuple[float, float] | None = None  # centre while standing (cached)
     history: int = 0             # edges driven since the vehicle was (re-)inserted
     odometer_m: float = 0.0      # distance driven before the last re-insertion
+    subscribed: bool = False     # in SUMO's batched subscription answer (moving vehicles)
 
 
 class SumoBridge:
@@ -137,6 +138,8 @@ class SumoBridge:
         self.measure = bool(measure)  # False: no per-step safety queries (benchmark replays)
         # two centres approach each other by at most this much per step
         self._closing_per_step = 2.0 * float(max_speed_mps) * self.step_s
+        #: side of the separation buckets (m): pairs closer than this are always compared
+        self.bucket_m = 2.0 * float(pitch_m)
         self._next_check = 0
         self.pitch = float(pitch_m)
         self.half_length = 0.5 * float(length_m)
@@ -275,7 +278,8 @@ class SumoBridge:
         self._call(t.vehicle.add, v.vid, rid, typeID=self.vtype_id, depart="now",
                    departPos=f"{pos:.3f}", departSpeed="0")
         self._call(t.vehicle.setStop, v.vid, edge, pos=pos, laneIndex=0, duration=_PARK_S)
-        self._call(t.vehicle.subscribe, v.vid, list(self._vars))
+        v.subscribed = False
+        self._subscribe(v)
         v.route = [edge]
         v.route_base = 0
         v.history = 0
@@ -329,6 +333,7 @@ class SumoBridge:
         v.edge_in = route[-1]
         v.moving = True
         v.still_pt = None
+        self._subscribe(v)
         self._moving[agv] = v
         self._to_apply.append(v)
         self._still = None
@@ -465,24 +470,40 @@ class SumoBridge:
     def _check_separation(self, tr) -> None:
         """The smallest distance between AGV centres, exact over every step.
 
-        A check finds the closest pair that involves a moving AGV, ``d_now``; since two
-        centres approach each other by at most ``2 v_max`` per second, none of those pairs
-        can fall below the record ``r`` within the next ``(d_now - r) / (2 v_max step)``
-        steps, and those are skipped. Two standing AGVs cannot approach each other until one
-        is released, and every release forces a check at the next step. The record is
-        therefore the same as with a check at every step, at a fraction of the cost.
+        Pairs are found on a grid of square buckets of side :attr:`bucket_m` (two cell
+        pitches, :func:`closest_pair`): only AGVs in the same or neighbouring buckets are
+        compared, so a check costs O(n). Every pair closer than a bucket side is compared;
+        when none is and the record is still above a bucket side (the first steps of a
+        sparse fleet) all pairs are compared once.
+
+        A check finds the closest pair that involves a moving AGV, ``d_now`` (or the bound
+        "at least a bucket side"); since two centres approach each other by at most
+        ``2 v_max`` per second, none of those pairs can fall below the record ``r`` within
+        the next ``(d_now - r) / (2 v_max step)`` steps, and those are skipped. Two standing
+        AGVs cannot approach each other until one is released, and every release forces a
+        check at the next step. The record is therefore the same as with a check at every
+        step, at a fraction of the cost.
+
+        Only moving vehicles are subscribed (:meth:`drive` subscribes, the first check after
+        a stop computes the standing centre once and unsubscribes), so SUMO's batched answer
+        grows with the movers, not the fleet.
         """
         if len(self._vehicles) < 2:
             self._next_check = self._step + 10**9
             return
         results = tr.vehicle.getAllSubscriptionResults()
+        cell = self.bucket_m
         if self._still is None:
             # standing vehicles do not move: their centres are computed once per standstill
             ids, pts = [], []
             for v in self._vehicles.values():
-                if not v.moving and v.vid in results:
+                if not v.moving:
                     if v.still_pt is None:
-                        v.still_pt = self._centre(v, results[v.vid])
+                        res = results.get(v.vid)
+                        if res is None:
+                            continue
+                        v.still_pt = self._centre(v, res)
+                        self._unsubscribe(v)
                     ids.append(v.agv)
                     pts.append(v.still_pt)
             self._still_ids = ids
@@ -490,12 +511,10 @@ class SumoBridge:
             self._still = np.array(pts, dtype=float).reshape(-1, 2)
             self._still_min = math.inf
             if len(pts) > 1:
-                st = self._still
-                dd = np.hypot(st[:, None, 0] - st[None, :, 0], st[:, None, 1] - st[None, :, 1])
-                dd += _lower_inf(len(st))
-                k = int(dd.argmin())
-                self._still_min = float(dd.flat[k])
-                i, j = divmod(k, len(st))
+                d, i, j = closest_pair(self._still, cell=cell)
+                if d > cell and self.min_separation_m > cell:
+                    d, i, j = _all_pairs(self._still)
+                self._still_min = d
                 if self._still_min < self.min_separation_m:  # two standing AGVs too close
                     self.min_separation_m = self._still_min
                     self.min_separation_at = (self.time, *sorted((ids[i], ids[j])))
@@ -516,29 +535,40 @@ class SumoBridge:
                         ms, ms_pair = d, (movers[i].agv, agv)
         elif mpts:
             m = np.array(mpts)
+            exhaustive = self.min_separation_m > cell   # no record below a bucket side yet
             if len(m) > 1:
-                dm = np.hypot(m[:, None, 0] - m[None, :, 0], m[:, None, 1] - m[None, :, 1])
-                dm += _lower_inf(len(m))
-                k = int(dm.argmin())
-                i, j = divmod(k, len(m))
-                mm, mm_pair = float(dm.flat[k]), (movers[i].agv, movers[j].agv)
+                d, i, j = closest_pair(m, cell=cell)
+                if d > cell:
+                    d, i, j = _all_pairs(m) if exhaustive else (cell, -1, -1)
+                mm, mm_pair = d, (movers[i].agv, movers[j].agv) if i >= 0 else None
             if len(self._still):
-                st = self._still
-                ds = np.hypot(m[:, None, 0] - st[None, :, 0], m[:, None, 1] - st[None, :, 1])
-                k = int(ds.argmin())
-                i, j = divmod(k, len(st))
-                ms, ms_pair = float(ds.flat[k]), (movers[i].agv, self._still_ids[j])
+                d, i, j = closest_pair(m, self._still, cell=cell)
+                if d > cell:
+                    d, i, j = _all_pairs(m, self._still) if exhaustive else (cell, -1, -1)
+                ms, ms_pair = d, (movers[i].agv, self._still_ids[j]) if i >= 0 else None
         pair = mm_pair if mm <= ms else ms_pair
         now_min = min(mm, ms)
         if now_min < self.min_separation_m:
             self.min_separation_m = now_min
             if pair is not None:
                 self.min_separation_at = (self.time, *sorted(pair))
-        # a moving pair closes in at up to 2 v_max, a mover and a standing AGV at up to v_max
+        # a moving pair closes in at up to 2 v_max, a mover and a standing AGV at up to v_max;
+        # mm and ms are the closest distances, or a lower bound (a bucket side) of them
         record = self.min_separation_m
         skip = min((mm - record) / self._closing_per_step if math.isfinite(mm) else math.inf,
                    2.0 * (ms - record) / self._closing_per_step if math.isfinite(ms) else math.inf)
         self._next_check = self._step + max(1, int(skip) if math.isfinite(skip) else 1)
+
+    def _subscribe(self, v: _Vehicle) -> None:
+        # without the measurement nothing is subscribed: the bare replay is SUMO alone
+        if not v.subscribed and self.measure:
+            self._call(self._traci.vehicle.subscribe, v.vid, list(self._vars))
+            v.subscribed = True
+
+    def _unsubscribe(self, v: _Vehicle) -> None:
+        if v.subscribed and self.measure:
+            self._call(self._traci.vehicle.unsubscribe, v.vid)
+            v.subscribed = False
 
     def _centre(self, v: _Vehicle, res: dict) -> tuple[float, float]:
         tc = self._tc
@@ -614,6 +644,78 @@ class _GuiTraci:
 
     def close(self) -> None:
         self._mod.close(wait=False)
+
+
+_NEIGHBOURS = [(dx, dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1)]
+
+
+def closest_pair(a: np.ndarray, b: np.ndarray | None = None, *,
+                 cell: float) -> tuple[float, int, int]:
+    """The closest pair of points between ``a`` (n x 2) and ``b`` (k x 2), or within ``a``
+    (``i < j``) without ``b``, comparing only points in the same or neighbouring square
+    buckets of side ``cell``: O(n + k + pairs compared) instead of O(n k).
+
+    Every pair closer than ``cell`` lies in neighbouring buckets, so the answer is exact
+    when it is at most ``cell``; a larger answer only says that no pair is closer than
+    ``cell``. Returns ``(distance, i, j)`` with ``i`` indexing ``a`` and ``j`` indexing
+    ``b`` (or ``a``); on equal distances the smallest ``(i, j)``, as a row-major
+    ``argmin`` over all pairs picks it; ``(inf, -1, -1)`` when no pair is compared.
+    Distances are ``numpy.hypot`` of the coordinate differences, as :func:`_all_pairs`
+    computes them, so both give the same bits.
+    """
+    same = b is None
+    if same:
+        b = a
+    n, k = len(a), len(b)
+    if n == 0 or k == 0 or (same and n < 2):
+        return math.inf, -1, -1
+    ca = np.floor(a / cell).astype(np.int64)
+    cb = ca if same else np.floor(b / cell).astype(np.int64)
+    lo_xy = np.minimum(ca.min(axis=0), cb.min(axis=0)) - 1
+    ca = ca - lo_xy
+    cb = ca if same else cb - lo_xy
+    stride = int(max(ca[:, 1].max(), cb[:, 1].max())) + 2
+    kb = cb[:, 0] * stride + cb[:, 1]
+    order = np.argsort(kb, kind="stable")
+    ks = kb[order]
+    ka = ca[:, 0] * stride + ca[:, 1]
+    offs = np.array([dx * stride + dy for dx, dy in _NEIGHBOURS], dtype=np.int64)
+    targets = (ka[:, None] + offs[None, :]).ravel()
+    lo = np.searchsorted(ks, targets, "left")
+    cnt = np.searchsorted(ks, targets, "right") - lo
+    total = int(cnt.sum())
+    if total == 0:
+        return math.inf, -1, -1
+    ia = np.repeat(np.repeat(np.arange(n), len(offs)), cnt)
+    first = np.repeat(lo - (np.cumsum(cnt) - cnt), cnt)
+    jb = order[first + np.arange(total)]
+    if same:
+        keep = ia < jb
+        ia, jb = ia[keep], jb[keep]
+        if len(ia) == 0:
+            return math.inf, -1, -1
+    d = np.hypot(a[ia, 0] - b[jb, 0], a[ia, 1] - b[jb, 1])
+    best = d.min()
+    sel = np.flatnonzero(d == best)
+    s = sel[int(np.argmin(ia[sel] * k + jb[sel]))] if len(sel) > 1 else sel[0]
+    return float(best), int(ia[s]), int(jb[s])
+
+
+def _all_pairs(a: np.ndarray, b: np.ndarray | None = None) -> tuple[float, int, int]:
+    """:func:`closest_pair` by comparing every pair (the reference, and the fallback while
+    no pair is closer than a bucket side)."""
+    if b is None:
+        if len(a) < 2:
+            return math.inf, -1, -1
+        d = np.hypot(a[:, None, 0] - a[None, :, 0], a[:, None, 1] - a[None, :, 1])
+        d += _lower_inf(len(a))
+    else:
+        if len(a) == 0 or len(b) == 0:
+            return math.inf, -1, -1
+        d = np.hypot(a[:, None, 0] - b[None, :, 0], a[:, None, 1] - b[None, :, 1])
+    k = int(d.argmin())
+    i, j = divmod(k, d.shape[1])
+    return float(d.flat[k]), i, j
 
 
 @functools.lru_cache(maxsize=64)
