@@ -33,7 +33,6 @@ text, so they can cross process boundaries (sweeps) and print as one line.
 
 from __future__ import annotations
 
-import functools
 import heapq
 import logging
 import math
@@ -44,9 +43,10 @@ from typing import Protocol, Sequence
 import numpy as np
 
 from agv_des.errors import SimulationError
+from agv_des.sumo.separation import _all_pairs, _closest
 from networks.build import sumo_binary
 
-__all__ = ["Mover", "SumoBridge", "closest_pair", "veh_id", "sumo_seed", "SUMO_MAX_SEED"]
+__all__ = ["Mover", "SumoBridge", "veh_id", "sumo_seed", "SUMO_MAX_SEED"]
 
 log = logging.getLogger(__name__)
 
@@ -511,8 +511,8 @@ class SumoBridge:
             self._still = np.array(pts, dtype=float).reshape(-1, 2)
             self._still_min = math.inf
             if len(pts) > 1:
-                d, i, j = closest_pair(self._still, cell=cell)
-                if d > cell and self.min_separation_m > cell:
+                d, i, j = _closest(self._still, cell=cell)
+                if math.isinf(d) and self.min_separation_m > cell:
                     d, i, j = _all_pairs(self._still)
                 self._still_min = d
                 if self._still_min < self.min_separation_m:  # two standing AGVs too close
@@ -537,13 +537,13 @@ class SumoBridge:
             m = np.array(mpts)
             exhaustive = self.min_separation_m > cell   # no record below a bucket side yet
             if len(m) > 1:
-                d, i, j = closest_pair(m, cell=cell)
-                if d > cell:
+                d, i, j = _closest(m, cell=cell)
+                if math.isinf(d):
                     d, i, j = _all_pairs(m) if exhaustive else (cell, -1, -1)
                 mm, mm_pair = d, (movers[i].agv, movers[j].agv) if i >= 0 else None
             if len(self._still):
-                d, i, j = closest_pair(m, self._still, cell=cell)
-                if d > cell:
+                d, i, j = _closest(m, self._still, cell=cell)
+                if math.isinf(d):
                     d, i, j = _all_pairs(m, self._still) if exhaustive else (cell, -1, -1)
                 ms, ms_pair = d, (movers[i].agv, self._still_ids[j]) if i >= 0 else None
         pair = mm_pair if mm <= ms else ms_pair
@@ -645,80 +645,3 @@ class _GuiTraci:
     def close(self) -> None:
         self._mod.close(wait=False)
 
-
-_NEIGHBOURS = [(dx, dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1)]
-
-
-def closest_pair(a: np.ndarray, b: np.ndarray | None = None, *,
-                 cell: float) -> tuple[float, int, int]:
-    """The closest pair of points between ``a`` (n x 2) and ``b`` (k x 2), or within ``a``
-    (``i < j``) without ``b``, comparing only points in the same or neighbouring square
-    buckets of side ``cell``: O(n + k + pairs compared) instead of O(n k).
-
-    Every pair closer than ``cell`` lies in neighbouring buckets, so the answer is exact
-    when it is at most ``cell``; a larger answer only says that no pair is closer than
-    ``cell``. Returns ``(distance, i, j)`` with ``i`` indexing ``a`` and ``j`` indexing
-    ``b`` (or ``a``); on equal distances the smallest ``(i, j)``, as a row-major
-    ``argmin`` over all pairs picks it; ``(inf, -1, -1)`` when no pair is compared.
-    Distances are ``numpy.hypot`` of the coordinate differences, as :func:`_all_pairs`
-    computes them, so both give the same bits.
-    """
-    same = b is None
-    if same:
-        b = a
-    n, k = len(a), len(b)
-    if n == 0 or k == 0 or (same and n < 2):
-        return math.inf, -1, -1
-    ca = np.floor(a / cell).astype(np.int64)
-    cb = ca if same else np.floor(b / cell).astype(np.int64)
-    lo_xy = np.minimum(ca.min(axis=0), cb.min(axis=0)) - 1
-    ca = ca - lo_xy
-    cb = ca if same else cb - lo_xy
-    stride = int(max(ca[:, 1].max(), cb[:, 1].max())) + 2
-    kb = cb[:, 0] * stride + cb[:, 1]
-    order = np.argsort(kb, kind="stable")
-    ks = kb[order]
-    ka = ca[:, 0] * stride + ca[:, 1]
-    offs = np.array([dx * stride + dy for dx, dy in _NEIGHBOURS], dtype=np.int64)
-    targets = (ka[:, None] + offs[None, :]).ravel()
-    lo = np.searchsorted(ks, targets, "left")
-    cnt = np.searchsorted(ks, targets, "right") - lo
-    total = int(cnt.sum())
-    if total == 0:
-        return math.inf, -1, -1
-    ia = np.repeat(np.repeat(np.arange(n), len(offs)), cnt)
-    first = np.repeat(lo - (np.cumsum(cnt) - cnt), cnt)
-    jb = order[first + np.arange(total)]
-    if same:
-        keep = ia < jb
-        ia, jb = ia[keep], jb[keep]
-        if len(ia) == 0:
-            return math.inf, -1, -1
-    d = np.hypot(a[ia, 0] - b[jb, 0], a[ia, 1] - b[jb, 1])
-    best = d.min()
-    sel = np.flatnonzero(d == best)
-    s = sel[int(np.argmin(ia[sel] * k + jb[sel]))] if len(sel) > 1 else sel[0]
-    return float(best), int(ia[s]), int(jb[s])
-
-
-def _all_pairs(a: np.ndarray, b: np.ndarray | None = None) -> tuple[float, int, int]:
-    """:func:`closest_pair` by comparing every pair (the reference, and the fallback while
-    no pair is closer than a bucket side)."""
-    if b is None:
-        if len(a) < 2:
-            return math.inf, -1, -1
-        d = np.hypot(a[:, None, 0] - a[None, :, 0], a[:, None, 1] - a[None, :, 1])
-        d += _lower_inf(len(a))
-    else:
-        if len(a) == 0 or len(b) == 0:
-            return math.inf, -1, -1
-        d = np.hypot(a[:, None, 0] - b[None, :, 0], a[:, None, 1] - b[None, :, 1])
-    k = int(d.argmin())
-    i, j = divmod(k, d.shape[1])
-    return float(d.flat[k]), i, j
-
-
-@functools.lru_cache(maxsize=64)
-def _lower_inf(n: int) -> np.ndarray:
-    """n x n: inf on and below the diagonal, 0 above (each pair counted once)."""
-    return np.where(np.triu(np.ones((n, n), dtype=bool), k=1), 0.0, np.inf)

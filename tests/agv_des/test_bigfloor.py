@@ -1,0 +1,110 @@
+"""The big floor: the bucketed separation measurement against all pairs, plans that come
+back to an edge, and a short warehouse_100 run that keeps the invariants."""
+
+from __future__ import annotations
+
+import pathlib
+
+import numpy as np
+import pytest
+
+from agv_des.sumo.bridge import _segments
+from agv_des.sumo.separation import _all_pairs, _closest, closest_pair
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+
+
+def _brute(a, b=None):
+    """Every pair in plain Python loops, numpy.hypot per pair: (distance, i, j), smallest
+    (i, j) on ties."""
+    best = (np.inf, -1, -1)
+    other = a if b is None else b
+    for i in range(len(a)):
+        for j in range(i + 1 if b is None else 0, len(other)):
+            d = float(np.hypot(a[i, 0] - other[j, 0], a[i, 1] - other[j, 1]))
+            if d < best[0]:
+                best = (d, i, j)
+    return best
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_bucketed_closest_pair_equals_all_pairs(seed):
+    rng = np.random.default_rng(seed)
+    pitch = 1.6
+    cell = 2 * pitch
+    n, k = int(rng.integers(2, 80)), int(rng.integers(1, 80))
+    kind = seed % 4
+    if kind == 0:    # on the grid's nodes and half-body offsets: many exact ties
+        a = rng.integers(0, 12, (n, 2)) * pitch + rng.choice([0.0, 0.5, -0.5], (n, 2))
+        b = rng.integers(0, 12, (k, 2)) * pitch + rng.choice([0.0, 0.5, -0.5], (k, 2))
+    elif kind == 1:  # exactly on bucket boundaries
+        a = rng.integers(0, 10, (n, 2)) * cell
+        b = rng.integers(0, 10, (k, 2)) * cell + rng.choice([0.0, cell], (k, 2))
+    elif kind == 2:  # duplicates: two AGVs on the same point
+        a = rng.uniform(0, 20, (n, 2))
+        a[-1] = a[0]
+        b = np.vstack([rng.uniform(0, 20, (k - 1, 2)), a[:1]]) if k > 1 else a[:1].copy()
+    else:            # anywhere, sparse and dense
+        a = rng.uniform(-2, 40 if seed % 8 else 8, (n, 2))
+        b = rng.uniform(-2, 40, (k, 2))
+    a, b = a.astype(float), b.astype(float)
+    for args in ((a,), (a, b)):
+        ref = _brute(*args)
+        assert _all_pairs(*args) == ref
+        got = closest_pair(*args, cell=cell)
+        if ref[0] <= cell:  # exact below a bucket side, the same pair on ties
+            assert got == ref
+            assert _closest(*args, cell=cell) == ref
+        else:                # no pair closer than a bucket side: the buckets may not know more
+            assert got[0] > cell
+            assert _closest(*args, cell=cell)[0] in (ref[0], np.inf)
+
+
+def test_many_points_use_the_buckets_and_stay_exact():
+    rng = np.random.default_rng(7)
+    a = rng.integers(0, 160, (400, 2)) * 1.6 + rng.choice([0.0, 0.5], (400, 2))
+    b = rng.integers(0, 160, (300, 2)) * 1.6
+    for args in ((a,), (a, b)):
+        ref = _all_pairs(*args)
+        assert ref[0] <= 3.2
+        assert closest_pair(*args, cell=3.2) == ref == _closest(*args, cell=3.2)
+
+
+def test_segments_split_routes_that_come_back_to_an_edge():
+    # wait in a pocket (index 1), step out and back: split at the wait
+    assert _segments(["e0", "X", "b", "c", "X", "d"], [1, 3]) == [(0, 3, [1], 0), (3, 5, [], 0)]
+    # no wait between the two visits: a forced halt before the repeat
+    assert _segments(["a", "b", "X", "c", "d", "X"], []) == [(0, 4, [], 1), (4, 5, [], 0)]
+    # the edge the vehicle stands on, driven again at the end
+    assert _segments(["X", "b", "c", "X"], [2]) == [(0, 2, [], 0), (2, 3, [], 0)]
+    # nothing repeated: one leg with its waits
+    assert _segments(["e0", "a", "b", "c"], [1, 2]) == [(0, 3, [1, 2], 0)]
+    # every leg is free of repeats and the legs chain end to start
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        route = [f"e{int(x)}" for x in rng.integers(0, 6, int(rng.integers(2, 30)))]
+        route = [e for i, e in enumerate(route) if i == 0 or e != route[i - 1]]
+        waits = sorted({int(w) for w in rng.integers(1, max(len(route) - 1, 2), 4)
+                        if 0 < w < len(route) - 1})
+        legs = _segments(route, waits)
+        assert legs[0][0] == 0 and legs[-1][1] == len(route) - 1
+        for (a, b, inside, _), nxt in zip(legs, legs[1:] + [None]):
+            leg = route[a:b + 1]
+            assert len(set(leg)) == len(leg)
+            assert all(a < w < b for w in inside)
+            if nxt is not None:
+                assert nxt[0] == b
+
+
+@pytest.mark.slow
+def test_warehouse_100_short_run_keeps_the_invariants(tmp_path):
+    from agv_des.config import load_scenario
+    from agv_des.sim import run_shift
+
+    scenario = load_scenario(ROOT / "scenarios" / "warehouse_100.toml")
+    log = run_shift(scenario, hours=0.05, out_dir=str(tmp_path))
+    assert log.complete
+    assert log.collisions == 0
+    assert log.teleports == 0
+    assert log.min_separation_m >= scenario.fleet.length_m
+    assert sum(1 for t in log.tasks if t.delivered_s is not None) > 0
