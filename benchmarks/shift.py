@@ -25,6 +25,12 @@ peak RSS is the run's own):
   goal <= 2 against the bare replay.
 * ``memory``: peak RSS (``ru_maxrss``) of the same scenario over 8 h and 24 h; flat memory
   means the 24 h peak is close to the 8 h peak.
+
+Any scenario: ``--scenario PATH --hours H`` runs the ``replay`` case on it (full run, SUMO
+alone with and without the measurement, the ratio) instead of the named cases; with
+``--json -`` the results go to stdout as JSON (the table to stderr)::
+
+    .venv/bin/python benchmarks/shift.py --scenario scenarios/warehouse_100.toml --hours 1 --json -
 """
 
 from __future__ import annotations
@@ -66,7 +72,7 @@ def child_run(scenario: str, hours: float, planner: str | None, trace_file: str 
     from reports import prepare_report, write_report
     from reports.workers import PlotWorkers
 
-    sc = load_scenario(ROOT / "scenarios" / f"{scenario}.toml")
+    sc = load_scenario(_scenario_path(scenario))
     trace = [] if trace_file else None
     with tempfile.TemporaryDirectory() as out:
         t0 = time.perf_counter()
@@ -92,7 +98,8 @@ def child_run(scenario: str, hours: float, planner: str | None, trace_file: str 
         with open(trace_file, "wb") as fh:
             pickle.dump({"trace": trace, "hours": hours}, fh)
     done = sum(1 for t in log.tasks if t.delivered_s is not None)
-    return {"wall_s": t_sim, "report_s": t_report, "tasks_arrived": len(log.tasks),
+    return {"wall_s": t_sim, "run_s": log.wall_seconds, "setup_s": t_sim - log.wall_seconds,
+            "report_s": t_report, "tasks_arrived": len(log.tasks),
             "tasks_delivered": done, "collisions": log.collisions, "teleports": log.teleports,
             "min_separation_m": log.min_separation_m, "planner_s": log.planner_seconds,
             "planner_calls": log.planner_calls, "rss_sim_mb": rss_sim, "rss_mb": _rss_mb(),
@@ -153,9 +160,9 @@ def summarise_report(runs: dict[str, list[dict]]) -> dict:
 
 def child_replay(scenario: str, trace_file: str, measure: bool) -> dict:
     from agv_des.config import load_scenario
-    from agv_des.sim import start_sumo
+    from agv_des.sumo.start import start_sumo
 
-    sc = load_scenario(ROOT / "scenarios" / f"{scenario}.toml")
+    sc = load_scenario(_scenario_path(scenario))
     with open(trace_file, "rb") as fh:
         data = pickle.load(fh)
     with tempfile.TemporaryDirectory() as out:
@@ -175,6 +182,46 @@ def child_replay(scenario: str, trace_file: str, measure: bool) -> dict:
     return {"wall_s": wall, "rss_mb": _rss_mb()}
 
 
+def _scenario_path(scenario: str) -> pathlib.Path:
+    """A shipped scenario's name (``factory_20``) or a path to any scenario file."""
+    if scenario.endswith(".toml") or os.sep in scenario:
+        return pathlib.Path(scenario).resolve()
+    return ROOT / "scenarios" / f"{scenario}.toml"
+
+
+def replay_case(rows: list, scenario: str, hours: float, planner: str | None) -> dict:
+    """Full run of ``scenario`` recording its routes, then SUMO alone replaying them (bare,
+    and with the per-step measurement); ratios of the wall times."""
+    label = pathlib.Path(scenario).stem
+    with tempfile.TemporaryDirectory() as tmp:
+        trace = os.path.join(tmp, "trace.pkl")
+        full = _child(["run", scenario, str(hours), planner or "-", trace, "workers"])
+        bare = _child(["replay", scenario, trace, "0"])
+        meas = _child(["replay", scenario, trace, "1"])
+    ratio = full["wall_s"] / bare["wall_s"]
+    out = {"scenario": scenario, "hours": hours, "full": full, "sumo_alone": bare,
+           "sumo_alone_measured": meas, "ratio": ratio,
+           "ratio_vs_measured": full["wall_s"] / meas["wall_s"],
+           "measured_over_bare": meas["wall_s"] / bare["wall_s"],
+           # the simulation alone (World.run), without the start-up (network build in a
+           # fresh folder, SUMO start, plot workers) that the replay does before its clock
+           "ratio_run": full["run_s"] / bare["wall_s"], "setup_s": full["setup_s"],
+           "report_share": full["report_s"] / full["wall_s"]}
+    rows.append((f"{label} full run", f"{hours:g} h", f"{full['wall_s']:.1f} s (+"
+                 f"{full['report_s']:.2f} s report)", "",
+                 f"{full['tasks_delivered']}/{full['tasks_arrived']}", full["collisions"],
+                 f"{full['min_separation_m']:.3f}", f"{full['planner_s']:.1f} s",
+                 f"{full['rss_sim_mb']:.0f} MB"))
+    rows.append((f"{label} SUMO alone (bare replay)", f"{hours:g} h", f"{bare['wall_s']:.1f} s",
+                 "", "", "", "", "", f"{bare['rss_mb']:.0f} MB"))
+    rows.append((f"{label} SUMO alone (+ measurement)", f"{hours:g} h",
+                 f"{meas['wall_s']:.1f} s", "", "", "", "", "", f"{meas['rss_mb']:.0f} MB"))
+    rows.append(("  ratio full / SUMO alone", "", f"{ratio:.2f} (simulation only "
+                 f"{out['ratio_run']:.2f}; start-up {full['setup_s']:.1f} s)", "<= 1.3", "", "",
+                 "", "", ""))
+    return out
+
+
 def _rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
@@ -182,7 +229,12 @@ def _rss_mb() -> float:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--cases", nargs="+", choices=CASES, default=list(CASES))
-    p.add_argument("--json", metavar="PATH")
+    p.add_argument("--json", metavar="PATH", help="write the results as JSON ('-': stdout)")
+    p.add_argument("--scenario", metavar="PATH",
+                   help="run the replay case on this scenario instead of the named cases")
+    p.add_argument("--hours", type=float, default=1.0,
+                   help="shift length of --scenario (default 1)")
+    p.add_argument("--planner", help="planner of --scenario (default: the scenario's)")
     p.add_argument("--rounds", type=int, default=5,
                    help="rounds of the report case (default 5)")
     p.add_argument("--child", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
@@ -201,6 +253,16 @@ def main(argv: list[str] | None = None) -> int:
 
     rows = []
     results: dict[str, object] = {"load_avg": os.getloadavg()}
+    head = ("case", "shift", "wall", "goal", "delivered", "collisions", "min sep m",
+            "planner", "peak RSS")
+    if args.scenario:
+        results["replay"] = replay_case(rows, args.scenario, args.hours, args.planner)
+        results["load_avg_end"] = os.getloadavg()
+        print_table(head, rows, file=sys.stderr if args.json == "-" else None)
+        print(f"load average at start / end: {results['load_avg']} / {results['load_avg_end']}",
+              file=sys.stderr if args.json == "-" else None)
+        write_json(args.json, results)
+        return 0
 
     def run(name, scenario, hours, planner, goal):
         r = _child(["run", scenario, str(hours), planner or "-", "-", "workers"])
@@ -249,10 +311,9 @@ def main(argv: list[str] | None = None) -> int:
         rows.append(("  each plot worker, peak RSS 8 h / 24 h", "", f"{m8['rss_plot_worker_mb']:.0f}"
                      f" / {m24['rss_plot_worker_mb']:.0f} MB", "", "", "", "", "", ""))
 
-    head = ("case", "shift", "wall", "goal", "delivered", "collisions", "min sep m",
-            "planner", "peak RSS")
-    print_table(head, rows)
-    print(f"load average at start: {results['load_avg']}")
+    print_table(head, rows, file=sys.stderr if args.json == "-" else None)
+    print(f"load average at start: {results['load_avg']}",
+          file=sys.stderr if args.json == "-" else None)
     write_json(args.json, results)
     return 0
 
