@@ -283,8 +283,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--agvs", type=int, default=100)
     p.add_argument("--out", default=str(ROOT / "scenarios"),
                    help="folder of the scenario (default: scenarios/, the shipped files)")
-    p.add_argument("--rate-per-agv", type=float, default=12.0,
-                   help="tasks per hour per AGV (default 12)")
+    p.add_argument("--rate-per-agv", type=float, default=11.5,
+                   help="tasks per hour per AGV (default 11.5)")
     p.add_argument("--power-kw", type=float, default=1.2, help="charging power per point")
     p.add_argument("--planner", default="pp-sipp")
     args = p.parse_args(argv)
