@@ -33,7 +33,6 @@ text, so they can cross process boundaries (sweeps) and print as one line.
 
 from __future__ import annotations
 
-import functools
 import heapq
 import logging
 import math
@@ -44,6 +43,7 @@ from typing import Callable, Protocol, Sequence
 import numpy as np
 
 from agv_des.errors import RunStopped, SimulationError
+from agv_des.sumo.separation import _all_pairs, _closest
 from networks.build import sumo_binary
 
 __all__ = ["Mover", "SumoBridge", "veh_id", "sumo_seed", "SUMO_MAX_SEED"]
@@ -120,9 +120,11 @@ class _Vehicle:
     route_base: int = 0          # SUMO's route index of ``route[0]`` (SUMO keeps the past)
     stopped_step: int = 1        # SUMO step in which the vehicle's current stop began
     pending: tuple | None = None  # (route, [(edge, until)], depart_at) not yet given to SUMO
+    legs: list = field(default_factory=list)  # the plan's later legs, in order (see _segments)
     still_pt: tuple[float, float] | None = None  # centre while standing (cached)
     history: int = 0             # edges driven since the vehicle was (re-)inserted
     odometer_m: float = 0.0      # distance driven before the last re-insertion
+    subscribed: bool = False     # in SUMO's batched subscription answer (moving vehicles)
 
 
 class SumoBridge:
@@ -142,6 +144,8 @@ class SumoBridge:
         self.should_stop: Callable[[], bool] | None = None
         # two centres approach each other by at most this much per step
         self._closing_per_step = 2.0 * float(max_speed_mps) * self.step_s
+        #: side of the separation buckets (m): pairs closer than this are always compared
+        self.bucket_m = 2.0 * float(pitch_m)
         self._next_check = 0
         self.pitch = float(pitch_m)
         self.half_length = 0.5 * float(length_m)
@@ -175,6 +179,9 @@ class SumoBridge:
         self._still_min = math.inf                       # closest pair of standing vehicles
         self._reinserts = 0
         self.reinsertions = 0
+        #: plans split where SUMO's stops would be ambiguous but the plan does not wait (the
+        #: vehicle halts there and leaves at the planned time: a little late)
+        self.forced_halts = 0
         self._traci = None
         self._gui = False
         self._start(net_file, add_file, gui, seed, extra_args)
@@ -278,7 +285,8 @@ class SumoBridge:
         self._call(t.vehicle.add, v.vid, rid, typeID=self.vtype_id, depart="now",
                    departPos=f"{pos:.3f}", departSpeed="0")
         self._call(t.vehicle.setStop, v.vid, edge, pos=pos, laneIndex=0, duration=_PARK_S)
-        self._call(t.vehicle.subscribe, v.vid, list(self._vars))
+        v.subscribed = False
+        self._subscribe(v)
         v.route = [edge]
         v.route_base = 0
         v.history = 0
@@ -319,13 +327,20 @@ class SumoBridge:
                 route.append(self._edges[(a, b)])
             except KeyError:
                 raise SimulationError(f"AGV {agv}: no SUMO edge for the move {a} -> {b}") from None
-        waits = [(route[k], legs[k][2]) for k in range(1, len(legs) - 1)
-                 if legs[k][2] > legs[k][1] + 1e-9]  # a stop only where the plan waits
-        v.pending = (route, waits, legs[0][2])
+        segments = _segments(route, [k for k in range(1, len(legs) - 1)
+                                     if legs[k][2] > legs[k][1] + 1e-9])
+        v.legs = []
+        for a, b, waits, forced in segments:
+            # a stop only where the plan waits; a leg after the first leaves at the planned
+            # departure from the cell where the previous leg ended
+            v.legs.append((route[a:b + 1], [(route[k], legs[k][2]) for k in waits], legs[a][2]))
+            self.forced_halts += forced
+        v.pending = v.legs.pop(0)
         v.cell = legs[-1][0]
         v.edge_in = route[-1]
         v.moving = True
         v.still_pt = None
+        self._subscribe(v)
         self._moving[agv] = v
         self._to_apply.append(v)
         self._still = None
@@ -435,6 +450,11 @@ class SumoBridge:
                 if (v is not None and v.moving and v.pending is None
                         and tr.vehicle.getRoadID(vid) == v.route[-1]
                         and len(tr.vehicle.getStops(vid, 2)) == 1):
+                    if v.legs:  # the end of a leg: the next one follows once it stands
+                        v.stopped_step = self._step
+                        v.pending = v.legs.pop(0)
+                        self._to_apply.append(v)
+                        continue
                     v.moving = False
                     v.stopped_step = self._step
                     del self._moving[v.agv]
@@ -465,24 +485,40 @@ class SumoBridge:
     def _check_separation(self, tr) -> None:
         """The smallest distance between AGV centres, exact over every step.
 
-        A check finds the closest pair that involves a moving AGV, ``d_now``; since two
-        centres approach each other by at most ``2 v_max`` per second, none of those pairs
-        can fall below the record ``r`` within the next ``(d_now - r) / (2 v_max step)``
-        steps, and those are skipped. Two standing AGVs cannot approach each other until one
-        is released, and every release forces a check at the next step. The record is
-        therefore the same as with a check at every step, at a fraction of the cost.
+        Pairs are found on a grid of square buckets of side :attr:`bucket_m` (two cell
+        pitches, :func:`closest_pair`): only AGVs in the same or neighbouring buckets are
+        compared, so a check costs O(n). Every pair closer than a bucket side is compared;
+        when none is and the record is still above a bucket side (the first steps of a
+        sparse fleet) all pairs are compared once.
+
+        A check finds the closest pair that involves a moving AGV, ``d_now`` (or the bound
+        "at least a bucket side"); since two centres approach each other by at most
+        ``2 v_max`` per second, none of those pairs can fall below the record ``r`` within
+        the next ``(d_now - r) / (2 v_max step)`` steps, and those are skipped. Two standing
+        AGVs cannot approach each other until one is released, and every release forces a
+        check at the next step. The record is therefore the same as with a check at every
+        step, at a fraction of the cost.
+
+        Only moving vehicles are subscribed (:meth:`drive` subscribes, the first check after
+        a stop computes the standing centre once and unsubscribes), so SUMO's batched answer
+        grows with the movers, not the fleet.
         """
         if len(self._vehicles) < 2:
             self._next_check = self._step + 10**9
             return
         results = tr.vehicle.getAllSubscriptionResults()
+        cell = self.bucket_m
         if self._still is None:
             # standing vehicles do not move: their centres are computed once per standstill
             ids, pts = [], []
             for v in self._vehicles.values():
-                if not v.moving and v.vid in results:
+                if not v.moving:
                     if v.still_pt is None:
-                        v.still_pt = self._centre(v, results[v.vid])
+                        res = results.get(v.vid)
+                        if res is None:
+                            continue
+                        v.still_pt = self._centre(v, res)
+                        self._unsubscribe(v)
                     ids.append(v.agv)
                     pts.append(v.still_pt)
             self._still_ids = ids
@@ -490,12 +526,10 @@ class SumoBridge:
             self._still = np.array(pts, dtype=float).reshape(-1, 2)
             self._still_min = math.inf
             if len(pts) > 1:
-                st = self._still
-                dd = np.hypot(st[:, None, 0] - st[None, :, 0], st[:, None, 1] - st[None, :, 1])
-                dd += _lower_inf(len(st))
-                k = int(dd.argmin())
-                self._still_min = float(dd.flat[k])
-                i, j = divmod(k, len(st))
+                d, i, j = _closest(self._still, cell=cell)
+                if math.isinf(d) and self.min_separation_m > cell:
+                    d, i, j = _all_pairs(self._still)
+                self._still_min = d
                 if self._still_min < self.min_separation_m:  # two standing AGVs too close
                     self.min_separation_m = self._still_min
                     self.min_separation_at = (self.time, *sorted((ids[i], ids[j])))
@@ -516,29 +550,40 @@ class SumoBridge:
                         ms, ms_pair = d, (movers[i].agv, agv)
         elif mpts:
             m = np.array(mpts)
+            exhaustive = self.min_separation_m > cell   # no record below a bucket side yet
             if len(m) > 1:
-                dm = np.hypot(m[:, None, 0] - m[None, :, 0], m[:, None, 1] - m[None, :, 1])
-                dm += _lower_inf(len(m))
-                k = int(dm.argmin())
-                i, j = divmod(k, len(m))
-                mm, mm_pair = float(dm.flat[k]), (movers[i].agv, movers[j].agv)
+                d, i, j = _closest(m, cell=cell)
+                if math.isinf(d):
+                    d, i, j = _all_pairs(m) if exhaustive else (cell, -1, -1)
+                mm, mm_pair = d, (movers[i].agv, movers[j].agv) if i >= 0 else None
             if len(self._still):
-                st = self._still
-                ds = np.hypot(m[:, None, 0] - st[None, :, 0], m[:, None, 1] - st[None, :, 1])
-                k = int(ds.argmin())
-                i, j = divmod(k, len(st))
-                ms, ms_pair = float(ds.flat[k]), (movers[i].agv, self._still_ids[j])
+                d, i, j = _closest(m, self._still, cell=cell)
+                if math.isinf(d):
+                    d, i, j = _all_pairs(m, self._still) if exhaustive else (cell, -1, -1)
+                ms, ms_pair = d, (movers[i].agv, self._still_ids[j]) if i >= 0 else None
         pair = mm_pair if mm <= ms else ms_pair
         now_min = min(mm, ms)
         if now_min < self.min_separation_m:
             self.min_separation_m = now_min
             if pair is not None:
                 self.min_separation_at = (self.time, *sorted(pair))
-        # a moving pair closes in at up to 2 v_max, a mover and a standing AGV at up to v_max
+        # a moving pair closes in at up to 2 v_max, a mover and a standing AGV at up to v_max;
+        # mm and ms are the closest distances, or a lower bound (a bucket side) of them
         record = self.min_separation_m
         skip = min((mm - record) / self._closing_per_step if math.isfinite(mm) else math.inf,
                    2.0 * (ms - record) / self._closing_per_step if math.isfinite(ms) else math.inf)
         self._next_check = self._step + max(1, int(skip) if math.isfinite(skip) else 1)
+
+    def _subscribe(self, v: _Vehicle) -> None:
+        # without the measurement nothing is subscribed: the bare replay is SUMO alone
+        if not v.subscribed and self.measure:
+            self._call(self._traci.vehicle.subscribe, v.vid, list(self._vars))
+            v.subscribed = True
+
+    def _unsubscribe(self, v: _Vehicle) -> None:
+        if v.subscribed and self.measure:
+            self._call(self._traci.vehicle.unsubscribe, v.vid)
+            v.subscribed = False
 
     def _centre(self, v: _Vehicle, res: dict) -> tuple[float, float]:
         tc = self._tc
@@ -561,7 +606,45 @@ class SumoBridge:
         return (ax + ux * pos, ay + uy * pos)
 
 
-@functools.lru_cache(maxsize=64)
+def _segments(route: Sequence[str], waits: Sequence[int]) -> list[tuple[int, int, list[int], int]]:
+    """Split a route (``route[0]``: the edge the vehicle stands on) into legs in which no
+    edge appears twice.
+
+    SUMO places a stop on the first occurrence of its edge after the previous stop, and
+    ``setStop`` on a lane and position where the vehicle already has a stop *changes* that
+    stop instead of adding one (``MSBaseVehicle::addTraciStop``). A plan that comes back to
+    an edge (wait in a pocket, step out, step back in) would so park the vehicle at the
+    first visit for good, and the simulation would wait for an arrival that never comes
+    while others are planned through the cell (measured: two AGVs 0.02 m apart). Legs
+    without repeated edges are unambiguous; they are given to SUMO one after another, each
+    once the vehicle stands at the end of the one before.
+
+    ``waits`` are the route indexes where the plan waits. A leg ends at the latest wait
+    that makes the next leg free of repeats; where there is none, at the cell before the
+    repeat (a *forced* halt: the vehicle stops there and leaves at the planned time).
+
+    Returns ``(first, last, waits inside, forced)`` per leg: the leg is ``route[first:last +
+    1]``, ``forced`` is 1 when the leg ends without a planned wait.
+    """
+    wait_set = set(waits)
+    out: list[tuple[int, int, list[int], int]] = []
+    start, seen = 0, {route[0]: 0}
+    for k in range(1, len(route)):
+        e = route[k]
+        if e in seen:
+            first_e = seen[e]   # e occurs once in route[start:k]
+            split = next((w for w in range(k - 1, first_e, -1) if w in wait_set), None)
+            forced = split is None
+            if forced:
+                split = k - 1
+            out.append((start, split, [w for w in waits if start < w < split], int(forced)))
+            start = split
+            seen = {route[j]: j for j in range(split, k)}
+        seen[e] = k
+    out.append((start, len(route) - 1, [w for w in waits if start < w < len(route) - 1], 0))
+    return out
+
+
 class _GuiTraci:
     """traci for sumo-gui, closed without waiting: the window stays open at the end (no
     ``--quit-on-end``) while the run writes its report and the command ends."""
@@ -577,7 +660,3 @@ class _GuiTraci:
     def close(self) -> None:
         self._mod.close(wait=False)
 
-
-def _lower_inf(n: int) -> np.ndarray:
-    """n x n: inf on and below the diagonal, 0 above (each pair counted once)."""
-    return np.where(np.triu(np.ones((n, n), dtype=bool), k=1), 0.0, np.inf)
