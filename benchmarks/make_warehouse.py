@@ -286,7 +286,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--rate-per-agv", type=float, default=11.5,
                    help="tasks per hour per AGV (default 11.5)")
     p.add_argument("--power-kw", type=float, default=1.2, help="charging power per point")
-    p.add_argument("--planner", default="pp-sipp")
+    p.add_argument("--planner", default="pp-iac")
     args = p.parse_args(argv)
     path = write(args.agvs, pathlib.Path(args.out), rate_per_agv=args.rate_per_agv,
                  power_kw=args.power_kw, planner=args.planner)
