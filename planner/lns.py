@@ -437,6 +437,17 @@ def improve(grid: Grid, agents: Sequence[Agent], plans: Mapping[int, Plan] | Ite
     ParameterError : an option out of range, a missing or mismatched plan.
     GridError, NoPathError : an agent's start or goal is blocked, or not connected.
     PlanningInterrupted : ``should_stop()`` returned True.
+
+    Examples
+    --------
+    >>> from planner.grid import Grid
+    >>> from planner.prioritized import prioritized_plan
+    >>> g = Grid.from_strings([".......", "...@.@.", ".@.@..@"])
+    >>> agents = [Agent(1, (2, 2), (6, 0)), Agent(2, (4, 0), (1, 0))]
+    >>> pp = prioritized_plan(g, agents, priority="distance", restarts=10, seed=0)
+    >>> r = improve(g, agents, pp.plans, time_limit=0.5, seed=0)
+    >>> r.sum_of_costs <= r.initial_sum_of_costs
+    True
     """
     t_begin = time.perf_counter()
     hs = _check_options(time_limit, neighbourhood_size, neighbourhoods, max_iterations,

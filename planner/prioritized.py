@@ -204,6 +204,31 @@ def prioritized_plan(grid: Grid, agents: Sequence[Agent], *,
     :class:`~planner.errors.GridError`, :class:`~planner.errors.NoPathError` for a goal not
     connected to its start); a planning failure is reported in the result; a stop request
     raises :class:`~planner.errors.PlanningInterrupted`.
+
+    Returns
+    -------
+    PPResult
+        ``solved``, ``plans`` (agent id -> Plan), ``order``, ``sum_of_costs``, ``makespan``,
+        ``restarts``; on failure ``failed_agent`` and ``reason``.
+
+    Raises
+    ------
+    ParameterError, GridError, NoPathError
+        Bad input (see above).
+    PlanningInterrupted
+        ``should_stop()`` returned True.
+
+    Examples
+    --------
+    Two AGVs cross in a corridor with a passing bay; the lower battery is planned first
+    (Eq. 1) and the other waits in the bay:
+
+    >>> from planner import Grid
+    >>> grid = Grid.from_strings(["......", "..@@.."])
+    >>> agents = [Agent(1, (0, 0), (5, 0), battery=30.0), Agent(2, (5, 1), (0, 1), battery=60.0)]
+    >>> r = prioritized_plan(grid, agents, connectivity=4)
+    >>> r.solved, r.order, r.sum_of_costs >= 5 + 7
+    (True, (1, 2), True)
     """
     t_begin = time.perf_counter()
     if planner not in PLANNERS:

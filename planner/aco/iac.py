@@ -142,6 +142,24 @@ def iac(grid: Grid, start: Cell, goal: Cell, *, connectivity: int = 8,
     :class:`~planner.errors.GridError` for a blocked or outside endpoint,
     :class:`~planner.errors.ParameterError` for an option out of range and
     :class:`~planner.errors.NoPathError` when the goal is unreachable.
+
+    Returns
+    -------
+    PathResult
+        ``cells``, ``length`` (cells; diagonal sqrt 2), ``history_best``, ``converged_at``.
+
+    Raises
+    ------
+    GridError, ParameterError, NoPathError, PlanningInterrupted
+        As above.
+
+    Examples
+    --------
+    >>> from planner import Grid
+    >>> grid = Grid.from_strings([".....", ".@@@.", "....."])
+    >>> r = iac(grid, (0, 0), (4, 2), connectivity=4, seed=1, ants=10, iterations=20)
+    >>> r.length, r.cells[0], r.cells[-1]
+    (6.0, (0, 0), (4, 2))
     """
     params = IACParams(ants=ants, iterations=iterations, alpha=alpha, beta=beta, rho=rho,
                        heuristic=heuristic, eta_scale=eta_scale, dead_end=dead_end,
