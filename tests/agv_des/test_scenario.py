@@ -680,7 +680,7 @@ def test_factory_20_layout():
     assert 50 <= s.grid.width <= 60 and 40 <= s.grid.height <= 50
     assert 8 <= len(s.stations) <= 12
     assert len(s.chargers) >= 3 and all(c.points >= 2 for c in s.chargers.values())
-    assert s.planner.name == "pp-sipp" and isinstance(s.fleet.initial_soc_pct, UniformSoc)
+    assert s.planner.name == "pp-iac" and isinstance(s.fleet.initial_soc_pct, UniformSoc)
     assert s.with_overrides(planner="pp-iac").planner.ants == 20
     # aisles: every free cell that is not a depot bay has a free neighbour in line on both
     # sides or is part of a 2-wide corridor (checked as: no free cell with free cells on
