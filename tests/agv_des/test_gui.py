@@ -10,6 +10,7 @@ from agv_des import cli
 from agv_des.sumo.gui import (STATE_COLOURS, GuiOptions, gui_command, gui_settings_xml,
                               options_of, write_gui_settings)
 from reports.log import STATES
+from tests.streams import FakeStream
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 
@@ -56,29 +57,16 @@ def test_gui_delay_needs_gui(tmp_path, capsys):
     assert "--gui-delay: only with --gui" in capsys.readouterr().err
 
 
-class _Tty:
-    def __init__(self, tty):
-        self.tty, self.text = tty, ""
-
-    def isatty(self):
-        return self.tty
-
-    def write(self, s):
-        self.text += s
-
-    def flush(self):
-        pass
-
 
 def test_run_progress_shows_simulated_time_and_tasks_on_a_terminal_only():
     from agv_des.commands.run import _Progress
 
-    tty = _Tty(True)
+    tty = FakeStream(True)
     with _Progress(3600.0, stream=tty) as bar:
         bar.update(1800.0, 12)
         bar.bar.refresh()
         assert "sim 0:30:00 / 1:00:00, 12 tasks done" in tty.text and " 50%" in tty.text
-    quiet = _Tty(False)
+    quiet = FakeStream(False)
     with _Progress(3600.0, stream=quiet) as bar:
         bar.update(1800.0, 12)
     assert quiet.text == ""

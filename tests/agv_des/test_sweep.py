@@ -23,6 +23,7 @@ from agv_des import cli, sweep as sweep_mod
 from agv_des.sweep import runners
 from agv_des.sweep import (SWEEP_WALL_COLUMNS, mean_ci, parse_fleet, parse_param_values,
                            recommend, summarize, t_quantile)
+from tests.streams import FakeStream
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 SCEN = ROOT / "scenarios"
@@ -604,24 +605,11 @@ def test_an_out_folder_that_cannot_be_made_is_one_line_before_any_work(make, mes
     assert message in err and err.count("\n") == 1 and "Traceback" not in err, err
 
 
-class _Tty:
-    def __init__(self, tty):
-        self.tty, self.text = tty, ""
-
-    def isatty(self):
-        return self.tty
-
-    def write(self, s):
-        self.text += s
-
-    def flush(self):
-        pass
-
 
 def test_progress_is_one_line_per_run_when_not_on_a_terminal():
     from agv_des.commands.sweep import _Progress
 
-    stream = _Tty(False)
+    stream = FakeStream(False)
     spec = sweep_mod.RunSpec(8, (), 0)
     with _Progress(4, 1, "toy", stream=stream) as bar:
         bar.update(sweep_mod.RunResult(spec, {"complete": True}))
@@ -636,7 +624,7 @@ def test_progress_is_one_line_per_run_when_not_on_a_terminal():
 def test_progress_is_a_bar_with_time_left_on_a_terminal():
     from agv_des.commands.sweep import _Progress
 
-    stream = _Tty(True)
+    stream = FakeStream(True)
     with _Progress(4, 1, "toy", stream=stream) as bar:
         bar.update(sweep_mod.RunResult(sweep_mod.RunSpec(8, (), 0), {"complete": True}))
         bar.bar.refresh()
