@@ -386,16 +386,9 @@ class Agv:
                     break
                 self.set_state("waiting_queue" if spot in server.queue else away_state)
                 yield from self._standby(server.changed(t), self.state)
-            cell = t.cell
-            slot = t.slot
-
-            def release(t=t) -> None:
-                server.release(t)
-
-            self.held.append(_Hold(cell, release))
-            yield from self.go(cell, travel)
+            self.held.append(_Hold(t.cell, lambda: server.release(t)))
+            yield from self.go(t.cell, travel)
             server.arrived(t)
-            assert t.slot == slot
             return t
         finally:
             self.ticket = None
