@@ -171,17 +171,25 @@ def _plain_row(row: Mapping) -> dict:
     return {str(k): plain(v) for k, v in row.items()}
 
 
+_HELD = {signal.SIGINT, signal.SIGTERM}
+
+
 @contextlib.contextmanager
 def _sigint_ignored() -> Iterator[None]:
-    """Ignore SIGINT while child processes start (they inherit it); main thread only."""
+    """While child processes start: SIGINT ignored (they inherit that), and SIGINT and
+    SIGTERM held pending, so that a stop request is handled only once the start is over and
+    the new process has its pid (a SIGTERM inside ``Process.start`` left a started child that
+    the sweep could not kill, holding the sweep's output pipes open). Main thread only."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_BLOCK, _HELD)
     try:
         yield
     finally:
         signal.signal(signal.SIGINT, old)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, _HELD)  # a pending signal is handled here
 
 
 def _ignore_sigint() -> None:
@@ -200,6 +208,7 @@ PRELOAD = ("numpy", "reports", "reports.plots", "matplotlib.backends.backend_agg
 
 def _pool_child(conn, fn: Callable[[RunTask], RunResult], task: RunTask) -> None:
     """A local worker: one run, its result sent back, then the process ends."""
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, _HELD)  # a spawned child inherits the mask
     _ignore_sigint()
     result = fn(task)
     try:
