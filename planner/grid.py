@@ -13,6 +13,18 @@ Move rule (one rule for every planner, A* included):
   classic Matlab ACO grid code; it is an explicit opt-in.
 
 Costs are in cells; multiply by :attr:`Grid.pitch` for metres.
+
+Headings (turning in place, a differential-drive AGV): the heading of a move is its index in
+:data:`MOVES_8` (and :data:`MOVES_4`, its first four), so a planner's move index ``m`` *is*
+the heading it gives the agent::
+
+    0 east (1, 0)    1 south (0, 1)    2 west (-1, 0)    3 north (0, -1)
+    4 (1, 1)         5 (-1, 1)         6 (-1, -1)        7 (1, -1)
+
+(``y`` grows downwards, as the rows of a map.) A rotation by the angle ``a`` costs
+``ceil(a / 90 * turn_steps)`` steps, :func:`turn_cost`: with ``turn_steps = 2`` a quarter
+turn costs 2 steps, a U-turn 4, a 45 degree turn 1 and a 135 degree turn 3. ``None`` is an
+unknown heading (any heading): the first move from it costs no turn.
 """
 
 from __future__ import annotations
@@ -36,6 +48,9 @@ __all__ = [
     "parse_map",
     "read_map",
     "moves",
+    "end_heading",
+    "heading",
+    "turn_cost",
 ]
 
 Cell = tuple[int, int]
@@ -44,6 +59,11 @@ SQRT2 = math.sqrt(2.0)
 #: Move offsets ``(dx, dy)`` in a fixed order; the order makes every planner deterministic.
 MOVES_4: tuple[Cell, ...] = ((1, 0), (0, 1), (-1, 0), (0, -1))
 MOVES_8: tuple[Cell, ...] = MOVES_4 + ((1, 1), (-1, 1), (-1, -1), (1, -1))
+
+#: Heading -> its angle in eighths of a full turn (45 degree units), counter-clockwise on
+#: the map as drawn: east 0, north-east 1, north 2, ... (a turn depends only on differences).
+_OCTANT = (0, 6, 4, 2, 7, 5, 3, 1)
+_HEADING = {d: i for i, d in enumerate(MOVES_8)}
 
 _FREE = frozenset(".GS")
 _BLOCKED = frozenset("@OTW")
@@ -56,6 +76,145 @@ def moves(connectivity: int) -> tuple[Cell, ...]:
     if connectivity == 8:
         return MOVES_8
     raise ParameterError(f"connectivity: expected 4 or 8, got {connectivity!r}")
+
+
+def heading(a: Cell, b: Cell) -> int:
+    """The heading (direction index, module docstring) of the move from ``a`` to ``b``.
+
+    Parameters
+    ----------
+    a, b : (x, y)
+        Neighbouring cells (orthogonal or diagonal), ``a != b``.
+
+    Returns
+    -------
+    int
+        0..3 for east, south, west, north; 4..7 for the diagonals, as in :data:`MOVES_8`.
+
+    Raises
+    ------
+    ParameterError
+        ``b`` is not one move away from ``a``.
+
+    Examples
+    --------
+    >>> heading((2, 2), (3, 2)), heading((2, 2), (2, 1)), heading((2, 2), (1, 3))
+    (0, 3, 5)
+    """
+    return _move_heading(a, b)
+
+
+def _move_heading(a: Cell, b: Cell) -> int:
+    d = _HEADING.get((int(b[0]) - int(a[0]), int(b[1]) - int(a[1])))
+    if d is None:
+        raise ParameterError(f"heading: {tuple(a)} -> {tuple(b)} is not one move")
+    return d
+
+
+def _check_heading(h: object, what: str = "heading") -> int | None:
+    if h is None:
+        return None
+    if isinstance(h, bool) or not isinstance(h, (int, np.integer)) or not 0 <= h < 8:
+        raise ParameterError(f"{what}: expected a direction index 0..7 or None, got {h!r}")
+    return int(h)
+
+
+def _check_turn_steps(turn_steps: object) -> int:
+    if isinstance(turn_steps, bool) or not isinstance(turn_steps, (int, np.integer)) \
+            or turn_steps < 0:
+        raise ParameterError(f"turn_steps: expected a non-negative integer, got {turn_steps!r}")
+    return int(turn_steps)
+
+
+def turn_cost(h_from: int | None, h_to: int, turn_steps: int) -> int:
+    """Steps to rotate in place from heading ``h_from`` to ``h_to``.
+
+    Parameters
+    ----------
+    h_from : int or None
+        The current heading (0..7); ``None`` (unknown, any) costs nothing.
+    h_to : int
+        The heading of the next move (0..7).
+    turn_steps : int
+        Steps of a 90 degree rotation, ``>= 0`` (0: omnidirectional).
+
+    Returns
+    -------
+    int
+        ``ceil(a / 90 * turn_steps)`` for the rotation angle ``a`` (0, 45, 90, 135 or 180
+        degrees; the shorter way round).
+
+    Raises
+    ------
+    ParameterError
+        A heading outside 0..7 or a negative ``turn_steps``.
+
+    Examples
+    --------
+    >>> turn_cost(0, 1, 2), turn_cost(0, 2, 2), turn_cost(0, 4, 3), turn_cost(None, 2, 2)
+    (2, 4, 2, 0)
+    """
+    turn_steps = _check_turn_steps(turn_steps)
+    h_to = _check_heading(h_to, "h_to")
+    if h_to is None:
+        raise ParameterError("h_to: expected a direction index 0..7, got None")
+    h_from = _check_heading(h_from, "h_from")
+    if h_from is None:
+        return 0
+    return _turn(h_from, h_to, turn_steps)
+
+
+def _turn(h_from: int, h_to: int, turn_steps: int) -> int:
+    eighths = (_OCTANT[h_from] - _OCTANT[h_to]) % 8
+    eighths = min(eighths, 8 - eighths)
+    # ceil(eighths * 45 / 90 * turn_steps) in integers
+    return (eighths * turn_steps + 1) // 2
+
+
+def turn_table(turn_steps: int) -> np.ndarray:
+    """``(9, 8)`` int64: row ``h`` the turn cost from heading ``h`` to each heading, row 8 the
+    unknown heading (zeros); what the compiled planners read."""
+    turn_steps = _check_turn_steps(turn_steps)
+    out = np.zeros((9, 8), dtype=np.int64)
+    for a in range(8):
+        for b in range(8):
+            out[a, b] = _turn(a, b, turn_steps)
+    out.setflags(write=False)
+    return out
+
+
+def end_heading(cells: Sequence[Cell], heading: int | None) -> int | None:
+    """The heading after following ``cells`` (a plan's cells) from the heading ``heading``.
+
+    Parameters
+    ----------
+    cells : sequence of (x, y)
+        Consecutive cells; a repeated cell is a wait.
+    heading : int or None
+        The heading before the first cell.
+
+    Returns
+    -------
+    int or None
+        The heading of the last real move, or ``heading`` if the cells never move.
+
+    Raises
+    ------
+    ParameterError
+        The last real move is not one move, or ``heading`` is not 0..7 or None.
+
+    Examples
+    --------
+    >>> end_heading([(0, 0), (1, 0), (1, 0), (1, 1), (1, 1)], None)
+    1
+    >>> end_heading([(0, 0), (0, 0)], 2)
+    2
+    """
+    start = _check_heading(heading)
+    for k in range(len(cells) - 1, 0, -1):
+        if tuple(cells[k]) != tuple(cells[k - 1]):
+            return _move_heading(cells[k - 1], cells[k])
+    return start
 
 
 @dataclass(frozen=True, eq=False)
