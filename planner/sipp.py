@@ -16,6 +16,28 @@ would be a collision in waiting. The heuristic is the exact step distance to the
 ignoring other agents (unit-cost BFS over the move rule), so it is admissible and
 consistent; ties on ``f`` go to the larger ``g``.
 
+Turning in place (``turn_steps > 0``, a differential-drive AGV; :mod:`planner.grid` for the
+headings and the cost). The heading is the direction of the last move; rotating from heading
+``h`` to the direction ``d`` of the next move costs ``turn_cost(h, d)`` steps, and the agent
+spends them *waiting on the turn cell*, before the move that needs them: the plan repeats
+that cell at least that many times, so the turn is reserved like any wait and lies inside
+the cell's safe interval. The goal has no final heading (the AGV stops there in whatever
+heading it arrived; a later trip starts from it), so arriving never costs a turn. An
+unknown start heading (``None``) makes the first move free.
+
+The search state becomes ``(cell, safe interval, heading)``. From a state reached at step
+``g`` with heading ``h``, the move ``u -> v`` in direction ``d`` departs at step
+``g + turn_cost(h, d)`` at the earliest and no later than the end of ``u``'s interval (the
+wait, turn included, must be safe), and reaches ``v`` with heading ``d``. The dominance
+argument of SIPP holds per heading: at a fixed cell, interval and heading the earliest
+arrival dominates every later one, since the agent can wait there without changing heading,
+and the earliest departure in direction ``d`` depends only on the arrival and the heading.
+A rotation straight from ``h`` to ``d`` is never slower than one through other headings
+(``ceil`` is subadditive), so only the heading of the last move matters. The heuristic
+(steps ignoring turns) stays admissible and consistent (a move costs at least one step), so
+the first goal state popped is the earliest arrival. ``turn_steps = 0`` collapses the heading
+away: one state per interval, the search of before, step for step.
+
 The search kernel is compiled with numba and reads the table's raw runs directly.
 """
 
@@ -27,10 +49,10 @@ import numpy as np
 from numba import njit
 
 from planner.errors import NoPathError, ParameterError
-from planner.grid import Cell, Grid, moves
+from planner.grid import Cell, Grid, _check_heading, _check_turn_steps, moves, turn_table
 from planner.reservations import FOREVER, NOBODY, Plan, ReservationTable
 
-__all__ = ["sipp", "avoid_mask", "check_request"]
+__all__ = ["sipp", "avoid_mask", "check_request", "turn_args"]
 
 _FOUND, _START_BLOCKED, _LIMIT, _EXHAUSTED = 0, 1, 2, 3
 
@@ -99,7 +121,12 @@ def _move_blocked(u, v, s, diagonal, width, cnt, lo, hi, ag, dt, own):
 
 
 @njit(cache=True)
-def _sipp_kernel(nbr, width, cnt, lo, hi, ag, dt, own, avoid, h, start, goal, t0, max_exp):
+def _sipp_kernel(nbr, width, cnt, lo, hi, ag, dt, own, avoid, h, start, goal, t0, max_exp,
+                 turns, slots, head0):
+    """The search. ``turns[r, m]``: the turn cost before move ``m`` from heading row ``r``
+    (row 8: unknown heading). State ``j * slots + q`` is safe interval ``j`` with heading
+    slot ``q``: 0 the start heading ``head0`` (its row), ``1 + m`` the heading of move ``m``;
+    ``slots == 1`` (no turning) collapses the heading away."""
     n = nbr.shape[0]
     k = nbr.shape[1]
     size = n + 1
@@ -109,10 +136,10 @@ def _sipp_kernel(nbr, width, cnt, lo, hi, ag, dt, own, avoid, h, start, goal, t0
     nint = np.zeros(n, dtype=np.int64)
     p_lo = np.empty(size, dtype=np.int64)
     p_hi = np.empty(size, dtype=np.int64)
-    p_g = np.empty(size, dtype=np.int64)
-    p_par = np.empty(size, dtype=np.int64)
     p_cell = np.empty(size, dtype=np.int64)
-    p_closed = np.zeros(size, dtype=np.uint8)
+    p_g = np.empty(size * slots, dtype=np.int64)
+    p_par = np.empty(size * slots, dtype=np.int64)
+    p_closed = np.zeros(size * slots, dtype=np.uint8)
     used = 0
     empty = np.empty(0, dtype=np.int64)
 
@@ -120,13 +147,14 @@ def _sipp_kernel(nbr, width, cnt, lo, hi, ag, dt, own, avoid, h, start, goal, t0
     m0 = _fill_intervals(start, cnt, lo, hi, ag, dt, own, t0, p_lo, p_hi, used)
     nint[start] = m0
     for j in range(used, used + m0):
-        p_g[j] = FOREVER
         p_cell[j] = start
+        for q in range(slots):
+            p_g[j * slots + q] = FOREVER
     used += m0
     s0 = -1
     for j in range(first[start], first[start] + m0):
         if p_lo[j] <= t0 and t0 <= p_hi[j]:
-            s0 = j
+            s0 = j * slots
     if s0 < 0:
         return _START_BLOCKED, empty, 0
     p_g[s0] = t0
@@ -141,9 +169,12 @@ def _sipp_kernel(nbr, width, cnt, lo, hi, ag, dt, own, avoid, h, start, goal, t0
         if p_closed[s]:
             continue
         p_closed[s] = 1
-        u = p_cell[s]
+        i = s // slots
+        q = s - i * slots
+        row = head0 if q == 0 else q - 1
+        u = p_cell[i]
         gu = p_g[s]
-        hi_u = p_hi[s]
+        hi_u = p_hi[i]
         if u == goal and hi_u == FOREVER:
             found = s
             break
@@ -160,26 +191,30 @@ def _sipp_kernel(nbr, width, cnt, lo, hi, ag, dt, own, avoid, h, start, goal, t0
                 mv = _fill_intervals(v, cnt, lo, hi, ag, dt, own, t0, p_lo, p_hi, used)
                 nint[v] = mv
                 for j in range(used, used + mv):
-                    p_g[j] = FOREVER
                     p_cell[j] = v
+                    for r in range(slots):
+                        p_g[j * slots + r] = FOREVER
                 used += mv
-            t_min = gu + 1
+            # the turn is a wait on u before the move: departure >= arrival + turn
+            t_min = gu + 1 + turns[row, m]
+            qv = 0 if slots == 1 else 1 + m
             for j in range(first[v], first[v] + nint[v]):
                 if p_lo[j] > t_max:
                     break
-                if p_hi[j] < t_min or p_closed[j]:
+                sj = j * slots + qv
+                if p_hi[j] < t_min or p_closed[sj]:
                     continue
                 a = t_min if t_min > p_lo[j] else p_lo[j]
                 b = t_max if t_max < p_hi[j] else p_hi[j]
                 t = a
                 while t <= b and _move_blocked(u, v, t - 1, m >= 4, width, cnt, lo, hi, ag, dt, own):
                     t += 1
-                if t > b or t >= p_g[j]:
+                if t > b or t >= p_g[sj]:
                     continue
-                p_g[j] = t
-                p_par[j] = s
+                p_g[sj] = t
+                p_par[sj] = s
                 counter += 1
-                heapq.heappush(heap, (t + h[v], -t, counter, j))
+                heapq.heappush(heap, (t + h[v], -t, counter, sj))
     if found < 0:
         return _EXHAUSTED, empty, expansions
     chain = []
@@ -192,8 +227,17 @@ def _sipp_kernel(nbr, width, cnt, lo, hi, ag, dt, own, avoid, h, start, goal, t0
         s = chain[i]
         until = p_g[chain[i - 1]] if i > 0 else p_g[s] + 1
         for t in range(p_g[s], until):
-            path[t - t0] = p_cell[s]
+            path[t - t0] = p_cell[s // slots]
     return _FOUND, path, expansions
+
+
+def turn_args(turn_steps: int, heading: int | None,
+              connectivity: int) -> tuple[np.ndarray, np.int64, np.int64]:
+    """``(turns, slots, head0)`` for :func:`_sipp_kernel` (shared with LNS)."""
+    turn_steps = _check_turn_steps(turn_steps)
+    head0 = _check_heading(heading)
+    slots = 1 if turn_steps == 0 else len(moves(connectivity)) + 1
+    return turn_table(turn_steps), np.int64(slots), np.int64(8 if head0 is None else head0)
 
 
 def avoid_mask(grid: Grid, avoid: object) -> np.ndarray:
@@ -265,11 +309,13 @@ def check_request(grid: Grid, start: Cell, goal: Cell, reservations: Reservation
 
 def sipp(grid: Grid, start: Cell, goal: Cell, *, reservations: ReservationTable | None = None,
          agent: int | None = None, start_time: int = 0, connectivity: int = 4,
-         avoid: object = None, max_expansions: int | None = None) -> Plan:
+         avoid: object = None, max_expansions: int | None = None, heading: int | None = None,
+         turn_steps: int = 0) -> Plan:
     """The earliest-arrival plan of ``agent`` from ``start`` (at ``start_time``) to ``goal``.
 
     Safe-interval path planning: optimal under the reservations, with waits where waiting
-    pays; the plan ends in the goal's last safe interval (the agent may stay there).
+    pays; the plan ends in the goal's last safe interval (the agent may stay there). With
+    ``turn_steps`` the agent turns in place, waiting on the turn cell (module docstring).
 
     Parameters
     ----------
@@ -289,6 +335,11 @@ def sipp(grid: Grid, start: Cell, goal: Cell, *, reservations: ReservationTable 
         Cells the plan must not enter (the start cells of lower-priority agents, Algorithm 1).
     max_expansions : int, optional
         A bound on the search (``NoPathError`` beyond it).
+    heading : int, optional
+        The agent's heading at ``start`` (:func:`planner.grid.heading`); ``None``: unknown,
+        the first move costs no turn.
+    turn_steps : int
+        Steps to rotate by 90 degrees (:func:`planner.grid.turn_cost`); 0: omnidirectional.
 
     Returns
     -------
@@ -308,9 +359,15 @@ def sipp(grid: Grid, start: Cell, goal: Cell, *, reservations: ReservationTable 
     >>> table.reserve(Plan(1, 0, [(2, 0), (2, 0), (3, 0), (4, 0)]))
     >>> sipp(grid, (0, 0), (3, 0), reservations=table, agent=2).cells  # waits one step at (1, 0)
     ((0, 0), (1, 0), (1, 0), (2, 0), (3, 0))
+
+    Turning: a quarter turn costs ``turn_steps`` steps of waiting at the corner:
+
+    >>> sipp(Grid.from_strings(["..", ".."]), (0, 0), (1, 1), turn_steps=2).cells
+    ((0, 0), (1, 0), (1, 0), (1, 0), (1, 1))
     """
     table, start, goal, t0 = check_request(grid, start, goal, reservations, start_time,
                                            connectivity)
+    turns, slots, head0 = turn_args(turn_steps, heading, connectivity)
     nbr, _ = grid.neighbor_table(connectivity)
     mask = avoid_mask(grid, avoid)
     h = table.step_distances(goal, connectivity)
@@ -321,7 +378,8 @@ def sipp(grid: Grid, start: Cell, goal: Cell, *, reservations: ReservationTable 
     cnt, lo, hi, ag = table.arrays()
     status, path, _ = _sipp_kernel(nbr, np.int64(grid.width), cnt, lo, hi, ag,
                                    np.int64(table.dt_steps), np.int64(_agent_key(agent)), mask, h,
-                                   np.int64(s), np.int64(g), np.int64(t0), limit)
+                                   np.int64(s), np.int64(g), np.int64(t0), limit, turns,
+                                   slots, head0)
     if status != _FOUND:
         kind = {_START_BLOCKED: "start", _LIMIT: "limit"}.get(status, "none")
         raise NoPathError(start, goal, agent=agent,

@@ -8,6 +8,15 @@ The goal counts when the agent can stay on it for good (from
 reservation (window included) the world no longer changes, so states later than that step
 are merged with the state at that step: the search space is finite and "no path" is proven.
 
+Turning in place (``turn_steps > 0``, the model of :mod:`planner.sipp`): the state is
+``(cell, step, heading)``, the heading that of the last move (unknown at the start when
+``heading`` is None). A move in direction ``d`` from heading ``h`` is one successor that
+waits ``turn_cost(h, d)`` steps on the cell (each of them free) and then moves; plain waits
+keep the heading. Any plan that waits ``w >= turn_cost`` steps before a move is a run of
+``w - turn_cost`` plain waits followed by that successor, so the search is still exhaustive
+and its first goal state the earliest arrival. With ``turn_steps = 0`` every heading is the
+same state: the search of before.
+
 It reads the table only through its public queries, independently of the compiled SIPP
 kernel, which makes it the cross-check of :func:`planner.sipp.sipp` in the tests (equal
 costs on every instance).
@@ -19,7 +28,7 @@ import bisect
 import heapq
 
 from planner.errors import NoPathError
-from planner.grid import Cell, Grid
+from planner.grid import Cell, Grid, _check_heading, _check_turn_steps, turn_table
 from planner.reservations import FOREVER, Plan, ReservationTable
 from planner.sipp import avoid_mask, check_request, explain_failure
 
@@ -29,13 +38,16 @@ __all__ = ["spacetime_astar"]
 def spacetime_astar(grid: Grid, start: Cell, goal: Cell, *,
                     reservations: ReservationTable | None = None, agent: int | None = None,
                     start_time: int = 0, connectivity: int = 4, avoid: object = None,
-                    max_expansions: int | None = None) -> Plan:
+                    max_expansions: int | None = None, heading: int | None = None,
+                    turn_steps: int = 0) -> Plan:
     """The earliest-arrival plan by space-time A* (the slow reference of SIPP).
 
     Parameters
     ----------
     grid, start, goal, reservations, agent, start_time, connectivity, avoid, max_expansions
         As :func:`planner.sipp.sipp`.
+    heading, turn_steps
+        As :func:`planner.sipp.sipp`: the start heading, the steps of a 90 degree turn.
 
     Returns
     -------
@@ -52,9 +64,16 @@ def spacetime_astar(grid: Grid, start: Cell, goal: Cell, *,
     >>> from planner import Grid
     >>> spacetime_astar(Grid.from_strings(["..."]), (0, 0), (2, 0)).cells
     ((0, 0), (1, 0), (2, 0))
+    >>> spacetime_astar(Grid.from_strings(["..."]), (1, 0), (2, 0), heading=2, turn_steps=1).cells
+    ((1, 0), (1, 0), (1, 0), (2, 0))
     """
     table, start, goal, t0 = check_request(grid, start, goal, reservations, start_time,
                                            connectivity)
+    turn_steps = _check_turn_steps(turn_steps)
+    head0 = _check_heading(heading)
+    # heading slot: 8 = unknown; without turning every state has slot 8
+    turns = turn_table(turn_steps).tolist()
+    slot0 = 8 if head0 is None or turn_steps == 0 else head0
     mask = avoid_mask(grid, avoid)
     h = table.step_distances(goal, connectivity)
     w = grid.width
@@ -89,16 +108,17 @@ def spacetime_astar(grid: Grid, start: Cell, goal: Cell, *,
     nbr, _ = grid.neighbor_table(connectivity)
     limit = max_expansions if max_expansions is not None else FOREVER
     s = grid.index(start)
-    heap = [(t0 + int(h[s]), -t0, 0, s, t0)]
-    key = (s, min(t0, still))
+    heap = [(t0 + int(h[s]), -t0, 0, s, t0, slot0)]
+    key = (s, min(t0, still), slot0)
     best = {key: t0}
-    parent: dict[tuple[int, int], tuple[int, int] | None] = {key: None}
-    closed: set[tuple[int, int]] = set()
+    # state -> (its parent state, the turn waits on the parent's cell before the move)
+    parent: dict[tuple[int, int, int], tuple[tuple[int, int, int], int] | None] = {key: None}
+    closed: set[tuple[int, int, int]] = set()
     counter = 0
     expansions = 0
     while heap:
-        _, _, _, u, t = heapq.heappop(heap)
-        key = (u, min(t, still))
+        _, _, _, u, t, q = heapq.heappop(heap)
+        key = (u, min(t, still), q)
         if key in closed or best[key] != t:
             continue
         closed.add(key)
@@ -108,26 +128,34 @@ def spacetime_astar(grid: Grid, start: Cell, goal: Cell, *,
         if expansions > limit:
             raise fail("limit")
         cu = (u % w, u // w)
-        for v in (u, *nbr[u].tolist()):
+        for m, v in enumerate((u, *nbr[u].tolist())):
             if v < 0:
                 continue
-            nxt = (v, min(t + 1, still))
-            if mask[v] or h[v] < 0 or nxt in closed or best.get(nxt, FOREVER) <= t + 1:
+            turn = 0 if m == 0 else turns[q][m - 1]
+            qv = q if m == 0 or turn_steps == 0 else m - 1
+            t1 = t + turn + 1
+            nxt = (v, min(t1, still), qv)
+            if mask[v] or h[v] < 0 or nxt in closed or best.get(nxt, FOREVER) <= t1:
                 continue
             cv = (v % w, v // w)
-            if not free(cv, t + 1) or (v != u and table.move_blocked(cu, cv, t, agent=agent)):
+            if not all(free(cu, t + i) for i in range(1, turn + 1)):
                 continue
-            best[nxt] = t + 1
-            parent[nxt] = key
+            if not free(cv, t1) or (v != u and table.move_blocked(cu, cv, t1 - 1, agent=agent)):
+                continue
+            best[nxt] = t1
+            parent[nxt] = (key, turn)
             counter += 1
-            heapq.heappush(heap, (t + 1 + int(h[v]), -(t + 1), counter, v, t + 1))
+            heapq.heappush(heap, (t1 + int(h[v]), -t1, counter, v, t1, qv))
     else:
         raise fail("none")
     chain = []
-    node: tuple[int, int] | None = key
+    node: tuple[int, int, int] | None = key
     while node is not None:
+        link = parent[node]
         chain.append(node[0])
-        node = parent[node]
+        if link is not None:
+            chain.extend([link[0][0]] * link[1])
+        node = None if link is None else link[0]
     chain.reverse()
     cells = [(c % w, c // w) for c in chain]
     return Plan(agent_id=agent, start_time=t0, cells=tuple(cells))
