@@ -44,6 +44,9 @@ Choices where the paper is vague, or ours:
   its start step (one reserved run), so that with dt >= 1 an earlier re-planned agent keeps
   the window around its departure; an arrived agent stays on its goal for good, and SIPP
   accepts a goal only in its last safe interval, as in prioritized planning;
+* turning in place (``turn_steps > 0``): the repairs are SIPP with headings (each agent
+  from its ``heading``, :mod:`planner.sipp`), so costs count the turn waits; the delays and
+  the lower bound stay the free-space step distances, which ignore turns (still bounds);
 * the weight update divides the gain by |A_s| (as the authors' code does) and keeps every
   weight above 1e-9 so that no heuristic is starved for good;
 * the reservation table is never rebuilt: a destroy releases the neighbourhood's runs, a
@@ -73,7 +76,7 @@ from planner.errors import ParameterError, PlanningInterrupted
 from planner.grid import Grid, moves
 from planner.prioritized import Agent, _check_batch, prioritized_plan
 from planner.reservations import FOREVER, Plan, ReservationTable
-from planner.sipp import _FOUND, _sipp_kernel
+from planner.sipp import _FOUND, _sipp_kernel, turn_args
 
 __all__ = ["LnsResult", "NEIGHBOURHOODS", "improve", "lns_plan", "warm_up"]
 
@@ -176,7 +179,8 @@ class _Search:
     """State of one call of :func:`improve`: paths as flat cell arrays, costs, the table."""
 
     def __init__(self, grid: Grid, agents: list[Agent], plans: dict[int, Plan], dt_steps: int,
-                 connectivity: int, rng: np.random.Generator, max_expansions: int | None) -> None:
+                 connectivity: int, rng: np.random.Generator, max_expansions: int | None,
+                 turn_steps: int = 0) -> None:
         self.grid = grid
         self.rng = rng
         self.table = ReservationTable(grid, dt_steps=dt_steps)
@@ -188,6 +192,7 @@ class _Search:
         self.ids = np.array([a.id for a in agents], dtype=np.int64)
         self.index = {a.id: i for i, a in enumerate(agents)}
         self.t0 = np.array([a.start_time for a in agents], dtype=np.int64)
+        self.turns = [turn_args(turn_steps, a.heading, connectivity) for a in agents]
         self.start = np.array([grid.index(a.start) for a in agents], dtype=np.int64)
         self.goal = np.array([grid.index(a.goal) for a in agents], dtype=np.int64)
         dist = _check_batch(grid, agents, self.table, connectivity)
@@ -301,7 +306,8 @@ class _Search:
             cnt, lo, hi, ag = self.table.arrays()
             status, path, _ = _sipp_kernel(
                 self.nbr, self.width, cnt, lo, hi, ag, self.dt, self.ids[i], self.no_avoid,
-                self.h[i], self.start[i], self.goal[i], self.t0[i], self.max_expansions)
+                self.h[i], self.start[i], self.goal[i], self.t0[i], self.max_expansions,
+                *self.turns[i])
             if status != _FOUND:
                 ok = False
                 break
@@ -404,7 +410,7 @@ def improve(grid: Grid, agents: Sequence[Agent], plans: Mapping[int, Plan] | Ite
             neighbourhoods: Sequence[str] = NEIGHBOURHOODS, seed: object = None,
             dt_steps: int = 0, connectivity: int = 4, max_iterations: int | None = None,
             reaction_factor: float = 0.01, max_expansions: int | None = None,
-            should_stop: Callable[[], bool] | None = None) -> LnsResult:
+            should_stop: Callable[[], bool] | None = None, turn_steps: int = 0) -> LnsResult:
     """Lower the sum of costs of collision-free ``plans`` by MAPF-LNS (module docstring).
 
     Parameters
@@ -426,6 +432,9 @@ def improve(grid: Grid, agents: Sequence[Agent], plans: Mapping[int, Plan] | Ite
     should_stop : called before every round; when it returns True the search stops with
         :class:`~planner.errors.PlanningInterrupted`, whose ``result`` is the current
         :class:`LnsResult`.
+    turn_steps : the steps of a 90 degree turn in place (:func:`planner.grid.turn_cost`);
+        the repairs plan each agent from its ``heading`` with the turns as waits (SIPP with
+        headings). 0, the default: omnidirectional. The lower bound ignores turns.
 
     Returns
     -------
@@ -463,7 +472,8 @@ def improve(grid: Grid, agents: Sequence[Agent], plans: Mapping[int, Plan] | Ite
     given = _as_plan_map(plans, agents)
     deadline = t_begin + float(time_limit)
     search = _Search(grid, agents, given, dt_steps, connectivity,
-                     np.random.default_rng(seed), max_expansions)  # type: ignore[arg-type]
+                     np.random.default_rng(seed), max_expansions,  # type: ignore[arg-type]
+                     turn_steps)
     initial = int(search.cost.sum())
     lower = int(search.lb.sum())
     size = min(int(neighbourhood_size), len(agents))
@@ -512,13 +522,14 @@ def lns_plan(grid: Grid, agents: Sequence[Agent], *, time_limit: float, dt_steps
              seed: int | None = None, neighbourhood_size: int = 8,
              neighbourhoods: Sequence[str] = NEIGHBOURHOODS, max_iterations: int | None = None,
              reaction_factor: float = 0.01,
-             should_stop: Callable[[], bool] | None = None) -> LnsResult:
+             should_stop: Callable[[], bool] | None = None, turn_steps: int = 0) -> LnsResult:
     """Prioritized planning (SIPP) followed by :func:`improve` within one ``time_limit``.
 
     PP gets the whole limit (``priority`` and ``restarts`` as in
     :func:`planner.prioritized.prioritized_plan`, on a fresh table with ``dt_steps``); LNS
-    gets what remains. ``seed`` seeds both through child streams. The result's
-    ``initial_sum_of_costs`` is PP's and ``pp_seconds`` its time; ``seconds`` covers both.
+    gets what remains. ``seed`` seeds both through child streams; ``turn_steps`` goes to
+    both. The result's ``initial_sum_of_costs`` is PP's and ``pp_seconds`` its time;
+    ``seconds`` covers both.
 
     Raises :class:`~planner.errors.PlanningFailed` when PP finds no solution (LNS needs one to
     start from), :class:`~planner.errors.PlanningInterrupted` on a stop request, and the
@@ -538,7 +549,8 @@ def lns_plan(grid: Grid, agents: Sequence[Agent], *, time_limit: float, dt_steps
     pp = prioritized_plan(grid, agents, reservations=table, connectivity=connectivity,
                           priority=priority, restarts=restarts,
                           seed=pp_seed,  # type: ignore[arg-type]
-                          time_limit=time_limit, commit=False, should_stop=should_stop)
+                          time_limit=time_limit, commit=False, should_stop=should_stop,
+                          turn_steps=turn_steps)
     pp.raise_for_failure()
     left = time_limit - (time.perf_counter() - t_begin)
     if left <= 0:
@@ -551,7 +563,8 @@ def lns_plan(grid: Grid, agents: Sequence[Agent], *, time_limit: float, dt_steps
     res = improve(grid, agents, pp.plans, time_limit=left, neighbourhood_size=neighbourhood_size,
                   neighbourhoods=neighbourhoods, seed=lns_seed, dt_steps=dt_steps,
                   connectivity=connectivity, max_iterations=max_iterations,
-                  reaction_factor=reaction_factor, should_stop=should_stop)
+                  reaction_factor=reaction_factor, should_stop=should_stop,
+                  turn_steps=turn_steps)
     shift = pp.seconds
     return LnsResult(res.plans, res.sum_of_costs, res.initial_sum_of_costs, res.lower_bound,
                      res.iterations, res.improvements, time.perf_counter() - t_begin, res.uses,

@@ -40,7 +40,7 @@ import numpy as np
 from numba import njit
 
 from planner.errors import NoPathError, ParameterError, PlanningFailed, PlanningInterrupted
-from planner.grid import Cell, Grid, moves
+from planner.grid import Cell, Grid, _check_heading, _check_turn_steps, moves
 from planner.priority import PRIORITIES, priority_order
 from planner.reservations import Plan, ReservationTable
 from planner.sipp import sipp
@@ -65,13 +65,16 @@ _OPTIONS = {
 @dataclass(frozen=True)
 class Agent:
     """One AGV to plan: ``start`` and ``goal`` are ``(x, y)`` cells, ``battery`` the remaining
-    charge (any unit, lower plans first), ``start_time`` the absolute step it leaves its start."""
+    charge (any unit, lower plans first), ``start_time`` the absolute step it leaves its start,
+    ``heading`` its heading there (:func:`planner.grid.heading`; None: unknown), which
+    matters only when the planner turns in place (``turn_steps``)."""
 
     id: int
     start: Cell
     goal: Cell
     battery: float | None = None
     start_time: int = 0
+    heading: int | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.id, bool) or not isinstance(self.id, (int, np.integer)):
@@ -91,6 +94,7 @@ class Agent:
             raise ParameterError(f"agent {self.id}: start_time: expected an integer step, got {self.start_time!r}")
         object.__setattr__(self, "id", int(self.id))
         object.__setattr__(self, "start_time", int(self.start_time))
+        object.__setattr__(self, "heading", _check_heading(self.heading, f"agent {self.id}: heading"))
 
 
 @dataclass(frozen=True)
@@ -177,7 +181,8 @@ def prioritized_plan(grid: Grid, agents: Sequence[Agent], *,
                      restarts: int = 0, seed: int | None = None, time_limit: float | None = None,
                      commit: bool = True, avoid_starts: bool = True,
                      should_stop: Callable[[], bool] | None = None,
-                     colony_cache: "ColonyCache | None" = None, **options: object) -> PPResult:
+                     colony_cache: "ColonyCache | None" = None, turn_steps: int = 0,
+                     **options: object) -> PPResult:
     """Plan ``agents`` one after another in priority order (Algorithm 1).
 
     ``reservations`` holds the higher-priority traffic already planned (parked AGVs
@@ -198,7 +203,9 @@ def prioritized_plan(grid: Grid, agents: Sequence[Agent], *,
     options of :func:`planner.pp_iac.pp_iac` for iac). ``colony_cache`` (iac only): a
     :class:`planner.pp_iac.ColonyCache` of ``grid`` that the caller keeps for a whole
     simulation, so that the colony reuses its tables, pheromone and routes across batches
-    (None: every batch starts from scratch, as before).
+    (None: every batch starts from scratch, as before). ``turn_steps``: the steps of a 90
+    degree turn in place (:func:`planner.grid.turn_cost`; 0, the default: omnidirectional);
+    each agent starts from its ``heading`` and Best-traj places the turns as waits.
 
     Input errors raise (:class:`~planner.errors.ParameterError`,
     :class:`~planner.errors.GridError`, :class:`~planner.errors.NoPathError` for a goal not
@@ -229,6 +236,13 @@ def prioritized_plan(grid: Grid, agents: Sequence[Agent], *,
     >>> r = prioritized_plan(grid, agents, connectivity=4)
     >>> r.solved, r.order, r.sum_of_costs >= 5 + 7
     (True, (1, 2), True)
+
+    Turning in place: agent 2 faces east (heading 0) and must turn round (2 x 2 steps) first:
+
+    >>> agents = [Agent(1, (0, 0), (5, 0), heading=0), Agent(2, (5, 1), (4, 1), heading=0)]
+    >>> r = prioritized_plan(grid, agents, priority="given", turn_steps=2)
+    >>> r.plans[1].cost, r.plans[2].cost
+    (5, 5)
     """
     t_begin = time.perf_counter()
     if planner not in PLANNERS:
@@ -247,6 +261,7 @@ def prioritized_plan(grid: Grid, agents: Sequence[Agent], *,
         unknown = sorted(set(options) - allowed)
         if unknown:
             raise ParameterError(f"planner {planner!r}: unknown option(s) {', '.join(unknown)}")
+    turn_steps = _check_turn_steps(turn_steps)
     if colony_cache is not None and planner != "iac":
         raise ParameterError(f"colony_cache: only planner 'iac' uses it, not {planner!r}")
     if colony_cache is not None and getattr(colony_cache, "grid", None) is not grid:
@@ -311,7 +326,7 @@ def prioritized_plan(grid: Grid, agents: Sequence[Agent], *,
                     table._restore(snapshot)
                     raise PlanningInterrupted(f"prioritized planning interrupted by a stop "
                                               f"request before agent {i} (attempt {used + 1})")
-                kwargs = dict(options)
+                kwargs = dict(options, turn_steps=turn_steps, heading=a.heading)
                 if planner == "iac":
                     kwargs["deadline"] = deadline
                     kwargs["should_stop"] = should_stop
