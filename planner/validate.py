@@ -11,7 +11,11 @@ cell for good after ``end_time``. The checks, with dt the safety window of Eq. 2
 * vertex conflicts within the window: two agents on one cell at steps at most dt apart;
 * swap conflicts: two agents exchanging cells in one step;
 * diagonal crossings (8-connected): the two diagonals of one 2x2 block traversed with
-  departures at most dt apart.
+  departures at most dt apart;
+* turns (when ``turn_steps`` is given, > 0): before a move whose direction differs from the
+  heading (the direction of the previous move; the agent's ``heading`` at the start, when
+  ``agents`` give one), the plan waits on the turn cell at least
+  :func:`planner.grid.turn_cost` steps. An unknown start heading allows any first move.
 
 :func:`validate` raises :class:`~planner.errors.ValidationError` for the earliest violation
 (``agent`` and ``t`` set: ``t`` is the step at which the later agent is on the cell, or at
@@ -26,7 +30,7 @@ from typing import Iterable, Mapping, NamedTuple, Sequence
 import numpy as np
 
 from planner.errors import ParameterError, ValidationError
-from planner.grid import Cell, Grid, moves
+from planner.grid import Cell, Grid, _check_turn_steps, _move_heading, _turn, moves
 from planner.reservations import FOREVER, Plan
 
 __all__ = ["Violation", "validate", "violations"]
@@ -55,13 +59,14 @@ def _as_plans(plans: Mapping[object, Plan] | Iterable[Plan]) -> list[Plan]:
 
 def violations(grid: Grid, plans: Mapping[object, Plan] | Iterable[Plan], *,
                agents: Sequence[object] | None = None, connectivity: int = 4,
-               dt_steps: int = 0) -> list[Violation]:
+               dt_steps: int = 0, turn_steps: int = 0) -> list[Violation]:
     """Every violation, sorted by step (see the module docstring for the rules).
 
     ``agents`` are objects with ``id``, ``start``, ``goal`` and optionally ``start_time``
-    (e.g. :class:`planner.prioritized.Agent`).
+    and ``heading`` (e.g. :class:`planner.prioritized.Agent`).
     """
     moves(connectivity)
+    turn_steps = _check_turn_steps(turn_steps)
     if isinstance(dt_steps, bool) or not isinstance(dt_steps, (int, np.integer)) or dt_steps < 0:
         raise ParameterError(f"dt_steps: expected a non-negative integer, got {dt_steps!r}")
     dt = int(dt_steps)
@@ -85,6 +90,11 @@ def violations(grid: Grid, plans: Mapping[object, Plan] | Iterable[Plan], *,
                 found.append(Violation(p.end_time, a.id, "goal",
                                        f"agent {a.id}: plan ends at {p.cells[-1]}, expected the goal "
                                        f"{tuple(a.goal)}"))
+
+    if turn_steps:
+        headings = {a.id: getattr(a, "heading", None) for a in agents or ()}
+        for p in items:
+            found.extend(_turn_violations(grid, p, headings.get(p.agent_id), turn_steps))
 
     occupancy: dict[Cell, list[tuple[int, int, int, object]]] = defaultdict(list)
     moved: dict[tuple[Cell, Cell, int], object] = {}
@@ -157,9 +167,36 @@ def violations(grid: Grid, plans: Mapping[object, Plan] | Iterable[Plan], *,
     return found
 
 
+def _turn_violations(grid: Grid, plan: Plan, heading: int | None,
+                     turn_steps: int) -> list[Violation]:
+    """The moves of ``plan`` that turn without waiting long enough on the turn cell."""
+    out = []
+    arrived = 0     # index in the cells at which the agent reached its current cell
+    cells = plan.cells
+    for k in range(len(cells) - 1):
+        u, v = cells[k], cells[k + 1]
+        if u == v or not grid.in_bounds(u) or not grid.in_bounds(v):
+            continue
+        try:
+            d = _move_heading(u, v)
+        except ParameterError:
+            continue    # not a move at all: the continuity check reports it
+        if heading is not None:
+            need = _turn(heading, d, turn_steps)
+            if k - arrived < need:
+                t = plan.start_time + k
+                out.append(Violation(t, plan.agent_id, "turn",
+                                     f"agent {plan.agent_id} at t={t}: turns from heading "
+                                     f"{heading} to {d} on {u} after waiting {k - arrived} "
+                                     f"step(s), needs {need} (turn_steps={turn_steps})"))
+        heading = d
+        arrived = k + 1
+    return out
+
+
 def validate(grid: Grid, plans: Mapping[object, Plan] | Iterable[Plan], *,
              agents: Sequence[object] | None = None, connectivity: int = 4,
-             dt_steps: int = 0) -> None:
+             dt_steps: int = 0, turn_steps: int = 0) -> None:
     """Check plans against the conflict model; the test oracle of every planner.
 
     Parameters
@@ -174,6 +211,10 @@ def validate(grid: Grid, plans: Mapping[object, Plan] | Iterable[Plan], *,
         The move rule.
     dt_steps : int
         The safety window: a cell is blocked for others ``dt_steps`` steps either side.
+    turn_steps : int
+        When > 0, every change of direction must wait the turn's steps on the turn cell
+        (:func:`planner.grid.turn_cost`; the start heading is the agent's, if any). 0, the
+        default: turns are not checked.
 
     Returns
     -------
@@ -182,7 +223,8 @@ def validate(grid: Grid, plans: Mapping[object, Plan] | Iterable[Plan], *,
     Raises
     ------
     ValidationError
-        The earliest violation (illegal move, vertex, swap or crossing conflict, window).
+        The earliest violation (illegal move, vertex, swap or crossing conflict, window,
+        a turn without its wait).
 
     Examples
     --------
@@ -193,8 +235,13 @@ def validate(grid: Grid, plans: Mapping[object, Plan] | Iterable[Plan], *,
     Traceback (most recent call last):
     ...
     planner.errors.ValidationError: ...
+    >>> validate(grid, [Plan(1, 0, [(0, 0), (1, 0), (0, 0)])], turn_steps=1)
+    Traceback (most recent call last):
+    ...
+    planner.errors.ValidationError: agent 1 at t=1: turns from heading 0 to 2 on (1, 0) ...
     """
-    found = violations(grid, plans, agents=agents, connectivity=connectivity, dt_steps=dt_steps)
+    found = violations(grid, plans, agents=agents, connectivity=connectivity, dt_steps=dt_steps,
+                       turn_steps=turn_steps)
     if found:
         v = found[0]
         more = f" (and {len(found) - 1} more)" if len(found) > 1 else ""
