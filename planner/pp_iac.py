@@ -16,6 +16,24 @@ dt of Eq. 2, no swap, no diagonal crossing). The loop, per agent:
    first, or the first cell a greedy follower cannot enter in time) and the loop goes back
    to 1, at most ``attempts`` times, unless the obstacle would be its start or goal.
 
+Turning in place (``turn_steps > 0``, the model of :mod:`planner.sipp`): the AGV starts
+from its ``heading`` and waits on each turn cell for the turn's steps before the move that
+needs them. The route's own schedule (the reference for ``max_wait`` and for the
+conflicting point) is the route with those turn waits in it, so turning is not counted as
+waiting for traffic; the timing SIPP and the greedy follower place the turns as waits that
+must lie inside the turn cell's safe interval.
+
+The colony still chooses its route by length alone (the paper's Algorithm 2: eta and the
+pheromone deposit are per cell and move, the tour length is the fitness). Preferring fewer
+turns would pay with turns: of two routes of one length, the one with fewer corners arrives
+earlier. It is not done in the colony because an ant's choice would then depend on its
+heading, i.e. the pheromone and eta would have to live on (cell, heading, move) states, a
+different colony and no longer the paper's; and because the timing already straightens the
+route where it can: SIPP with headings picks, within the route's corridor (``corridor``
+cells around it), the plan that arrives first, turns included, so a zig-zag route on open
+floor is timed as the plan with fewer corners that the corridor holds. With
+``turn_steps == 0`` nothing of this changes a choice.
+
 The cheapest timed plan found is returned; it is conflict-free by construction (SIPP checks
 every step against the table; the validator confirms it in the tests) but not optimal: the
 route ignores time and repairs are local. Failure raises
@@ -46,10 +64,11 @@ import numpy as np
 from numba import njit
 
 from planner.errors import NoPathError, ParameterError, PlanningInterrupted
-from planner.grid import Cell, Grid, moves
+from planner.grid import (Cell, Grid, _check_heading, _check_turn_steps, _move_heading, _turn,
+                          moves)
 from planner.reservations import FOREVER, Plan, ReservationTable
 from planner.sipp import (_fill_intervals, _move_blocked, _agent_key, avoid_mask,
-                          check_request, explain_failure, sipp)
+                          check_request, explain_failure, sipp, turn_args)
 
 __all__ = ["ColonyCache", "pp_iac"]
 
@@ -221,10 +240,13 @@ def _seed_for(seed: object, agent: object, attempt: int) -> object:
 class _Timer:
     """Follows a route through the reservations, step by step."""
 
-    def __init__(self, table: ReservationTable, agent: object, t0: int) -> None:
+    def __init__(self, table: ReservationTable, agent: object, t0: int, *,
+                 heading: int | None = None, turn_steps: int = 0) -> None:
         self.table = table
         self.agent = agent
         self.t0 = t0
+        self.heading = heading
+        self.turn_steps = turn_steps
         self._iv: dict[Cell, tuple[list[int], list[int]]] = {}
         self._still: int | None = None
 
@@ -244,14 +266,16 @@ class _Timer:
         return i >= 0 and t <= iv[1][i]
 
     def conflict(self, route: tuple[Cell, ...], goal_from: int) -> Cell:
-        """The conflicting point of ``route``: the first cell a greedy follower (move when
-        possible, wait while its own cell stays free) cannot enter in time."""
+        """The conflicting point of ``route``: the first cell a greedy follower (turn, then
+        move when possible, wait while its own cell stays free) cannot enter in time."""
         table = self.table
         cnt, lo, hi, ag = table.arrays()
         scratch = np.empty(2 * (int(cnt.max()) + 2), dtype=np.int64)
+        turns, _, head0 = turn_args(self.turn_steps, self.heading, 8)
         k = _follow(_flat(table.grid, route), np.int64(self.t0), np.int64(goal_from),
                     np.int64(self.still), cnt, lo, hi, ag, np.int64(table.dt_steps),
-                    np.int64(_agent_key(self.agent)), np.int64(table.grid.width), scratch)
+                    np.int64(_agent_key(self.agent)), np.int64(table.grid.width), scratch,
+                    turns, head0)
         return route[k]
 
 
@@ -260,7 +284,8 @@ def pp_iac(grid: Grid, start: Cell, goal: Cell, *, reservations: ReservationTabl
            avoid: object = None, seed: object = None, attempts: int = 10,
            max_wait: int | None = 0, corridor: int = 1, deadline: float | None = None,
            should_stop: Callable[[], bool] | None = None,
-           colony_cache: ColonyCache | None = None, **colony: object) -> Plan:
+           colony_cache: ColonyCache | None = None, heading: int | None = None,
+           turn_steps: int = 0, **colony: object) -> Plan:
     """A conflict-free plan from an IAC route repaired by waits and obstacles (module doc).
 
     ``attempts`` bounds the IAC routes tried, ``max_wait`` the steps of waiting and side
@@ -271,7 +296,16 @@ def pp_iac(grid: Grid, start: Cell, goal: Cell, *, reservations: ReservationTabl
     which no new attempt starts. ``should_stop`` is asked before each attempt and by the
     colony between its chunks of iterations; True raises
     :class:`~planner.errors.PlanningInterrupted`. ``colony_cache``: a :class:`ColonyCache`
-    of this grid, kept across calls (None: every call starts from scratch).
+    of this grid, kept across calls (None: every call starts from scratch). ``heading`` and
+    ``turn_steps``: the start heading and the steps of a 90 degree turn in place, as for
+    :func:`planner.sipp.sipp` (0: omnidirectional).
+
+    >>> from planner import Grid
+    >>> from planner.validate import validate
+    >>> grid = Grid.from_strings(["....", "....", "...."])
+    >>> plan = pp_iac(grid, (0, 0), (3, 2), heading=0, turn_steps=2, seed=1)
+    >>> plan.cost, validate(grid, [plan], turn_steps=2)   # 5 moves and one quarter turn
+    (7, None)
     """
     iac = _colony()
     allowed = _colony_options()
@@ -293,6 +327,8 @@ def pp_iac(grid: Grid, start: Cell, goal: Cell, *, reservations: ReservationTabl
         raise ParameterError("colony_cache: the cache belongs to another grid")
     table, start, goal, t0 = check_request(grid, start, goal, reservations, start_time,
                                            connectivity)
+    turn_steps = _check_turn_steps(turn_steps)
+    heading = _check_heading(heading)
     mask = avoid_mask(grid, avoid)
 
     def fail(kind: str, detail: str = "") -> NoPathError:
@@ -300,7 +336,7 @@ def pp_iac(grid: Grid, start: Cell, goal: Cell, *, reservations: ReservationTabl
                                            avoid=mask, status=kind)
         return NoPathError(start, goal, agent=agent, reason=reason)
 
-    timer = _Timer(table, agent, t0)
+    timer = _Timer(table, agent, t0, heading=heading, turn_steps=turn_steps)
     if not timer.free(start, t0):
         raise fail("start")
     if mask[grid.index(goal)]:
@@ -342,19 +378,22 @@ def pp_iac(grid: Grid, start: Cell, goal: Cell, *, reservations: ReservationTabl
             outside[nbr[~outside][nbr[~outside] >= 0]] = False
         try:
             plan = sipp(grid, start, goal, reservations=table, agent=agent, start_time=t0,
-                        connectivity=connectivity, avoid=outside | mask.astype(bool))
+                        connectivity=connectivity, avoid=outside | mask.astype(bool),
+                        heading=heading, turn_steps=turn_steps)
         except NoPathError:
             plan = None
             point = timer.conflict(tuple(route), goal_from)
         else:
             if best is None or plan.cost < best.cost:
                 best = plan
-            waits = plan.cost - (len(route) - 1)
+            # the route's own schedule: its moves and its turns, no waiting for traffic
+            own = _with_turns(tuple(route), heading, turn_steps)
+            waits = plan.cost - (len(own) - 1)
             if max_wait is None or waits <= max_wait:
                 # the cheapest timed plan so far: a detour without waits must not beat a
                 # shorter route with a short wait found on an earlier attempt
                 return best
-            point = _deviation(plan, tuple(route))
+            point = _deviation(plan, own)
         if point in (start, goal) or point in obstacles:
             why = (f"the IAC route conflicts with higher-priority traffic at {point}, which "
                    f"cannot become an obstacle (pp-iac)")
@@ -366,6 +405,22 @@ def pp_iac(grid: Grid, start: Cell, goal: Cell, *, reservations: ReservationTabl
     if best is not None:
         return best
     raise fail("none", why)
+
+
+def _with_turns(route: tuple[Cell, ...], heading: int | None,
+                turn_steps: int) -> tuple[Cell, ...]:
+    """``route`` with each turn's waits on its turn cell: the schedule of an AGV that meets
+    no traffic (``route`` itself when ``turn_steps`` is 0)."""
+    if not turn_steps:
+        return route
+    out = [route[0]]
+    for u, v in zip(route, route[1:]):
+        d = _move_heading(u, v)
+        if heading is not None:
+            out.extend([u] * _turn(heading, d, turn_steps))
+        out.append(v)
+        heading = d
+    return tuple(out)
 
 
 def _deviation(plan: Plan, route: tuple[Cell, ...]) -> Cell:
@@ -490,25 +545,52 @@ def _next_free(c, t, cnt, lo, hi, ag, dt, own, t0, scratch):
 
 
 @njit(cache=True)
-def _follow(route, t0, goal_from, still, cnt, lo, hi, ag, dt, own, width, scratch):
+def _direction(u, v, width):
+    """The heading (:mod:`planner.grid`, the MOVES_8 order) of the move between flat cells."""
+    dx = v % width - u % width
+    dy = v // width - u // width
+    if dy == 0:
+        return 0 if dx > 0 else 2
+    if dx == 0:
+        return 1 if dy > 0 else 3
+    if dy > 0:
+        return 4 if dx > 0 else 5
+    return 6 if dx < 0 else 7
+
+
+@njit(cache=True)
+def _follow(route, t0, goal_from, still, cnt, lo, hi, ag, dt, own, width, scratch, turns,
+            head0):
     """:meth:`_Timer.conflict` compiled: the index in ``route`` (flat cells) of the first
     cell the greedy follower cannot enter in time (the last index if it arrives).
 
-    Waits jump from one possible departure to the next (the next step the cell ahead is
-    free; for the goal, the step from which it can be kept), so a long wait costs a few
-    interval look-ups, not one check per step."""
+    Before each move the follower turns: it stays on its cell until ``turns[heading, d]``
+    steps after its arrival there (``heading`` 8: unknown, free), and fails on the next
+    cell if its own does not stay free that long. Waits jump from one possible departure to
+    the next (the next step the cell ahead is free; for the goal, the step from which it
+    can be kept), so a long wait costs a few interval look-ups, not one check per step."""
     n = route.shape[0]
     t = t0
     i = 0
+    arrived = t0
+    head = head0
     while i < n - 1:
         u, v = route[i], route[i + 1]
         into_goal = i + 1 == n - 1
-        diagonal = (u % width != v % width) and (u // width != v // width)
+        d = _direction(u, v, width)
+        ready = arrived + turns[head, d]
+        if t < ready:
+            if _free_until(u, t + 1, cnt, lo, hi, ag, dt, own, t0, scratch) < ready:
+                return i if into_goal else i + 1
+            t = ready
+        diagonal = d >= 4
         if (_free_until(v, t + 1, cnt, lo, hi, ag, dt, own, t0, scratch) >= t + 1
                 and not _move_blocked(u, v, t, diagonal, width, cnt, lo, hi, ag, dt, own)
                 and (not into_goal or t + 1 >= goal_from)):
             t += 1
             i += 1
+            arrived = t
+            head = d
             continue
         # the follower may wait on u up to step `last`: while u stays free, not past `still`
         last = min(_free_until(u, t + 1, cnt, lo, hi, ag, dt, own, t0, scratch), still)

@@ -94,7 +94,8 @@ class Agent:
             raise ParameterError(f"agent {self.id}: start_time: expected an integer step, got {self.start_time!r}")
         object.__setattr__(self, "id", int(self.id))
         object.__setattr__(self, "start_time", int(self.start_time))
-        object.__setattr__(self, "heading", _check_heading(self.heading, f"agent {self.id}: heading"))
+        object.__setattr__(self, "heading",
+                           _check_heading(self.heading, f"agent {self.id}: heading"))
 
 
 @dataclass(frozen=True)
