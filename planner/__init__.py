@@ -5,7 +5,9 @@ nothing of SimPy, SUMO, files other than map text, or plots.
 
 The public names (the colonies load on first use; they compile with numba):
 
-- grids: :class:`Grid`, :func:`read_map`, :func:`parse_map`;
+- grids: :class:`Grid`, :func:`read_map`, :func:`parse_map`; turning in place:
+  :func:`heading`, :func:`turn_cost`, :func:`end_heading` (the planners take
+  ``turn_steps``, the steps of a 90 degree turn, and the agent's start ``heading``);
 - one agent: :func:`astar`, :func:`sipp`, :func:`spacetime_astar`, the colonies :func:`iac`
   (the paper's improved ant colony), :func:`acs`, :func:`mmas` with :class:`Pheromone`;
 - the fleet: :func:`prioritized_plan` (the paper's Algorithm 1) with :class:`Agent`,
@@ -25,6 +27,12 @@ The public names (the colonies load on first use; they compile with numba):
 >>> result.solved, [a for a in result.order]
 (True, [1, 2])
 >>> planner.validate(grid, result.plans, agents=agents, connectivity=4)
+
+Turning in place: with ``turn_steps=2`` a quarter turn waits two steps at the corner.
+
+>>> plan = planner.sipp(grid, (0, 0), (3, 2), connectivity=4, heading=0, turn_steps=2)
+>>> plan.cost, planner.end_heading(plan.cells, 0), planner.turn_cost(0, 1, 2)
+(7, 1, 2)
 """
 
 from __future__ import annotations
@@ -34,7 +42,7 @@ import importlib
 from planner.astar import astar
 from planner.errors import (GridError, MapFormatError, NoPathError, ParameterError, PlannerError,
                             PlanningInterrupted)
-from planner.grid import Grid, parse_map, read_map
+from planner.grid import Grid, end_heading, heading, parse_map, read_map, turn_cost
 from planner.lns import LnsResult, improve, lns_plan
 from planner.prioritized import Agent, PPResult, prioritized_plan
 from planner.registry import FLEET_PLANNERS
@@ -52,9 +60,9 @@ _LAZY = {"iac": "planner.aco", "acs": "planner.aco", "mmas": "planner.aco",
 
 __all__ = ["Agent", "FLEET_PLANNERS", "Grid", "GridError", "LnsResult", "MapFormatError",
            "NoPathError", "PPResult", "ParameterError", "Plan", "PlannerError",
-           "PlanningInterrupted", "ReservationTable", "astar", "improve", "lns_plan",
-           "parse_map", "prioritized_plan", "read_map", "sipp", "spacetime_astar", "validate",
-           *sorted(_LAZY)]
+           "PlanningInterrupted", "ReservationTable", "astar", "end_heading", "heading",
+           "improve", "lns_plan", "parse_map", "prioritized_plan", "read_map", "sipp",
+           "spacetime_astar", "turn_cost", "validate", *sorted(_LAZY)]
 
 
 def __getattr__(name: str) -> object:
