@@ -29,6 +29,7 @@ unknown heading (any heading): the first move from it costs no turn.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from dataclasses import dataclass, field
@@ -173,8 +174,13 @@ def _turn(h_from: int, h_to: int, turn_steps: int) -> int:
 
 def turn_table(turn_steps: int) -> np.ndarray:
     """``(9, 8)`` int64: row ``h`` the turn cost from heading ``h`` to each heading, row 8 the
-    unknown heading (zeros); what the compiled planners read."""
-    turn_steps = _check_turn_steps(turn_steps)
+    unknown heading (zeros); what the compiled planners read. Read-only, made once per
+    ``turn_steps`` (a planner call must not pay for it)."""
+    return _turn_table(_check_turn_steps(turn_steps))
+
+
+@functools.lru_cache(maxsize=64)
+def _turn_table(turn_steps: int) -> np.ndarray:
     out = np.zeros((9, 8), dtype=np.int64)
     for a in range(8):
         for b in range(8):

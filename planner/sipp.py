@@ -36,7 +36,10 @@ A rotation straight from ``h`` to ``d`` is never slower than one through other h
 (``ceil`` is subadditive), so only the heading of the last move matters. The heuristic
 (steps ignoring turns) stays admissible and consistent (a move costs at least one step), so
 the first goal state popped is the earliest arrival. ``turn_steps = 0`` collapses the heading
-away: one state per interval, the search of before, step for step.
+away: one state per interval, the search of before, step for step. With turning there are
+up to ``k + 1`` states per interval (the start heading and the ``k`` move directions), so
+the kernel's per-state arrays grow by that factor (``benchmarks/turning.py`` measures the
+time: about 2.5 times as long on the MovingAI warehouse with ``turn_steps=2``).
 
 The search kernel is compiled with numba and reads the table's raw runs directly.
 """
