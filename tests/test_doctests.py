@@ -13,7 +13,8 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 MODULES = ["agv_des", "agv_des.config.loader", "agv_des.sim.shift", "agv_des.version",
            "planner", "planner.pp_iac", "planner.registry", "planner.astar", "planner.sipp",
            "planner.spacetime_astar", "planner.validate", "agv_des.sim.stop", "reports.shift",
-           "reports.report", "planner.prioritized", "planner.aco.iac", "planner.lns"]
+           "reports.report", "planner.prioritized", "planner.aco.iac", "planner.lns",
+           "planner.grid"]
 
 
 @pytest.mark.parametrize("name", MODULES)

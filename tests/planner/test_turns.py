@@ -4,7 +4,6 @@ The oracle of optimality is a breadth-first search over (cell, heading, steps wa
 written here from the public table queries only: it shares no code with the kernels.
 """
 
-import doctest
 import math
 
 import numpy as np
@@ -79,18 +78,6 @@ def test_bad_headings_and_turn_steps_are_refused(bad):
         with pytest.raises(ParameterError, match="turn_steps"):
             validate(OPEN, [], turn_steps=turn_steps)
     assert Agent(1, (0, 0), (1, 0), heading=np.int64(3)).heading == 3
-
-
-def test_the_grid_examples_run():
-    # planner.grid is not in tests/test_doctests.py; its public turning helpers have examples
-    finder = doctest.DocTestFinder()
-    runner = doctest.DocTestRunner(optionflags=doctest.ELLIPSIS)
-    for fn in (planner.grid.heading, planner.grid.turn_cost, planner.grid.end_heading):
-        tests = finder.find(fn, globs=vars(planner.grid))
-        assert tests and tests[0].examples, fn.__name__
-        for t in tests:
-            runner.run(t)
-    assert runner.failures == 0
 
 
 # -- single agent on an empty floor -------------------------------------------------------
