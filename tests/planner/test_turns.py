@@ -11,7 +11,6 @@ import pytest
 
 from planner import (Agent, Grid, Plan, ReservationTable, end_heading, heading, prioritized_plan,
                      sipp, spacetime_astar, turn_cost, validate)
-import planner.grid
 from planner.errors import NoPathError, ParameterError, ValidationError
 from planner.grid import moves
 from planner.lns import improve
