@@ -5,6 +5,7 @@ Times are simulated seconds from the start of the shift; energies in Wh; SoC in 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 __all__ = ["STATES", "TaskRecord", "StateSpan", "ChargeRecord", "ConflictRecord",
@@ -88,6 +89,9 @@ class VehicleRecord:
     distance_loaded_m: float = 0.0
     tasks_done: int = 0
     depletions: int = 0
+    turning_s: float = 0.0    # rotating in place at turn cells
+    delayed_s: float = 0.0    # held by execution delays (people, pallets, safety fields)
+    held_s: float = 0.0       # held by the dependency graph, waiting for a late AGV ahead
 
 
 @dataclass(frozen=True)
@@ -138,7 +142,8 @@ class RunLog:
     cell_visits: dict[tuple[int, int], int] = field(default_factory=dict)
     cell_waits: dict[tuple[int, int], int] = field(default_factory=dict)  # planned wait steps
     station_visits: list[StationVisit] = field(default_factory=list)
-    arrival_lags: list[float] = field(default_factory=list)  # SUMO arrival - planned arrival (s)
+    #: lateness at every node an AGV reached, SUMO time minus planned time (s)
+    arrival_lags: Sequence[float] = field(default_factory=list)
     stations: tuple[str, ...] = ()      # station names, in file order (rows of stations.csv)
     soc_sample_s: float = 60.0          # interval of ``soc_samples``
     collisions: int = 0

@@ -59,7 +59,7 @@ VEHICLE_COLUMNS = (("agv", "depot", "tasks_done", "utilisation_pct")
                       "distance_m", "distance_loaded_m", "distance_empty_m",
                       "energy_consumed_wh", "energy_charged_wh", "wh_per_task",
                       "soc_start_pct", "soc_end_pct", "soc_min_pct", "charge_sessions",
-                      "depletions"))
+                      "depletions", "turning_s", "delayed_s", "held_s"))
 
 
 def _diff(a: float | None, b: float | None) -> float | None:
@@ -197,6 +197,8 @@ def vehicle_rows(log: RunLog, *, times: Mapping[int, AgvTime] | None = None,
             "soc_start_pct": float(v.soc_start_pct), "soc_end_pct": float(v.soc_end_pct),
             "soc_min_pct": float(soc[:, 1].min()) if soc is not None and len(soc) else math.nan,
             "charge_sessions": sessions.get(v.agv, 0), "depletions": v.depletions,
+            "turning_s": float(v.turning_s), "delayed_s": float(v.delayed_s),
+            "held_s": float(v.held_s),
         })
         rows.append(row)
     return rows

@@ -31,6 +31,7 @@ KNOWN_KINDS = {
     "deadlock": ("deadlocks", None),
     "watchdog": ("watchdogs", None),
     "breakdown": ("breakdowns", "breakdown_s"),
+    "execution_wait": ("execution_waits", "execution_wait_s"),
 }
 
 

@@ -24,6 +24,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=nonneg_int, help="override the scenario's seed")
     p.add_argument("--hours", type=positive_float, help="shift length in hours (may be fractional)")
     p.add_argument("--planner", choices=tuple(FLEET_PLANNERS), help="override the scenario's planner")
+    p.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
+                   help="set one scenario value, e.g. execution.robust=false or "
+                        "fleet.turn_s=0 (repeatable; TOML values)")
     p.add_argument("--gui", action="store_true", help="watch the run in sumo-gui (needs a "
                    "display); it opens paused (press play) and stays open at the end")
     p.add_argument("--gui-delay", type=nonneg_float, metavar="MS",
@@ -72,6 +75,8 @@ def _run(args: argparse.Namespace, *, scenario, workers) -> int:
 
     overrides = {k: v for k, v in (("seed", args.seed), ("hours", args.hours),
                                    ("planner", args.planner)) if v is not None}
+    if args.param:
+        overrides["params"] = list(args.param)
     if overrides:
         scenario = scenario.with_overrides(**overrides)
     check_simulable(scenario)  # here, not in the simulation: the error names the line

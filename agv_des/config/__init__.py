@@ -14,12 +14,13 @@ from agv_des.config.overrides import parse_param
 from agv_des.config.scenario import Scenario
 from agv_des.config.sites import load_sites
 from agv_des.config.specs import (DISPATCH_RULES, PARK_RULES, PLANNERS, BreakdownSpec,
-                                  ChargerSpec, FleetSpec, FlowSpec, LayoutSpec, PlannerSpec,
+                                  ChargerSpec, ExecutionSpec, FleetSpec, FlowSpec, LayoutSpec, PlannerSpec,
                                   PolicySpec, ScheduledTask, ShiftSpec, SumoSpec, TaskSpec,
                                   UniformSoc, schema_keys)
 
 __all__ = [
-    "BreakdownSpec", "ChargerSpec", "DISPATCH_RULES", "FleetSpec", "FlowSpec", "FrozenMap",
+    "BreakdownSpec", "ChargerSpec", "DISPATCH_RULES", "ExecutionSpec", "FleetSpec", "FlowSpec",
+    "FrozenMap",
     "InvalidField", "LayoutSpec", "check_simulable", "PARK_RULES", "PLANNERS", "PlannerSpec", "PolicySpec",
     "Scenario", "ScheduledTask", "ShiftSpec", "SumoSpec", "TaskSpec", "UniformSoc",
     "load_scenario", "load_sites", "parse_param", "parse_scenario", "schema_keys",

@@ -252,7 +252,8 @@ def _build(path: str, state: _State) -> Scenario:
         stations=sites.stations, chargers=sites.chargers, depots=sites.depots, fleet=fleet,
         tasks=tasks, schedule_path=Path(schedule_path) if schedule_path else None,
         policy=policy, planner=specs["planner"], shift=specs["shift"],
-        sumo=specs["sumo"], breakdowns=specs.get("breakdowns"), start_depots=start_depots,
+        sumo=specs["sumo"], breakdowns=specs.get("breakdowns"),
+        execution=specs["execution"], start_depots=start_depots,
         station_queues=sites.station_queues, waiting=sites.waiting,
         _state=state)
 

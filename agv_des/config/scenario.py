@@ -13,8 +13,9 @@ from pathlib import Path
 import numpy as np
 
 from agv_des.config.checks import FrozenMap, InvalidField, _show
-from agv_des.config.specs import (BreakdownSpec, ChargerSpec, FleetSpec, LayoutSpec, PlannerSpec,
-                                  PolicySpec, ShiftSpec, SumoSpec, TaskSpec)
+from agv_des.config.specs import (BreakdownSpec, ChargerSpec, ExecutionSpec, FleetSpec,
+                                  LayoutSpec, PlannerSpec, PolicySpec, ShiftSpec, SumoSpec,
+                                  TaskSpec)
 from agv_des.config.tomlpos import TomlPositions
 from agv_des.errors import AgvDesError
 from planner.grid import Cell, Grid
@@ -69,6 +70,7 @@ class Scenario:
     shift: ShiftSpec
     sumo: SumoSpec
     breakdowns: BreakdownSpec | None
+    execution: ExecutionSpec
     start_depots: tuple[str, ...]
     #: station name -> its queue cells, first in line first (empty: no queue cells)
     station_queues: Mapping[str, tuple[Cell, ...]] = field(default_factory=dict)
@@ -125,6 +127,17 @@ class Scenario:
     def dt_steps(self) -> int:
         """dt in planner steps, ceil(dt / step), at least 1."""
         return max(1, math.ceil(self.dt_s / self.step_s - 1e-9))
+
+    @property
+    def turn_steps(self) -> int:
+        """Planner steps a quarter turn costs: ``ceil((turn_s + v / 2a + v / 2b) / step)``,
+        the rotation plus the braking to a halt and the acceleration after it that the
+        stop at the turn cell implies (0 when ``fleet.turn_s`` is 0: omnidirectional)."""
+        f = self.fleet
+        if f.turn_s <= 0.0:
+            return 0
+        stop_s = f.speed_mps / (2 * f.decel_mps2) + f.speed_mps / (2 * f.accel_mps2)
+        return math.ceil((f.turn_s + stop_s) / self.step_s - 1e-9)
 
     @property
     def start_cells(self) -> tuple[Cell, ...]:
@@ -208,6 +221,7 @@ def _content_hash(s: Scenario) -> str:
                   ("load_s", "unload_s", "flows", "due_s", "schedule")],
         "policy": _plain(s.policy), "planner": _plain(s.planner), "shift": _shift_doc(s.shift),
         "sumo": {"step_s": s.sumo.step_s}, "breakdowns": _plain(s.breakdowns),
+        "execution": _plain(s.execution),
     }
     text = json.dumps(doc, sort_keys=True, separators=(",", ":"), allow_nan=False)
     return hashlib.sha256(text.encode()).hexdigest()

@@ -19,7 +19,7 @@ from planner.grid import Cell
 from planner.registry import FLEET_PLANNERS, uses_colony
 
 __all__ = [
-    "BreakdownSpec", "ChargerSpec", "FleetSpec", "FlowSpec", "LayoutSpec", "PlannerSpec",
+    "BreakdownSpec", "ChargerSpec", "ExecutionSpec", "FleetSpec", "FlowSpec", "LayoutSpec", "PlannerSpec",
     "PolicySpec", "ScheduledTask", "ShiftSpec", "SumoSpec", "TaskSpec", "UniformSoc",
     "DISPATCH_RULES", "PARK_RULES", "PLANNERS", "schema_keys",
 ]
@@ -33,6 +33,9 @@ PLANNERS = tuple(FLEET_PLANNERS)
 _CLOCK_RE = re.compile(r"([01][0-9]|2[0-3]):[0-5][0-9]\Z")
 #: SUMO's shortest step (s): its clock counts whole milliseconds.
 MIN_SUMO_STEP_S = 0.001
+#: ``fleet.turn_s`` when a scenario does not set it: a MiR / Omron-class differential-drive
+#: AGV turns in place at about 45 degrees per second, taking 2 s for a quarter turn.
+DEFAULT_TURN_S = 2.0
 _SCENARIO_NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}\Z")
 
 # ----------------------------------------------------------------------------------------
@@ -130,7 +133,10 @@ class _Soc(_Check):
 class FleetSpec(_Spec):
     """``[fleet]``: how many AGVs, their batteries, bodies, kinematics and consumption.
 
-    ``length_m`` is l and ``buffer_m`` is r of Eq. 2; ``speed_mps`` is v. In a loaded
+    ``length_m`` is l and ``buffer_m`` is r of Eq. 2; ``speed_mps`` is v. ``turn_s`` is the
+    time to rotate in place by 90 degrees (180 degrees take twice that; 0 = omnidirectional):
+    the AGV stops at the node of every turn cell, turns and goes on, and the planner counts
+    the turn as ``ceil(turn_s / step)`` steps of waiting there per quarter turn. In a loaded
     :class:`Scenario`, ``depots`` is resolved: exactly ``count`` names, the depot of each AGV.
     """
 
@@ -146,6 +152,7 @@ class FleetSpec(_Spec):
     wh_per_m_empty: float = _f(_Num(0, 100, unit="Wh/m"), 0.025)
     wh_per_m_loaded: float = _f(_Num(0, 100, unit="Wh/m"), 0.04)
     idle_w: float = _f(_Num(0, 1e5, unit="W"), 35.0)
+    turn_s: float = _f(_Num(0, 120, unit="s"), DEFAULT_TURN_S)
     depots: tuple[str, ...] | None = _f(_Optional(_Names()), None)
 
     def _validate(self) -> None:
@@ -372,11 +379,45 @@ class BreakdownSpec(_Spec):
     mttr_min: float = _f(_Num(0, 1e6, lo_open=True, unit="min"))
 
 
+class _Fraction2(_Check):
+    expect = "two numbers [low, high] with 0 < low <= high <= 1"
+
+    def __call__(self, value: object) -> tuple[float, float]:
+        if not isinstance(value, (list, tuple)) or len(value) != 2 or \
+                not all(_is_real(v) and 0 < float(v) <= 1 for v in value) or \
+                float(value[0]) > float(value[1]):
+            raise self.fail(value)
+        return (float(value[0]), float(value[1]))
+
+
+@dataclass(frozen=True)
+class ExecutionSpec(_Spec):
+    """``[execution]``: how plans are carried out on the floor.
+
+    ``delay_prob`` is the chance per cell move that the AGV is held at the node before it
+    (a person crossing, a pallet, a safety field), for an exponential time of mean
+    ``delay_mean_s``; ``speed_factor = [low, high]`` draws each route's top speed from
+    ``uniform(low, high) x fleet.speed_mps``. Both come from a random stream of each AGV's
+    own, so fleets of any size share the task stream and AGV k's delays. ``robust``
+    executes plans through the action dependency graph (:mod:`agv_des.sumo.execution`);
+    ``false`` executes them by their times only (the contrast). Late AGVs are not
+    re-planned (there is no ``replan_after_s`` yet): a route re-planned against the
+    reservations of AGVs that run late can be ordered behind a visit that itself waits for
+    the re-planned AGV, a cycle the graph cannot resolve (seen in a trial run), so that part
+    of the issue is left open.
+    """
+
+    robust: bool = _f(_Bool(), True)
+    delay_prob: float = _f(_Num(0, 1), 0.0)
+    delay_mean_s: float = _f(_Num(0, 3600, unit="s"), 10.0)
+    speed_factor: tuple[float, float] | None = _f(_Optional(_Fraction2()), None)
+
+
 #: TOML table -> spec class, in validation order. ``chargers`` is name -> ChargerSpec keys.
 _TABLES: dict[str, type[_Spec] | None] = {
     "scenario": _Meta, "layout": LayoutSpec, "fleet": FleetSpec, "tasks": TaskSpec,
     "policy": PolicySpec, "planner": PlannerSpec, "shift": ShiftSpec, "sumo": SumoSpec,
-    "breakdowns": BreakdownSpec, "chargers": None,
+    "breakdowns": BreakdownSpec, "execution": ExecutionSpec, "chargers": None,
 }
 
 

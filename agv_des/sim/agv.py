@@ -19,11 +19,12 @@ or loaded rate; the idle draw runs all the time (:mod:`agv_des.sim.battery`).
 
 Breakdowns (optional ``[breakdowns]``): each AGV fails after an exponential time with mean
 ``mtbf_h`` (its own generator) and is repaired after an exponential time with mean
-``mttr_min``. A failure takes effect at once when the AGV stands waiting (idle, in a line),
-and otherwise when its current activity ends (a leg arrives, a load or unload finishes, a
-charging session ends): an AGV breaks down standing on a cell, where the reservation table
-already has it as an obstacle, never between two cells. While broken it stays put (state
-``broken``). A task not yet loaded is re-dispatched (back to the front of the queue, the
+``mttr_min``. A failure takes effect at once when the AGV stands waiting (idle, in a line)
+or drives: a driving AGV stops where it is, between two nodes if need be, and the AGVs
+planned through the cells it covers wait for it (the action dependency graph of
+:mod:`agv_des.sumo.execution`) until it is repaired and drives on along its plan. During a
+load, an unload or a charging session it takes effect when that activity ends. While
+broken it stays put (state ``broken``). A task not yet loaded is re-dispatched (back to the front of the queue, the
 pickup slot freed when it drives away); a load already on board is delivered after the
 repair. The slot a broken AGV stands on stays held until it drives away.
 
@@ -297,6 +298,27 @@ class Agv:
         elif self.ticket is not None and self.movable and self.ticket.changed is not None \
                 and not self.ticket.changed.triggered:  # waiting in a line: at once
             self.ticket.changed.succeed()
+        elif self.arrival is not None and not self.arrival.triggered:  # on its way: at once
+            self.broken_pending = False
+            self.env.process(self._break_on_the_way())
+
+    def _break_on_the_way(self) -> Generator:
+        """A breakdown while driving: the AGV stops where it is (between two nodes if need
+        be) and blocks the cells it covers until repaired; AGVs due through them wait for
+        it (the dependency graph), then it drives on along its plan."""
+        w = self.world
+        self.breakdowns += 1
+        resume_state = self.state
+        self.set_state("broken")
+        repair_s = w.repair_time_s(self.idx)
+        where = w.halt(self.idx, self.env.now + repair_s)
+        w.log.conflicts.append(ConflictRecord(self.env.now, "breakdown", self.idx, repair_s,
+                                              f"broken down on the way, {where}"))
+        yield self.env.timeout(repair_s)
+        w.note_progress()
+        if self.state == "broken":
+            self.set_state(resume_state)
+        w.schedule_failure(self)
 
     def _repair(self) -> Generator:
         w = self.world

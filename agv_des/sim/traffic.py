@@ -50,7 +50,7 @@ from typing import Callable
 
 import simpy
 
-from planner.grid import Cell, Grid
+from planner.grid import Cell, Grid, end_heading
 from planner.pp_iac import ColonyCache
 from planner.prioritized import Agent, prioritized_plan
 from planner.reservations import ReservationTable
@@ -100,7 +100,7 @@ class Traffic:
                  on_conflict: Callable[[str, int, str], None] | None = None,
                  blockers: Callable[[list[int], list[Cell]], list[tuple[int, Cell]]] | None = None,
                  on_aside: Callable[[int, "Route"], None] | None = None,
-                 should_stop: Callable[[], bool] | None = None) -> None:
+                 should_stop: Callable[[], bool] | None = None, turn_steps: int = 0) -> None:
         self.env = env
         self.grid = grid
         self.connectivity = connectivity
@@ -110,6 +110,10 @@ class Traffic:
         self.seed = int(seed)
         self.table = ReservationTable(grid, dt_steps=dt_steps)
         self.cells: dict[int, Cell] = {}
+        #: steps of a quarter turn in place (0: omnidirectional) and each AGV's heading
+        #: after its last route (None before its first move: the first turn is free)
+        self.turn_steps = int(turn_steps)
+        self.headings: dict[int, int | None] = {}
         self._pending: list[_Request] = []
         self._batch_step: int | None = None   # start step of the batch being gathered
         #: (time, start step, priority order) of recent batches, for reports and tests
@@ -159,7 +163,7 @@ class Traffic:
         results: dict[int, Route | None] = {}
         while todo:
             agents = [Agent(id=r.agv, start=self.cells[r.agv], goal=r.goal, battery=r.battery,
-                            start_time=k0) for r in todo]
+                            start_time=k0, heading=self.headings.get(r.agv)) for r in todo]
             urgent = tuple(r.agv for r in todo if r.urgent)
             for r in todo:
                 self.table.release(r.agv, from_time=k0)
@@ -169,7 +173,7 @@ class Traffic:
                                    priority="battery", urgent=urgent,
                                    seed=self.seed + self._batches, commit=True,
                                    should_stop=self._should_stop, colony_cache=self.colony_cache,
-                                   **self.options)
+                                   turn_steps=self.turn_steps, **self.options)
             elapsed = time.perf_counter() - t0
             self.seconds += elapsed
             self.calls += 1
@@ -210,6 +214,7 @@ class Traffic:
 
     def _route(self, plan, *, rank: int, size: int) -> Route:
         cells = tuple(tuple(c) for c in plan.cells)
+        self.headings[plan.agent_id] = end_heading(cells, self.headings.get(plan.agent_id))
         times = tuple((plan.start_time + i) * self.step_s for i in range(len(cells)))
         waits = sum(1 for a, b in zip(cells, cells[1:]) if a == b)
         return Route(agv=plan.agent_id, cells=cells, times=times, start_step=plan.start_time,
@@ -227,9 +232,9 @@ class Traffic:
             return {}
         # the AGVs in the way go first: they clear the path, the stuck ones follow
         agents = [Agent(id=b, start=self.cells[b], goal=p, battery=self.batteries.get(b, 100.0),
-                        start_time=k0) for b, p in moves]
+                        start_time=k0, heading=self.headings.get(b)) for b, p in moves]
         agents += [Agent(id=r.agv, start=self.cells[r.agv], goal=r.goal, battery=r.battery,
-                         start_time=k0) for r in stuck]
+                         start_time=k0, heading=self.headings.get(r.agv)) for r in stuck]
         for a in agents:
             self.table.release(a.id, from_time=k0)
         t0 = time.perf_counter()
@@ -237,7 +242,8 @@ class Traffic:
                                connectivity=self.connectivity, priority="given",
                                restarts=RESOLVE_RESTARTS, seed=self.seed + self._batches,
                                commit=True, avoid_starts=False, should_stop=self._should_stop,
-                               colony_cache=self.colony_cache, **self._resolve_options())
+                               colony_cache=self.colony_cache, turn_steps=self.turn_steps,
+                               **self._resolve_options())
         self.seconds += time.perf_counter() - t0
         self.calls += 1
         self._batches += 1

@@ -88,7 +88,6 @@ class World:
         self._abort_reason: str | None = None
         self._last_progress = 0.0
         self._distance_cache: dict[Cell, np.ndarray] = {}
-        self._planned_arrival: dict[int, float] = {}
 
         self.env = simpy.Environment()
         self.log = RunLog(scenario=scenario.name, seed=self.seed, fleet_size=self.fleet.count,
@@ -121,10 +120,11 @@ class World:
                                seed=int(plan_seq.generate_state(1)[0] % (2**31)),
                                on_plan=self._on_plan, on_conflict=self._on_conflict,
                                blockers=self._blockers, on_aside=self._move_aside,
-                               should_stop=self._should_stop)
+                               should_stop=self._should_stop, turn_steps=scenario.turn_steps)
         self.dispatcher = Dispatcher(self, self.policy.dispatch)
         self.mover = start_sumo(scenario, out_dir, gui=gui, seed=self.seed)
         self.mover.should_stop = self._should_stop
+        self.mover.on_graph_wait = self._on_graph_wait
         socs = self.fleet.initial_socs(np.random.default_rng(soc_seq))
         self.agvs: list[Agv] = []
         depot_names = list(self.fleet.depots)
@@ -191,18 +191,22 @@ class World:
         for done in self.mover.advance(self.env.now):  # catch SUMO up before the new route
             self._arrived(done)
         self.mover.drive(agv, route.cells, route.times)
-        self._planned_arrival[agv] = route.arrival_s
         if self.trace is not None:
             self.trace.append((self.env.now, agv, route.cells, route.times))
         if not self._motion.triggered:
             self._motion.succeed()
 
+    def halt(self, agv: int, until_s: float) -> str:
+        """A breakdown of a driving AGV: SUMO stops it at once until ``until_s``; returns
+        where it was (for the record)."""
+        for done in self.mover.advance(self.env.now):  # catch SUMO up first
+            self._arrived(done)
+        self.mover.halt(agv, until_s)
+        return self.mover.where(agv)
+
     def _arrived(self, agv_idx: int) -> None:
         self._last_progress = self.env.now
         agv = self.agvs[agv_idx - 1]
-        planned = self._planned_arrival.pop(agv_idx, None)
-        if planned is not None:  # lateness against the plan at the leg's end (s; < 0: early)
-            self.log.arrival_lags.append(self.mover.stopped_at(agv_idx) - planned)
         if agv.arrival is not None and not agv.arrival.triggered:
             agv.arrival.succeed()
 
@@ -220,6 +224,10 @@ class World:
 
     def repair_time_s(self, agv_idx: int) -> float:
         return float(self._fault_rngs[agv_idx - 1].exponential(self.breakdowns.mttr_min * 60.0))
+
+    def _on_graph_wait(self, t: float, agv: int, seconds: float, detail: str) -> None:
+        """The dependency graph held an AGV (it waited for a late one ahead of it)."""
+        self.log.conflicts.append(ConflictRecord(t, "execution_wait", agv, seconds, detail))
 
     def _on_conflict(self, kind: str, agv: int, detail: str) -> None:
         self.log.conflicts.append(ConflictRecord(self.env.now, kind, agv, 0.0, detail))
@@ -394,13 +402,15 @@ class World:
                 agv=a.idx, depot=a.depot, soc_start_pct=a.soc_start, soc_end_pct=a.soc,
                 energy_consumed_wh=a.battery.consumed_wh, energy_charged_wh=a.battery.charged_wh,
                 distance_m=a.distance_m, distance_loaded_m=a.distance_loaded_m,
-                tasks_done=a.tasks_done, depletions=a.battery.depleted))
+                tasks_done=a.tasks_done, depletions=a.battery.depleted,
+                **(self.mover.execution_times(a.idx) if sumo else {})))
             self.log.routes[a.idx] = a.routes
         for server in list(self.station_servers.values()) + list(self.charger_servers.values()):
             self.log.station_visits.extend(server.unfinished())
         self.log.collisions = self.mover.collisions
         self.log.teleports = self.mover.teleports
         self.log.min_separation_m = self.mover.min_separation_m
+        self.log.arrival_lags = self.mover.lags
 
     def note_progress(self) -> None:
         """Something moved forward (an arrival, a load, a charge): feeds the watchdog."""

@@ -33,16 +33,17 @@ text, so they can cross process boundaries (sweeps) and print as one line.
 
 from __future__ import annotations
 
-import heapq
 import logging
 import math
 import os
+from array import array
 from dataclasses import dataclass, field
 from typing import Callable, Protocol, Sequence
 
 import numpy as np
 
 from agv_des.errors import RunStopped, SimulationError
+from agv_des.sumo.execution import Dependencies
 from agv_des.sumo.separation import _all_pairs, _closest
 from networks.build import sumo_binary
 
@@ -93,6 +94,8 @@ class Mover(Protocol):
     collisions: int
     teleports: int
     min_separation_m: float
+    lags: Sequence[float]
+    on_graph_wait: Callable[[float, int, float, str], None] | None
 
     @property
     def time(self) -> float: ...
@@ -105,26 +108,74 @@ class Mover(Protocol):
     def moving_count(self) -> int: ...
     def set_state_colour(self, agv: int, state: str) -> None: ...
     def stopped_at(self, agv: int) -> float: ...
+    def halt(self, agv: int, until_s: float) -> None: ...
+    def where(self, agv: int) -> str: ...
+    def execution_times(self, agv: int) -> dict[str, float]: ...
     def close(self) -> None: ...
+
+
+@dataclass
+class _Node:
+    """One distinct cell of a plan being executed."""
+
+    cell: Cell
+    edge: str            # the SUMO edge into the cell (its end is the cell's node)
+    t_in: float          # planned arrival (s)
+    t_out: float         # planned departure (s); t_in where the plan does not wait
+    turn_s: float = 0.0  # rotation in place before the move out (s)
+    delay_s: float = 0.0  # held there by an execution delay (s)
 
 
 @dataclass
 class _Vehicle:
     agv: int
     vid: str
-    cell: Cell
+    cell: Cell                   # where the vehicle stands, or the end of its plan
     edge_in: str                 # the edge the vehicle stands on (ends at ``cell``)
-    route: list[str] = field(default_factory=list)
-    depart_at: float | None = None
-    moving: bool = False
+    route: list[str] = field(default_factory=list)  # SUMO route of the current leg
+    moving: bool = False         # has a plan not finished yet
     route_base: int = 0          # SUMO's route index of ``route[0]`` (SUMO keeps the past)
     stopped_step: int = 1        # SUMO step in which the vehicle's current stop began
-    pending: tuple | None = None  # (route, [(edge, until)], depart_at) not yet given to SUMO
-    legs: list = field(default_factory=list)  # the plan's later legs, in order (see _segments)
     still_pt: tuple[float, float] | None = None  # centre while standing (cached)
     history: int = 0             # edges driven since the vehicle was (re-)inserted
     odometer_m: float = 0.0      # distance driven before the last re-insertion
     subscribed: bool = False     # in SUMO's batched subscription answer (moving vehicles)
+    heading: int | None = None   # direction of its last move (index into _DIRS)
+    # the plan being executed (see SumoBridge's docstring)
+    nodes: list[_Node] = field(default_factory=list)
+    legs: list[tuple[int, int]] = field(default_factory=list)  # node ranges, no edge twice
+    leg: int = -1                # the leg given to SUMO (-1: none yet)
+    at: int = 0                  # the last node its front reached
+    hold: int = 0                # the next node it stops at (a SUMO stop is set there)
+    standing: bool = True        # stopped at ``hold``
+    decide: int = 0              # the first node whose departure is not decided yet
+    poll_step: int = 0           # SUMO step of its next position query
+    arrived_s: float = 0.0       # when it came to a standstill at ``hold``
+    broken_until: float = 0.0    # halted by a breakdown until then
+    halted: bool = False         # a breakdown stopped it between nodes (speed set to 0)
+    wait_since: float | None = None  # held by the dependency graph since then
+    wait_for: int | None = None
+    speed_factor: float = 1.0
+    turning_s: float = 0.0       # totals over the shift, for vehicles.csv
+    delayed_s: float = 0.0
+    held_s: float = 0.0
+
+
+#: Move directions of a 4-connected grid (index = heading): east, south, west, north.
+_DIRS = ((1, 0), (0, 1), (-1, 0), (0, -1))
+
+
+def _heading(a: Cell, b: Cell) -> int | None:
+    d = (b[0] - a[0], b[1] - a[1])
+    return _DIRS.index(d) if d in _DIRS else None
+
+
+def _quarters(h1: int | None, h2: int | None) -> int:
+    """Quarter turns from heading ``h1`` to ``h2`` (0, 1 or 2; 0 when either is unknown)."""
+    if h1 is None or h2 is None:
+        return 0
+    d = (h2 - h1) % 4
+    return 2 if d == 2 else (1 if d else 0)
 
 
 class SumoBridge:
@@ -137,8 +188,32 @@ class SumoBridge:
     def __init__(self, *, net_file: str, add_file: str | None, edges: dict[tuple[Cell, Cell], str],
                  pitch_m: float, length_m: float, vtype_id: str, step_s: float = 0.1,
                  gui: bool = False, seed: int = 0, extra_args: Sequence[str] = (),
-                 measure: bool = True, max_speed_mps: float = 1.0) -> None:
+                 measure: bool = True, max_speed_mps: float = 1.0, decel_mps2: float = 0.8,
+                 robust: bool = True, turn_s: float = 0.0, delay_prob: float = 0.0,
+                 delay_mean_s: float = 0.0, speed_factor: tuple[float, float] | None = None,
+                 execution_seed: int = 0) -> None:
         self.step_s = float(step_s)
+        self.max_speed = float(max_speed_mps)
+        #: the dependency graph is used (``[execution] robust``); off: plans run by time only
+        self.robust = bool(robust)
+        self.turn_s = float(turn_s)
+        self.delay_prob = float(delay_prob)
+        self.delay_mean_s = float(delay_mean_s)
+        self.speed_factor = speed_factor
+        # one random stream per AGV for delays and speeds: fleets of any size share them
+        self._exec_seed = int(execution_seed)
+        self._exec_rngs: dict[int, np.random.Generator] = {}
+        self.graph = Dependencies()
+        # a stop decided this far before a node can always be kept: braking distance, two
+        # steps at full speed and 5 cm
+        self._decide_m = (self.max_speed ** 2 / (2.0 * float(decel_mps2))
+                          + 2.0 * self.max_speed * self.step_s + 0.05)
+        #: lateness (s) of every node reached against its planned arrival
+        self.lags = array("d")
+        #: called as (t_start, agv, seconds, detail) when the graph held an AGV
+        self.on_graph_wait: Callable[[float, int, float, str], None] | None = None
+        #: the graph allowed a move it had to take back (a vehicle too close to stop): 0
+        self.missed_decisions = 0
         self.measure = bool(measure)  # False: no per-step safety queries (benchmark replays)
         #: a stop request the long idle catch-ups look at (set by the world)
         self.should_stop: Callable[[], bool] | None = None
@@ -171,8 +246,8 @@ class SumoBridge:
         self.collision_log: list[tuple[float, int, int]] = []
         self._colliding: set[tuple[str, str]] = set()
         self._moving: dict[int, _Vehicle] = {}       # agv -> vehicle, in drive order
-        self._to_apply: list[_Vehicle] = []
-        self._departures: list[tuple[float, int]] = []  # heap of (depart_at, agv)
+        self._holding: dict[int, _Vehicle] = {}      # standing at a stop short of their goal
+        self._halted: dict[int, _Vehicle] = {}       # stopped between nodes by a breakdown
         self._still: np.ndarray | None = None          # cached centres of standing vehicles
         self._still_ids: list[int] = []
         self._still_pts: list[tuple[float, float]] = []
@@ -275,6 +350,7 @@ class SumoBridge:
         self._vehicles[agv] = v
         self._by_vid[vid] = v
         self._insert(v, edge)
+        self.graph.place(agv, tuple(cell), self.time)
 
     def _insert(self, v: _Vehicle, edge: str, *, generation: int = 0) -> None:
         """Put ``v`` into SUMO standing at the end of ``edge``, parked."""
@@ -312,6 +388,8 @@ class SumoBridge:
         cells = [tuple(c) for c in cells]
         if cells[0] != v.cell:
             raise SimulationError(f"AGV {agv}: plan starts at {cells[0]}, vehicle stands at {v.cell}")
+        if v.moving:
+            raise SimulationError(f"AGV {agv}: a new plan while the last one is under way")
         # collapse waits: runs of equal cells -> [cell, arrival time, departure time]
         legs: list[list] = []
         for c, tc_ in zip(cells, times):
@@ -327,50 +405,202 @@ class SumoBridge:
                 route.append(self._edges[(a, b)])
             except KeyError:
                 raise SimulationError(f"AGV {agv}: no SUMO edge for the move {a} -> {b}") from None
-        segments = _segments(route, [k for k in range(1, len(legs) - 1)
-                                     if legs[k][2] > legs[k][1] + 1e-9])
-        v.legs = []
-        for a, b, waits, forced in segments:
-            # a stop only where the plan waits; a leg after the first leaves at the planned
-            # departure from the cell where the previous leg ended
-            v.legs.append((route[a:b + 1], [(route[k], legs[k][2]) for k in waits], legs[a][2]))
-            self.forced_halts += forced
-        v.pending = v.legs.pop(0)
+        self._set_plan(v, legs, route, float(times[0]))
         v.cell = legs[-1][0]
         v.edge_in = route[-1]
         v.moving = True
         v.still_pt = None
         self._subscribe(v)
         self._moving[agv] = v
-        self._to_apply.append(v)
+        self._holding[agv] = v
         self._still = None
 
-    def _apply(self, v: _Vehicle) -> None:
-        """Give a pending route to SUMO.
+    def _set_plan(self, v: _Vehicle, legs: list[list], route: list[str], t0: float) -> None:
+        """Nodes, legs, turns and delays of a new plan of ``v`` (which stands at its start)."""
+        segments = _segments(route, [k for k in range(1, len(legs) - 1)
+                                     if legs[k][2] > legs[k][1] + 1e-9])
+        agv = v.agv
+        rng = self._rng(agv) if (self.delay_prob > 0.0 or self.speed_factor) else None
+        nodes: list[_Node] = []
+        heading = v.heading
+        for k, (c, t_in, t_out) in enumerate(legs):
+            node = _Node(c, route[k], float(t_in), float(t_out))
+            if k + 1 < len(legs):
+                out = _heading(c, legs[k + 1][0])
+                node.turn_s = _quarters(heading, out) * self.turn_s
+                heading = out
+                if self.delay_prob > 0.0 and rng.random() < self.delay_prob:
+                    node.delay_s = float(rng.exponential(self.delay_mean_s))
+            nodes.append(node)
+        v.heading = heading
+        v.nodes = nodes
+        v.legs = [(a, b) for a, b, _, _ in segments]
+        self.forced_halts += sum(f for _, _, _, f in segments)
+        v.leg = -1
+        v.at = 0
+        v.hold = 0
+        v.decide = 0
+        v.standing = True
+        v.arrived_s = t0   # a turn at the start begins with the plan
+        v.speed_factor = (float(rng.uniform(*self.speed_factor)) if self.speed_factor else 1.0)
+        if self.robust:
+            self.graph.plan(agv, [n.cell for n in nodes], [n.t_in for n in nodes])
 
-        Called only once the vehicle is at a standstill, at least one step after its stop
-        began: SUMO reports a stop as started while the vehicle still creeps towards it, and
-        a route replaced before the vehicle halts drops that stop, so the vehicle would leave
-        early (measured with libsumo 1.28; tests/agv_des/test_sumo_bridge.py).
-        """
-        route, waits, depart_at = v.pending
+    def halt(self, agv: int, until_s: float) -> None:
+        """A breakdown: AGV ``agv`` stops where it is, at once (braking at its deceleration,
+        between two nodes if need be), and stays until ``until_s``. A standing AGV stays."""
+        v = self._vehicles[agv]
+        v.broken_until = max(v.broken_until, float(until_s))
+        if v.moving and not v.standing and not v.halted:
+            self._call(self._traci.vehicle.setSpeed, v.vid, 0.0)
+            v.halted = True
+            self._halted[agv] = v
+
+    def where(self, agv: int) -> str:
+        """Where AGV ``agv`` is along its plan, in words (for records)."""
+        v = self._vehicles[agv]
+        if not v.moving:
+            return f"at {v.cell}"
+        here = v.nodes[v.at].cell
+        if v.standing and v.at == v.hold:
+            return f"at {here}"
+        return f"between {here} and {v.nodes[min(v.at + 1, len(v.nodes) - 1)].cell}"
+
+    def execution_times(self, agv: int) -> dict[str, float]:
+        """Seconds AGV ``agv`` spent turning in place, held by execution delays and held by
+        the dependency graph (waiting for a late AGV), over the shift so far."""
+        v = self._vehicles[agv]
+        return {"turning_s": v.turning_s, "delayed_s": v.delayed_s, "held_s": v.held_s}
+
+    def _rng(self, agv: int) -> np.random.Generator:
+        rng = self._exec_rngs.get(agv)
+        if rng is None:
+            seq = np.random.SeedSequence(self._exec_seed, spawn_key=(3, agv))
+            rng = self._exec_rngs[agv] = np.random.default_rng(seq)
+        return rng
+
+    # -- executing a plan: releases, decisions, progress -------------------------------------
+    def _ready(self, v: _Vehicle, now: float) -> bool:
+        """May ``v``, standing at its stop ``v.hold``, leave now?"""
+        n = v.nodes[v.hold]
+        if (now < n.t_out - 1e-9 or now < v.arrived_s + n.turn_s + n.delay_s - 1e-9
+                or now < v.broken_until - 1e-9 or self._step <= v.stopped_step):
+            return False
+        if self.robust and not self.graph.may_enter(v.agv, v.hold + 1):
+            if v.wait_since is None:
+                v.wait_since = now
+                v.wait_for = self.graph.blocker(v.agv, v.hold + 1)
+            return False
+        return self._traci.vehicle.getSpeed(v.vid) == 0.0
+
+    def _release(self, v: _Vehicle, now: float) -> None:
+        """Let ``v`` leave its stop: the next leg first where the stop ends one."""
+        j = v.hold
+        n = v.nodes[j]
         t = self._traci
-        vid = v.vid
-        base = int(self._call(t.vehicle.getRouteIndex, vid))
-        self._call(t.vehicle.setRoute, vid, route)
-        for e, until in waits:
-            # duration 0 and until: leave at ``until`` (without duration SUMO waits forever)
-            self._call(t.vehicle.setStop, vid, e, pos=self._stop_pos(e), laneIndex=0,
-                       duration=0.0, until=until)
-        last = route[-1]
-        self._call(t.vehicle.setStop, vid, last, pos=self._stop_pos(last), laneIndex=0,
-                   duration=_PARK_S)
-        v.route = route
-        v.route_base = max(base, 0)
-        v.history += len(route)
-        v.depart_at = depart_at
-        heapq.heappush(self._departures, (depart_at, v.agv))
-        v.pending = None
+        if v.leg < 0 or j == v.legs[v.leg][1]:
+            if v.history > HISTORY_EDGES:
+                self._reinsert(v)   # the leg follows once it stands again
+                return
+            v.leg += 1
+            a, b = v.legs[v.leg]
+            route = [v.nodes[k].edge for k in range(a, b + 1)]
+            base = int(self._call(t.vehicle.getRouteIndex, v.vid))
+            self._call(t.vehicle.setRoute, v.vid, route)
+            last = route[-1]
+            self._call(t.vehicle.setStop, v.vid, last, pos=self._stop_pos(last), laneIndex=0,
+                       duration=_PARK_S)
+            if v.leg == 0 and self.speed_factor:
+                self._call(t.vehicle.setMaxSpeed, v.vid, self.max_speed * v.speed_factor)
+            v.route = route
+            v.route_base = max(base, 0)
+            v.history += len(route)
+            v.hold = b
+        else:
+            v.hold = v.legs[v.leg][1]
+        self._call(t.vehicle.resume, v.vid)
+        stood = now - v.arrived_s
+        v.turning_s += min(n.turn_s, stood)
+        v.delayed_s += min(n.delay_s, max(stood - n.turn_s, 0.0))
+        if v.wait_since is not None:
+            held = now - v.wait_since
+            v.held_s += held
+            if self.on_graph_wait is not None:
+                self.on_graph_wait(v.wait_since, v.agv, held,
+                                   f"waited for AGV {v.wait_for} at {v.nodes[j + 1].cell}")
+            v.wait_since = v.wait_for = None
+        if self.robust:
+            self.graph.grant(v.agv, j + 1)
+        v.standing = False
+        v.decide = j + 1
+        v.poll_step = self._step + 1
+        del self._holding[v.agv]
+        self._next_check = min(self._next_check, self._step + 1)
+
+    def _reach(self, v: _Vehicle, k: int, t: float) -> None:
+        """``v``'s front reached nodes up to ``k`` (at ``t``, for the last one)."""
+        while v.at < k:
+            v.at += 1
+            self.lags.append(t - v.nodes[v.at].t_in)
+            if self.robust:
+                self.graph.left(v.agv, v.at - 1)
+
+    def _poll(self, v: _Vehicle, now: float) -> None:
+        """Where is ``v``: record the nodes passed, decide the next node's departure while
+        the vehicle can still stop there, and plan the next query (never later than the
+        vehicle, at its top speed, could pass a node or a decision point)."""
+        t = self._traci
+        a, b = v.legs[v.leg]
+        idx = int(t.vehicle.getRouteIndex(v.vid)) - v.route_base
+        if idx < 0:   # still on its way into the leg (cannot happen: legs start standing)
+            v.poll_step = self._step + 1
+            return
+        j = min(a + idx, b)                  # the node ahead of the front
+        length = self._geom[v.nodes[j].edge][4]
+        rem = length - float(t.vehicle.getLanePosition(v.vid))
+        if rem <= 2 * STOP_BACKOFF_M:
+            self._reach(v, j, now)
+        elif v.at < j - 1:
+            speed = max(float(t.vehicle.getSpeed(v.vid)), 1e-6)
+            self._reach(v, j - 1, max(now - (length - rem) / speed, now - self.step_s))
+        if v.decide < j and v.decide < v.hold:  # passed undecided (cannot happen): let it go
+            self.missed_decisions += 1
+            while v.decide < min(j, v.hold):
+                if self.robust:
+                    self.graph.grant(v.agv, v.decide + 1)
+                v.decide += 1
+        if v.decide == j and j < v.hold and rem <= self._decide_m:
+            self._decide(v, j, now, rem)
+        next_edge = self._geom[v.nodes[min(j + 1, b)].edge][4]
+        to_node = rem if rem > 2 * STOP_BACKOFF_M else next_edge
+        if v.decide >= v.hold:
+            # nothing left to decide before its stop, whose start is an event: only the
+            # nodes passed on the way need looking at
+            if j >= v.hold:
+                v.poll_step = self._step + 10**9
+                return
+            dist = to_node
+        else:
+            to_decision = (rem if v.decide == j else rem + next_edge) - self._decide_m
+            dist = min(to_node, to_decision) if to_decision > 0 else to_node
+        per_step = self.max_speed * self.step_s
+        v.poll_step = self._step + max(1, int(dist / per_step))
+
+    def _decide(self, v: _Vehicle, j: int, now: float, rem: float) -> None:
+        """``v`` comes within stopping distance of node ``j``: stop there, or pass it."""
+        n = v.nodes[j]
+        stop = (n.t_out > n.t_in + 1e-9 or n.turn_s > 0.0 or n.delay_s > 0.0
+                or now + rem / self.max_speed < n.t_out - 1e-9)
+        if not stop and self.robust and not self.graph.may_enter(v.agv, j + 1):
+            stop = True
+        if stop:
+            self._call(self._traci.vehicle.setStop, v.vid, n.edge, pos=self._stop_pos(n.edge),
+                       laneIndex=0, duration=_PARK_S)
+            v.hold = j
+        else:
+            if self.robust:
+                self.graph.grant(v.agv, j + 1)
+            v.decide = j + 1
 
     def _stop_pos(self, edge: str) -> float:
         return self._geom[edge][4] - STOP_BACKOFF_M
@@ -419,20 +649,14 @@ class SumoBridge:
         sim_step = self._sim_step
         while self._step < target:
             now = self._step * self.step_s
-            if self._to_apply:
-                for v in list(self._to_apply):
-                    if self._step > v.stopped_step and tr.vehicle.getSpeed(v.vid) == 0.0:
-                        if v.history > HISTORY_EDGES:
-                            self._reinsert(v)   # the route follows once it stands again
-                            continue
-                        self._to_apply.remove(v)
-                        self._apply(v)
-            while self._departures and self._departures[0][0] <= now + 1e-9:
-                _, agv = heapq.heappop(self._departures)
-                v = self._vehicles[agv]
-                tr.vehicle.resume(v.vid)
-                v.depart_at = None
-                self._next_check = min(self._next_check, self._step + 1)
+            for v in list(self._halted.values()):
+                if now >= v.broken_until - 1e-9:   # repaired: drives on
+                    tr.vehicle.setSpeed(v.vid, -1.0)
+                    v.halted = False
+                    del self._halted[v.agv]
+            for v in list(self._holding.values()):
+                if self._ready(v, now):
+                    self._release(v, now)
             if not self._moving:
                 # nobody moves until the next departure: SUMO runs that stretch in few calls
                 # (IDLE_CHUNK_S each), looking at the stop request between them
@@ -443,23 +667,27 @@ class SumoBridge:
                     sim_step(self._step * self.step_s)
                 break
             self._step += 1
-            sim_step(self._step * self.step_s)
+            now = self._step * self.step_s
+            sim_step(now)
             for vid in tr.simulation.getStopStartingVehiclesIDList():
                 v = self._by_vid.get(vid)
-                # the goal stop: on the last edge, with no planned wait left after it
-                if (v is not None and v.moving and v.pending is None
-                        and tr.vehicle.getRoadID(vid) == v.route[-1]
-                        and len(tr.vehicle.getStops(vid, 2)) == 1):
-                    if v.legs:  # the end of a leg: the next one follows once it stands
-                        v.stopped_step = self._step
-                        v.pending = v.legs.pop(0)
-                        self._to_apply.append(v)
-                        continue
+                if (v is None or not v.moving or v.standing
+                        or tr.vehicle.getRoadID(vid) != v.nodes[v.hold].edge):
+                    continue
+                self._reach(v, v.hold, now)
+                v.standing = True
+                v.stopped_step = self._step
+                v.arrived_s = now
+                if v.hold == len(v.nodes) - 1:   # the goal
                     v.moving = False
-                    v.stopped_step = self._step
                     del self._moving[v.agv]
                     self._still = None
                     arrived.append(v.agv)
+                else:
+                    self._holding[v.agv] = v
+            for v in self._moving.values():
+                if not v.standing and v.poll_step <= self._step:
+                    self._poll(v, now)
             if self.measure:
                 self._check_events(tr)
                 if self._step >= self._next_check:

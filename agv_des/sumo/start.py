@@ -17,6 +17,7 @@ def start_sumo(scenario, out_dir: str, *, gui: bool = False, seed: int = 0,
                measure: bool = True) -> SumoBridge:
     """Build (or reuse) the scenario's SUMO network in ``out_dir/net`` and start SUMO on it."""
     f = scenario.fleet
+    ex = scenario.execution
     grid = scenario.grid
     vtype = AgvType(length_m=f.length_m, width_m=f.width_m, max_speed_mps=f.speed_mps,
                     accel_mps2=f.accel_mps2, decel_mps2=f.decel_mps2)
@@ -34,4 +35,7 @@ def start_sumo(scenario, out_dir: str, *, gui: bool = False, seed: int = 0,
     return SumoBridge(net_file=str(net.net_file), add_file=str(net.add_file), edges=edges,
                       pitch_m=grid.pitch, length_m=f.length_m, vtype_id=net.vtype_id,
                       step_s=scenario.sumo.step_s, gui=gui, seed=seed, measure=measure,
-                      max_speed_mps=f.speed_mps)
+                      max_speed_mps=f.speed_mps, decel_mps2=f.decel_mps2,
+                      robust=ex.robust, turn_s=f.turn_s, delay_prob=ex.delay_prob,
+                      delay_mean_s=ex.delay_mean_s, speed_factor=ex.speed_factor,
+                      execution_seed=seed)

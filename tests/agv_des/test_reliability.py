@@ -110,15 +110,15 @@ def test_sumo_failure_ends_the_run_with_a_partial_report(tmp_path, capsys, monke
     from agv_des.sumo.bridge import SumoBridge
 
     calls = {"n": 0}
-    real = SumoBridge._apply
+    real = SumoBridge._release
 
-    def failing(self, v):
+    def failing(self, v, now):
         calls["n"] += 1
         if calls["n"] == 3:
             raise libsumo.TraCIException("vehicle 'agv1' is not known")
-        return real(self, v)
+        return real(self, v, now)
 
-    monkeypatch.setattr(SumoBridge, "_apply", failing)
+    monkeypatch.setattr(SumoBridge, "_release", failing)
     out = tmp_path / "run"
     assert main(["run", str(SCEN / "paper_map1.toml"), "--hours", "1", "--out", str(out)]) == 2
     err = capsys.readouterr().err

@@ -39,13 +39,15 @@ def check_invariants(log, scenario) -> None:
         assert 0.0 <= v.soc_end_pct <= 100.0
     assert all(0.0 <= s.soc_pct <= 100.0 for s in log.soc_samples)
     assert [v.depletions for v in log.vehicles] == [0] * len(log.vehicles)  # nobody ran flat
-    # lateness against the plan at every leg's end: never early; late by what starting from
-    # and stopping at a standstill costs (v / 2a + v / 2b) plus SUMO's step granularity
+    # lateness against the plan at every node reached: never early; without the dependency
+    # graph's waits (plans run by their times only) late by what starting from and stopping
+    # at a standstill costs (v / 2a + v / 2b) plus SUMO's step granularity
     f = scenario.fleet
-    assert log.arrival_lags and min(log.arrival_lags) >= 0.0
-    bound = f.speed_mps / (2 * f.accel_mps2) + f.speed_mps / (2 * f.decel_mps2) \
-        + 3 * scenario.sumo.step_s
-    assert max(log.arrival_lags) <= bound + 1e-9, (max(log.arrival_lags), bound)
+    assert len(log.arrival_lags) and min(log.arrival_lags) >= -1e-9
+    if not scenario.execution.robust and scenario.execution.delay_prob == 0.0:
+        bound = f.speed_mps / (2 * f.accel_mps2) + f.speed_mps / (2 * f.decel_mps2) \
+            + 3 * scenario.sumo.step_s
+        assert max(log.arrival_lags) <= bound + 1e-9, (max(log.arrival_lags), bound)
     for a in log.vehicles:  # the state spans of every AGV tile the shift
         spans = sorted((s for s in log.spans if s.agv == a.agv), key=lambda s: s.start_s)
         assert spans[0].start_s == 0.0 and spans[-1].end_s == pytest.approx(log.shift_hours * 3600)
@@ -60,6 +62,16 @@ def test_shipped_scenarios_keep_the_invariants(name, tmp_path):
     log = run_shift(scenario, hours=hours, out_dir=str(tmp_path))
     check_invariants(log, scenario)
     assert sum(1 for t in log.tasks if t.delivered_s is not None) > 0
+
+
+@pytest.mark.parametrize("name", SHIPPED + ["warehouse_100"])
+def test_lag_against_the_plan_on_shipped_scenarios(name, tmp_path):
+    """The timing of execution itself, without the graph's waits: plans run by their times
+    only, no delays (the README's lag bound); turning as shipped."""
+    scenario = load_scenario(SCEN / f"{name}.toml").with_overrides(
+        params={"execution.robust": False})
+    log = run_shift(scenario, hours=0.25, out_dir=str(tmp_path))
+    check_invariants(log, scenario)
 
 
 def _schedule_scenario(tmp_path, rows, *, extra="", fleet=None) -> pathlib.Path:

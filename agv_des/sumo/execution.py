@@ -1,0 +1,165 @@
+"""Robust execution of planned routes: the action dependency graph (Hönig, Kiesel, Tinka,
+Durham and Ayanian, "Persistent and robust execution of MAPF schedules in warehouses",
+RA-L 2019), kept incrementally over a whole shift.
+
+Every plan the simulation commits is a sequence of *visits*: the AGV enters a cell, maybe
+waits there, and leaves it when its front reaches the next cell's node. For every cell the
+visits are kept in the order of their planned arrival times; an AGV may start the move into
+a cell only once every visit ordered before its own there has ended (that AGV's front has
+reached the node after the cell). A late AGV therefore delays only the AGVs that come after
+it in some cell, by exactly as long as they would otherwise meet it.
+
+Why it cannot deadlock: a visit's entry waits only for visits whose planned times are
+earlier, and an AGV's own visits follow each other in planned time. The dependencies
+therefore point from earlier to later planned times and form no cycle; the pending event
+with the earliest planned time always has every dependency met, so some AGV can always move
+(unless it is broken down, in which case the ones after it wait until it is repaired).
+
+Plans are added while others execute: prioritized planning plans a new route against the
+reservations of AGVs under way, so its visits slot in by planned time between theirs. A
+visit whose AGV has already been allowed in (``granted``: it is in the cell or committed to
+the move, too close to stop) is never overtaken: a new visit of that cell goes after it.
+That can only differ from the planned-time order when a new visit would be planned into a
+cell that an AGV is already entering, which the reservation table's window forbids; the
+count of such inversions is kept (:attr:`Dependencies.inversions`) and is 0 in every test.
+
+Pure bookkeeping: no SUMO, no SimPy. :class:`agv_des.sumo.bridge.SumoBridge` asks
+:meth:`Dependencies.may_enter` before it lets an AGV leave a node, and reports progress
+with :meth:`grant` (allowed in) and :meth:`left` (front reached the next node).
+"""
+
+from __future__ import annotations
+
+from bisect import bisect_right
+from dataclasses import dataclass
+
+__all__ = ["Dependencies"]
+
+Cell = tuple[int, int]
+
+
+@dataclass(eq=False)
+class _Visit:
+    agv: int
+    cell: Cell
+    t_in: float          # planned arrival (s)
+    order: int           # insertion counter: ties of t_in keep the order plans came in
+    granted: bool = False
+
+
+class Dependencies:
+    """The per-cell visit orders of every committed plan (module docstring)."""
+
+    def __init__(self) -> None:
+        self._queues: dict[Cell, list[_Visit]] = {}   # pending visits per cell, in order
+        self._keys: dict[Cell, list[tuple[float, int]]] = {}
+        self._mine: dict[int, list[_Visit | None]] = {}  # agv -> visits by node index
+        self._count = 0
+        #: new visits placed after a granted visit that was planned later (see docstring)
+        self.inversions = 0
+
+    def place(self, agv: int, cell: Cell, t: float = 0.0) -> None:
+        """An AGV stands at ``cell`` from time ``t`` on (inserted there, in the cell)."""
+        v = self._new(agv, cell, t)
+        v.granted = True
+        self._insert(v)
+        self._mine[agv] = [v]
+
+    def plan(self, agv: int, cells: list[Cell], t_in: list[float]) -> None:
+        """A new plan of ``agv``: ``cells[0]`` is where it stands (its current visit goes on),
+        ``cells[k]`` (consecutive cells differ) is entered at planned time ``t_in[k]``."""
+        old = self._mine.get(agv, [])
+        # the AGV is in the first visit not ended (visits end in order)
+        current = next((v for v in old if v is not None), None)
+        for v in old:  # visits of an earlier plan not made yet are dropped
+            if v is not None and v is not current:
+                self._remove(v)
+        if current is None or current.cell != cells[0]:
+            current = self._new(agv, cells[0], t_in[0])
+            current.granted = True
+            self._insert(current)
+        visits: list[_Visit | None] = [current]
+        for c, t in zip(cells[1:], t_in[1:]):
+            v = self._new(agv, c, t)
+            self._insert(v)
+            visits.append(v)
+        self._mine[agv] = visits
+
+    def may_enter(self, agv: int, k: int) -> bool:
+        """May ``agv`` start the move into node ``k`` of its plan (every earlier visit of that
+        cell has ended)?"""
+        visits = self._mine[agv]
+        v = visits[k] if k < len(visits) else None
+        if v is None:
+            return True
+        q = self._queues[v.cell]
+        for w in q:
+            if w is v:
+                return True
+            if w.agv != agv:
+                return False
+        return True
+
+    def blocker(self, agv: int, k: int) -> int | None:
+        """The AGV whose visit ``agv`` waits for at node ``k`` (None when it may enter)."""
+        visits = self._mine[agv]
+        v = visits[k] if k < len(visits) else None
+        if v is None:
+            return None
+        for w in self._queues[v.cell]:
+            if w is v:
+                return None
+            if w.agv != agv:
+                return w.agv
+        return None
+
+    def grant(self, agv: int, k: int) -> None:
+        """``agv`` is committed to the move into node ``k``."""
+        visits = self._mine[agv]
+        if k < len(visits) and visits[k] is not None:
+            visits[k].granted = True
+
+    def left(self, agv: int, k: int) -> None:
+        """``agv``'s front reached node ``k + 1``: its visit of node ``k`` has ended."""
+        visits = self._mine.get(agv)
+        if visits is None or not 0 <= k < len(visits) or visits[k] is None:
+            return
+        self._remove(visits[k])
+        visits[k] = None
+
+    def pending(self, cell: Cell) -> list[int]:
+        """The AGVs of the visits of ``cell`` not ended yet, in order (tests, reports)."""
+        return [v.agv for v in self._queues.get(cell, [])]
+
+    # -- internals ---------------------------------------------------------------------------
+    def _new(self, agv: int, cell: Cell, t: float) -> _Visit:
+        self._count += 1
+        return _Visit(agv, tuple(cell), float(t), self._count)
+
+    def _insert(self, v: _Visit) -> None:
+        q = self._queues.setdefault(v.cell, [])
+        keys = self._keys.setdefault(v.cell, [])
+        key = (v.t_in, v.order)
+        i = bisect_right(keys, key)
+        granted_end = 0
+        while granted_end < len(q) and q[granted_end].granted:
+            granted_end += 1
+        if i < granted_end:
+            self.inversions += 1
+            i = granted_end
+            key = (max(v.t_in, keys[i - 1][0]), v.order)  # keep the keys sorted
+        q.insert(i, v)
+        keys.insert(i, key)
+
+    def _remove(self, v: _Visit) -> None:
+        q = self._queues.get(v.cell)
+        if not q:
+            return
+        for i, w in enumerate(q):
+            if w is v:
+                del q[i]
+                del self._keys[v.cell][i]
+                break
+        if not q:
+            del self._queues[v.cell]
+            del self._keys[v.cell]

@@ -1,0 +1,169 @@
+"""Imperfect execution (issue 13): the dependency graph, turning in place, execution delays,
+breakdowns mid-route, and the contrast with plans executed by their times only."""
+
+from __future__ import annotations
+
+import csv
+import pathlib
+
+import pytest
+
+from agv_des.sumo.execution import Dependencies
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+CORRIDOR = ROOT / "tests" / "agv_des" / "fixtures" / "corridor.toml"
+
+
+# -- the graph, without SUMO ------------------------------------------------------------------
+def test_visits_of_a_cell_are_entered_in_planned_order():
+    g = Dependencies()
+    g.place(1, (0, 0))
+    g.place(2, (5, 0))
+    g.plan(1, [(0, 0), (1, 0), (2, 0)], [0.0, 1.0, 2.0])       # 1 passes (2, 0) at t = 2
+    g.plan(2, [(5, 0), (4, 0), (3, 0), (2, 0)], [0.0, 4.0, 5.0, 6.0])  # 2 at t = 6
+    assert g.pending((2, 0)) == [1, 2]
+    assert g.may_enter(1, 2)
+    assert not g.may_enter(2, 3) and g.blocker(2, 3) == 1
+    g.grant(1, 1)
+    g.left(1, 0)
+    g.grant(1, 2)
+    g.left(1, 1)
+    assert not g.may_enter(2, 3)     # 1 is on (2, 0): its visit has not ended
+    g.left(1, 2)
+    assert g.may_enter(2, 3) and g.blocker(2, 3) is None
+    assert g.inversions == 0
+
+
+def test_a_later_plan_slots_in_by_planned_time_but_never_before_a_granted_visit():
+    g = Dependencies()
+    g.place(1, (0, 0))
+    g.place(2, (9, 9))
+    g.place(3, (7, 7))
+    g.plan(1, [(0, 0), (1, 0)], [0.0, 10.0])
+    g.plan(2, [(9, 9), (1, 0)], [0.0, 5.0])    # planned earlier than 1 at (1, 0)
+    assert g.pending((1, 0)) == [2, 1]
+    g.grant(2, 1)
+    g.plan(3, [(7, 7), (1, 0)], [0.0, 2.0])    # earlier still, but 2 is already let in
+    assert g.pending((1, 0)) == [2, 3, 1]
+    assert g.inversions == 1
+
+
+def test_a_new_plan_drops_the_visits_of_the_old_one_not_made():
+    g = Dependencies()
+    g.place(1, (0, 0))
+    g.place(2, (3, 0))
+    g.plan(1, [(0, 0), (1, 0), (2, 0)], [0.0, 1.0, 2.0])
+    g.plan(2, [(3, 0), (2, 0)], [0.0, 5.0])
+    assert not g.may_enter(2, 1)
+    g.plan(1, [(0, 0), (0, 1)], [3.0, 4.0])   # re-planned from where it stands
+    assert g.pending((2, 0)) == [2] and g.may_enter(2, 1)
+    assert g.pending((0, 0)) == [1]            # its current visit goes on
+
+
+# -- in SUMO ----------------------------------------------------------------------------------
+def _scenario(tmp_path, **params):
+    from agv_des.config import load_scenario
+
+    return load_scenario(CORRIDOR).with_overrides(params=params)
+
+
+def _drive(scenario, out, cells, times):
+    """Drive one AGV along ``cells`` at ``times``; returns (SUMO arrival time, bridge)."""
+    from agv_des.sumo.start import start_sumo
+
+    bridge = start_sumo(scenario, str(out), seed=1)
+    bridge.add_agv(1, cells[0])
+    bridge.drive(1, cells, times)
+    t = 0.0
+    arrived = []
+    while not arrived:
+        t += 1.0
+        assert t < 600, "the AGV never arrived"
+        arrived = bridge.advance(t, until_arrival=True)
+    at = bridge.time
+    return at, bridge
+
+
+def _plan(cells, step, turn_steps):
+    """A plan along ``cells`` that waits ``turn_steps`` per quarter turn at each turn cell
+    (as the planner plans them), one step per move."""
+    out_c, out_t, k = [cells[0]], [0.0], 0
+    for i in range(1, len(cells)):
+        if 0 < i - 1 < len(cells) - 1:
+            a, b, c = cells[i - 2], cells[i - 1], cells[i]
+            if (b[0] - a[0], b[1] - a[1]) != (c[0] - b[0], c[1] - b[1]):
+                for _ in range(turn_steps):
+                    k += 1
+                    out_c.append(cells[i - 1])
+                    out_t.append(k * step)
+        k += 1
+        out_c.append(cells[i])
+        out_t.append(k * step)
+    return out_c, out_t
+
+
+def test_a_route_with_k_turns_takes_k_turn_times_longer(tmp_path):
+    """Corridor map: from the top-left corner down, along the middle row, up at the right:
+    two quarter turns... and two more at the ends of the row: four turns."""
+    cells = [(0, 0), (0, 1)] + [(x, 1) for x in range(1, 9)] + [(8, 0)]
+    turns = 2
+    s0 = _scenario(tmp_path, **{"fleet.turn_s": 0})
+    step = s0.plan_step_s
+    f = s0.fleet
+    stop_s = f.speed_mps / (2 * f.decel_mps2) + f.speed_mps / (2 * f.accel_mps2)
+    turn_s = 2 * step - stop_s          # a turn and its stop fill two plan steps exactly
+    c0, t0 = _plan(cells, step, 0)
+    base, b0 = _drive(s0, tmp_path / "a", c0, t0)
+    b0.close()
+    s1 = _scenario(tmp_path, **{"fleet.turn_s": turn_s})
+    assert s1.turn_steps == 2
+    c1, t1 = _plan(cells, step, s1.turn_steps)
+    with_turns, b1 = _drive(s1, tmp_path / "b", c1, t1)
+    times = b1.execution_times(1)
+    b1.close()
+    # each turn: its time, one SUMO step, braking to a halt and accelerating again
+    extra = with_turns - base
+    assert turns * turn_s <= extra <= turns * (turn_s + s1.sumo.step_s + stop_s) + 1e-9, \
+        (extra, base, with_turns)
+    assert times["turning_s"] == pytest.approx(turns * turn_s)
+    # the plan's arrival matches SUMO's as well as without turns: late by the braking and
+    # acceleration of one stop and a few SUMO steps (the README's measured lag bound)
+    bound = stop_s + 3 * s0.sumo.step_s + 1e-9
+    assert 0.0 <= base - t0[-1] <= bound
+    assert 0.0 <= with_turns - t1[-1] <= bound
+
+
+def _summary(out):
+    return next(csv.DictReader(open(out / "shift_summary.csv")))
+
+
+@pytest.mark.slow
+def test_delays_and_breakdowns_mid_route_stay_collision_free_with_the_graph(tmp_path):
+    """factory_20 with delays (5 % of moves, 10 s mean), turning as shipped and breakdowns
+    that strike while driving: robust execution keeps every AGV apart; the same run by
+    times only is reported beside it (measured, not asserted to be bad)."""
+    from agv_des.__main__ import main
+
+    common = ["--hours", "1", "--planner", "pp-sipp",
+              "--param", "execution.delay_prob=0.05", "--param", "execution.delay_mean_s=10",
+              "--param", "breakdowns.mtbf_h=1", "--param", "breakdowns.mttr_min=3"]
+    assert main(["run", str(ROOT / "scenarios" / "factory_20.toml"), "--out",
+                 str(tmp_path / "robust")] + common) == 0
+    r = _summary(tmp_path / "robust")
+    assert r["complete"] == "true"
+    assert int(r["collisions"]) == 0 and int(r["teleports"]) == 0
+    assert float(r["min_separation_m"]) >= 1.0   # fleet.length_m
+    assert int(r["tasks_arrived"]) == int(r["tasks_completed"]) + int(r["tasks_open_at_end"])
+    conflicts = list(csv.DictReader(open(tmp_path / "robust" / "conflicts.csv")))
+    mid = [c for c in conflicts if c["kind"] == "breakdown" and "between" in c["detail"]]
+    assert mid, "no breakdown struck between two nodes"
+    assert any(c["kind"] == "execution_wait" for c in conflicts)
+    vehicles = list(csv.DictReader(open(tmp_path / "robust" / "vehicles.csv")))
+    assert sum(float(v["delayed_s"]) for v in vehicles) > 0
+    assert sum(float(v["held_s"]) for v in vehicles) > 0
+    assert main(["run", str(ROOT / "scenarios" / "factory_20.toml"), "--out",
+                 str(tmp_path / "by_time"), "--param", "execution.robust=false"] + common) == 0
+    n = _summary(tmp_path / "by_time")
+    assert n["complete"] == "true"
+    assert not any(c["kind"] == "execution_wait"
+                   for c in csv.DictReader(open(tmp_path / "by_time" / "conflicts.csv")))
