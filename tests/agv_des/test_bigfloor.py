@@ -8,7 +8,7 @@ import pathlib
 import numpy as np
 import pytest
 
-from agv_des.sumo.bridge import _segments
+from agv_des.sumo.executor import _segments
 from agv_des.sumo.separation import _all_pairs, _closest, closest_pair
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]

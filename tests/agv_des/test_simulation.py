@@ -211,12 +211,12 @@ def test_cli_run_errors(tmp_path, capsys, monkeypatch):
 def test_reinserted_vehicles_keep_the_invariants_and_their_odometer(tmp_path, monkeypatch):
     """SUMO's per-vehicle history is dropped by re-inserting standing vehicles (flat memory);
     with a tiny limit it happens on almost every leg, and nothing else may change."""
-    import agv_des.sumo.bridge as bridge
+    import agv_des.sumo.executor as executor
 
     scenario = load_scenario(SCEN / "paper_map1.toml")
 
     def run(history_edges):
-        monkeypatch.setattr(bridge, "HISTORY_EDGES", history_edges)
+        monkeypatch.setattr(executor, "HISTORY_EDGES", history_edges)
         trace: list = []
         world = World(scenario, seed=1, hours=0.5, out_dir=str(tmp_path), trace=trace)
         try:

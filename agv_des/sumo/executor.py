@@ -1,0 +1,356 @@
+"""How the SUMO bridge executes a plan: stops, releases, turns, delays and the dependency
+graph (the plan-executing half of :class:`agv_des.sumo.bridge.SumoBridge`).
+
+* An AGV standing at cell ``c`` is a SUMO vehicle stopped at the end of an edge that leads into
+  ``c`` (position = edge length - :data:`STOP_BACKOFF_M`, so the front of the body is on the
+  cell's node).
+* A plan (one cell per planner step with the absolute time of each step) becomes *nodes*: the
+  distinct cells in order, with planned arrival ``t_in`` and departure ``t_out``, the time to
+  turn in place before the move out (quarter turns x ``turn_s``, from the heading the AGV
+  arrived with) and an execution delay drawn from the AGV's own random stream (chance
+  ``delay_prob`` per node, exponential with mean ``delay_mean_s``).
+* The route is cut into *legs* in which no edge appears twice (:func:`_segments`: SUMO's stops
+  would be ambiguous otherwise). A leg is given to SUMO (``setRoute``) when the vehicle stands
+  at its first node, with an open-ended stop at its last node.
+* The bridge releases every stop itself (``resume``), never SUMO's clock: a standing vehicle
+  leaves at the first SUMO step at which (1) the plan's departure time has come, (2) its turn
+  and delay at the node have elapsed since it came to a standstill, (3) it is not broken down,
+  and (4) with ``robust`` on, the dependency graph (:mod:`agv_des.sumo.execution`) lets it into
+  the next cell.
+* A node the plan passes without waiting is *decided* while the vehicle can still stop there:
+  when its front is within ``v^2 / 2b + 2 v step + 5 cm`` of the node. It stops there (a SUMO
+  stop is placed at that moment) when it has to turn, is delayed, would be early, or the graph
+  does not let it on; otherwise it drives through. Only one such stop is set at a time.
+* Vehicles are asked where they are only when they could have passed a node or a decision
+  point since the last query (distance / top speed): a few queries per cell, not per step.
+* A breakdown halts a driving vehicle where it is (``setSpeed(0)``: braking at its
+  deceleration, between two nodes if need be) until the repair ends; a standing one stays.
+
+Lateness is recorded at every node reached (:attr:`PlanExecutor.lags`: front at the node minus
+the planned arrival).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+__all__ = ["PlanExecutor", "STOP_BACKOFF_M", "HISTORY_EDGES", "PARK_S"]
+
+Cell = tuple[int, int]
+
+PARK_S = 1.0e7  # an open-ended stop: longer than any shift
+#: Stops sit this far before the end of the edge into their cell. SUMO passes over a stop
+#: placed exactly at the lane end of a through route (measured with libsumo 1.28: the
+#: vehicle slows down and drives on); 1 mm before it holds. 1 cm is safe against rounding.
+STOP_BACKOFF_M = 0.01
+#: SUMO keeps every edge a vehicle has driven and every past stop; a vehicle whose history
+#: exceeds this many edges is re-inserted where it stands (at a standstill, before its next
+#: route), which drops that history and keeps SUMO's memory flat over long shifts.
+HISTORY_EDGES = 2000
+
+
+@dataclass
+class _Node:
+    """One distinct cell of a plan being executed."""
+
+    cell: Cell
+    edge: str            # the SUMO edge into the cell (its end is the cell's node)
+    t_in: float          # planned arrival (s)
+    t_out: float         # planned departure (s); t_in where the plan does not wait
+    turn_s: float = 0.0  # rotation in place before the move out (s)
+    delay_s: float = 0.0  # held there by an execution delay (s)
+
+
+@dataclass
+class _Vehicle:
+    agv: int
+    vid: str
+    cell: Cell                   # where the vehicle stands, or the end of its plan
+    edge_in: str                 # the edge the vehicle stands on (ends at ``cell``)
+    route: list[str] = field(default_factory=list)  # SUMO route of the current leg
+    moving: bool = False         # has a plan not finished yet
+    route_base: int = 0          # SUMO's route index of ``route[0]`` (SUMO keeps the past)
+    stopped_step: int = 1        # SUMO step in which the vehicle's current stop began
+    still_pt: tuple[float, float] | None = None  # centre while standing (cached)
+    history: int = 0             # edges driven since the vehicle was (re-)inserted
+    odometer_m: float = 0.0      # distance driven before the last re-insertion
+    subscribed: bool = False     # in SUMO's batched subscription answer (moving vehicles)
+    heading: int | None = None   # direction of its last move (index into _DIRS)
+    # the plan being executed (see SumoBridge's docstring)
+    nodes: list[_Node] = field(default_factory=list)
+    legs: list[tuple[int, int]] = field(default_factory=list)  # node ranges, no edge twice
+    leg: int = -1                # the leg given to SUMO (-1: none yet)
+    at: int = 0                  # the last node its front reached
+    hold: int = 0                # the next node it stops at (a SUMO stop is set there)
+    standing: bool = True        # stopped at ``hold``
+    decide: int = 0              # the first node whose departure is not decided yet
+    poll_step: int = 0           # SUMO step of its next position query
+    arrived_s: float = 0.0       # when it came to a standstill at ``hold``
+    broken_until: float = 0.0    # halted by a breakdown until then
+    halted: bool = False         # a breakdown stopped it between nodes (speed set to 0)
+    wait_since: float | None = None  # held by the dependency graph since then
+    wait_for: int | None = None
+    speed_factor: float = 1.0
+    turning_s: float = 0.0       # totals over the shift, for vehicles.csv
+    delayed_s: float = 0.0
+    held_s: float = 0.0
+
+
+#: Move directions of a 4-connected grid (index = heading): east, south, west, north.
+_DIRS = ((1, 0), (0, 1), (-1, 0), (0, -1))
+
+
+def _heading(a: Cell, b: Cell) -> int | None:
+    d = (b[0] - a[0], b[1] - a[1])
+    return _DIRS.index(d) if d in _DIRS else None
+
+
+def _quarters(h1: int | None, h2: int | None) -> int:
+    """Quarter turns from heading ``h1`` to ``h2`` (0, 1 or 2; 0 when either is unknown)."""
+    if h1 is None or h2 is None:
+        return 0
+    d = (h2 - h1) % 4
+    return 2 if d == 2 else (1 if d else 0)
+
+
+
+class PlanExecutor:
+    """Plan execution for :class:`~agv_des.sumo.bridge.SumoBridge` (module docstring).
+
+    A mixin: it works on the bridge's vehicles (``_vehicles``, ``_holding``, ``_halted``), its
+    SUMO handle (``_traci``, ``_call``, ``_step``, ``step_s``), its edge geometry (``_geom``)
+    and the execution settings the bridge's constructor stores (``robust``, ``turn_s``,
+    ``delay_prob``, ``delay_mean_s``, ``speed_factor``, ``graph``, ``_decide_m``, ``lags``).
+    """
+
+    def _set_plan(self, v: _Vehicle, legs: list[list], route: list[str], t0: float) -> None:
+        """Nodes, legs, turns and delays of a new plan of ``v`` (which stands at its start)."""
+        segments = _segments(route, [k for k in range(1, len(legs) - 1)
+                                     if legs[k][2] > legs[k][1] + 1e-9])
+        agv = v.agv
+        rng = self._rng(agv) if (self.delay_prob > 0.0 or self.speed_factor) else None
+        nodes: list[_Node] = []
+        heading = v.heading
+        for k, (c, t_in, t_out) in enumerate(legs):
+            node = _Node(c, route[k], float(t_in), float(t_out))
+            if k + 1 < len(legs):
+                out = _heading(c, legs[k + 1][0])
+                node.turn_s = _quarters(heading, out) * self.turn_s
+                heading = out
+                if self.delay_prob > 0.0 and rng.random() < self.delay_prob:
+                    node.delay_s = float(rng.exponential(self.delay_mean_s))
+            nodes.append(node)
+        v.heading = heading
+        v.nodes = nodes
+        v.legs = [(a, b) for a, b, _, _ in segments]
+        self.forced_halts += sum(f for _, _, _, f in segments)
+        v.leg = -1
+        v.at = 0
+        v.hold = 0
+        v.decide = 0
+        v.standing = True
+        v.arrived_s = t0   # a turn at the start begins with the plan
+        v.speed_factor = (float(rng.uniform(*self.speed_factor)) if self.speed_factor else 1.0)
+        if self.robust:
+            self.graph.plan(agv, [n.cell for n in nodes], [n.t_in for n in nodes])
+
+    def halt(self, agv: int, until_s: float) -> None:
+        """A breakdown: AGV ``agv`` stops where it is, at once (braking at its deceleration,
+        between two nodes if need be), and stays until ``until_s``. A standing AGV stays."""
+        v = self._vehicles[agv]
+        v.broken_until = max(v.broken_until, float(until_s))
+        if v.moving and not v.standing and not v.halted:
+            self._call(self._traci.vehicle.setSpeed, v.vid, 0.0)
+            v.halted = True
+            self._halted[agv] = v
+
+    def where(self, agv: int) -> str:
+        """Where AGV ``agv`` is along its plan, in words (for records)."""
+        v = self._vehicles[agv]
+        if not v.moving:
+            return f"at {v.cell}"
+        here = v.nodes[v.at].cell
+        if v.standing and v.at == v.hold:
+            return f"at {here}"
+        return f"between {here} and {v.nodes[min(v.at + 1, len(v.nodes) - 1)].cell}"
+
+    def execution_times(self, agv: int) -> dict[str, float]:
+        """Seconds AGV ``agv`` spent turning in place, held by execution delays and held by
+        the dependency graph (waiting for a late AGV), over the shift so far."""
+        v = self._vehicles[agv]
+        return {"turning_s": v.turning_s, "delayed_s": v.delayed_s, "held_s": v.held_s}
+
+    def _rng(self, agv: int) -> np.random.Generator:
+        rng = self._exec_rngs.get(agv)
+        if rng is None:
+            seq = np.random.SeedSequence(self._exec_seed, spawn_key=(3, agv))
+            rng = self._exec_rngs[agv] = np.random.default_rng(seq)
+        return rng
+
+    # -- executing a plan: releases, decisions, progress -------------------------------------
+    def _ready(self, v: _Vehicle, now: float) -> bool:
+        """May ``v``, standing at its stop ``v.hold``, leave now?"""
+        n = v.nodes[v.hold]
+        if (now < n.t_out - 1e-9 or now < v.arrived_s + n.turn_s + n.delay_s - 1e-9
+                or now < v.broken_until - 1e-9 or self._step <= v.stopped_step):
+            return False
+        if self.robust and not self.graph.may_enter(v.agv, v.hold + 1):
+            if v.wait_since is None:
+                v.wait_since = now
+                v.wait_for = self.graph.blocker(v.agv, v.hold + 1)
+            return False
+        return self._traci.vehicle.getSpeed(v.vid) == 0.0
+
+    def _release(self, v: _Vehicle, now: float) -> None:
+        """Let ``v`` leave its stop: the next leg first where the stop ends one."""
+        j = v.hold
+        n = v.nodes[j]
+        t = self._traci
+        if v.leg < 0 or j == v.legs[v.leg][1]:
+            if v.history > HISTORY_EDGES:
+                self._reinsert(v)   # the leg follows once it stands again
+                return
+            v.leg += 1
+            a, b = v.legs[v.leg]
+            route = [v.nodes[k].edge for k in range(a, b + 1)]
+            base = int(self._call(t.vehicle.getRouteIndex, v.vid))
+            self._call(t.vehicle.setRoute, v.vid, route)
+            last = route[-1]
+            self._call(t.vehicle.setStop, v.vid, last, pos=self._stop_pos(last), laneIndex=0,
+                       duration=PARK_S)
+            if v.leg == 0 and self.speed_factor:
+                self._call(t.vehicle.setMaxSpeed, v.vid, self.max_speed * v.speed_factor)
+            v.route = route
+            v.route_base = max(base, 0)
+            v.history += len(route)
+            v.hold = b
+        else:
+            v.hold = v.legs[v.leg][1]
+        self._call(t.vehicle.resume, v.vid)
+        stood = now - v.arrived_s
+        v.turning_s += min(n.turn_s, stood)
+        v.delayed_s += min(n.delay_s, max(stood - n.turn_s, 0.0))
+        if v.wait_since is not None:
+            held = now - v.wait_since
+            v.held_s += held
+            if self.on_graph_wait is not None:
+                self.on_graph_wait(v.wait_since, v.agv, held,
+                                   f"waited for AGV {v.wait_for} at {v.nodes[j + 1].cell}")
+            v.wait_since = v.wait_for = None
+        if self.robust:
+            self.graph.grant(v.agv, j + 1)
+        v.standing = False
+        v.decide = j + 1
+        v.poll_step = self._step + 1
+        del self._holding[v.agv]
+        self._next_check = min(self._next_check, self._step + 1)
+
+    def _reach(self, v: _Vehicle, k: int, t: float) -> None:
+        """``v``'s front reached nodes up to ``k`` (at ``t``, for the last one)."""
+        while v.at < k:
+            v.at += 1
+            self.lags.append(t - v.nodes[v.at].t_in)
+            if self.robust:
+                self.graph.left(v.agv, v.at - 1)
+
+    def _poll(self, v: _Vehicle, now: float) -> None:
+        """Where is ``v``: record the nodes passed, decide the next node's departure while
+        the vehicle can still stop there, and plan the next query (never later than the
+        vehicle, at its top speed, could pass a node or a decision point)."""
+        t = self._traci
+        a, b = v.legs[v.leg]
+        idx = int(t.vehicle.getRouteIndex(v.vid)) - v.route_base
+        if idx < 0:   # still on its way into the leg (cannot happen: legs start standing)
+            v.poll_step = self._step + 1
+            return
+        j = min(a + idx, b)                  # the node ahead of the front
+        length = self._geom[v.nodes[j].edge][4]
+        rem = length - float(t.vehicle.getLanePosition(v.vid))
+        if rem <= 2 * STOP_BACKOFF_M:
+            self._reach(v, j, now)
+        elif v.at < j - 1:
+            speed = max(float(t.vehicle.getSpeed(v.vid)), 1e-6)
+            self._reach(v, j - 1, max(now - (length - rem) / speed, now - self.step_s))
+        if v.decide < j and v.decide < v.hold:  # passed undecided (cannot happen): let it go
+            self.missed_decisions += 1
+            while v.decide < min(j, v.hold):
+                if self.robust:
+                    self.graph.grant(v.agv, v.decide + 1)
+                v.decide += 1
+        if v.decide == j and j < v.hold and rem <= self._decide_m:
+            self._decide(v, j, now, rem)
+        next_edge = self._geom[v.nodes[min(j + 1, b)].edge][4]
+        to_node = rem if rem > 2 * STOP_BACKOFF_M else next_edge
+        if v.decide >= v.hold:
+            # nothing left to decide before its stop, whose start is an event: only the
+            # nodes passed on the way need looking at
+            if j >= v.hold:
+                v.poll_step = self._step + 10**9
+                return
+            dist = to_node
+        else:
+            to_decision = (rem if v.decide == j else rem + next_edge) - self._decide_m
+            dist = min(to_node, to_decision) if to_decision > 0 else to_node
+        per_step = self.max_speed * self.step_s
+        v.poll_step = self._step + max(1, int(dist / per_step))
+
+    def _decide(self, v: _Vehicle, j: int, now: float, rem: float) -> None:
+        """``v`` comes within stopping distance of node ``j``: stop there, or pass it."""
+        n = v.nodes[j]
+        stop = (n.t_out > n.t_in + 1e-9 or n.turn_s > 0.0 or n.delay_s > 0.0
+                or now + rem / self.max_speed < n.t_out - 1e-9)
+        if not stop and self.robust and not self.graph.may_enter(v.agv, j + 1):
+            stop = True
+        if stop:
+            self._call(self._traci.vehicle.setStop, v.vid, n.edge, pos=self._stop_pos(n.edge),
+                       laneIndex=0, duration=PARK_S)
+            v.hold = j
+        else:
+            if self.robust:
+                self.graph.grant(v.agv, j + 1)
+            v.decide = j + 1
+
+    def _stop_pos(self, edge: str) -> float:
+        return self._geom[edge][4] - STOP_BACKOFF_M
+
+
+def _segments(route: Sequence[str], waits: Sequence[int]) -> list[tuple[int, int, list[int], int]]:
+    """Split a route (``route[0]``: the edge the vehicle stands on) into legs in which no
+    edge appears twice.
+
+    SUMO places a stop on the first occurrence of its edge after the previous stop, and
+    ``setStop`` on a lane and position where the vehicle already has a stop *changes* that
+    stop instead of adding one (``MSBaseVehicle::addTraciStop``). A plan that comes back to
+    an edge (wait in a pocket, step out, step back in) would so park the vehicle at the
+    first visit for good, and the simulation would wait for an arrival that never comes
+    while others are planned through the cell (measured: two AGVs 0.02 m apart). Legs
+    without repeated edges are unambiguous; they are given to SUMO one after another, each
+    once the vehicle stands at the end of the one before.
+
+    ``waits`` are the route indexes where the plan waits. A leg ends at the latest wait
+    that makes the next leg free of repeats; where there is none, at the cell before the
+    repeat (a *forced* halt: the vehicle stops there and leaves at the planned time).
+
+    Returns ``(first, last, waits inside, forced)`` per leg: the leg is ``route[first:last +
+    1]``, ``forced`` is 1 when the leg ends without a planned wait.
+    """
+    wait_set = set(waits)
+    out: list[tuple[int, int, list[int], int]] = []
+    start, seen = 0, {route[0]: 0}
+    for k in range(1, len(route)):
+        e = route[k]
+        if e in seen:
+            first_e = seen[e]   # e occurs once in route[start:k]
+            split = next((w for w in range(k - 1, first_e, -1) if w in wait_set), None)
+            forced = split is None
+            if forced:
+                split = k - 1
+            out.append((start, split, [w for w in waits if start < w < split], int(forced)))
+            start = split
+            seen = {route[j]: j for j in range(split, k)}
+        seen[e] = k
+    out.append((start, len(route) - 1, [w for w in waits if start < w < len(route) - 1], 0))
+    return out
