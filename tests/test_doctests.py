@@ -14,7 +14,7 @@ MODULES = ["agv_des", "agv_des.config.loader", "agv_des.sim.shift", "agv_des.ver
            "planner", "planner.pp_iac", "planner.registry", "planner.astar", "planner.sipp",
            "planner.spacetime_astar", "planner.validate", "agv_des.sim.stop", "reports.shift",
            "reports.report", "planner.prioritized", "planner.aco.iac", "planner.lns",
-           "planner.grid"]
+           "planner.grid", "agv_des.sim.traffic"]
 
 
 @pytest.mark.parametrize("name", MODULES)

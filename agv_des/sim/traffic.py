@@ -50,12 +50,12 @@ from typing import Callable
 
 import simpy
 
-from planner.grid import Cell, Grid, end_heading
+from planner.grid import Cell, Grid, end_heading, heading, turn_cost
 from planner.pp_iac import ColonyCache
 from planner.prioritized import Agent, prioritized_plan
 from planner.reservations import ReservationTable
 
-__all__ = ["DEADLOCK_AFTER", "RESOLVE_RESTARTS", "Route", "Traffic"]
+__all__ = ["DEADLOCK_AFTER", "RESOLVE_RESTARTS", "Route", "Traffic", "planned_waits"]
 
 log = logging.getLogger(__name__)
 
@@ -214,9 +214,10 @@ class Traffic:
 
     def _route(self, plan, *, rank: int, size: int) -> Route:
         cells = tuple(tuple(c) for c in plan.cells)
-        self.headings[plan.agent_id] = end_heading(cells, self.headings.get(plan.agent_id))
+        start_heading = self.headings.get(plan.agent_id)
+        self.headings[plan.agent_id] = end_heading(cells, start_heading)
         times = tuple((plan.start_time + i) * self.step_s for i in range(len(cells)))
-        waits = sum(1 for a, b in zip(cells, cells[1:]) if a == b)
+        waits = planned_waits(cells, start_heading, self.turn_steps)
         return Route(agv=plan.agent_id, cells=cells, times=times, start_step=plan.start_time,
                      wait_steps=waits, priority_rank=rank, batch_size=size)
 
@@ -275,3 +276,31 @@ class Traffic:
         opts = dict(self.options)
         opts.pop("restarts", None)
         return opts
+
+
+def planned_waits(cells: tuple[Cell, ...], start_heading: int | None, turn_steps: int) -> int:
+    """Steps a plan stands still on its way *waiting*: the stationary steps less the ones it
+    spends turning in place (a turn is driving, not waiting for traffic).
+
+    >>> planned_waits(((0, 0), (1, 0), (1, 0), (1, 0), (1, 0), (1, 1)), 0, 2)  # 3 still, 2 turn
+    1
+    >>> planned_waits(((0, 0), (0, 0), (1, 0)), None, 2)                 # unknown heading
+    1
+    """
+    waits = 0
+    h = start_heading
+    k = 0
+    n = len(cells)
+    while k < n - 1:
+        j = k
+        while j + 1 < n and cells[j + 1] == cells[k]:
+            j += 1
+        still = j - k
+        if j + 1 < n:
+            out = heading(cells[j], cells[j + 1])
+            still -= min(still, turn_cost(h, out, turn_steps))
+            h = out
+        waits += still
+        k = j + 1 if j + 1 < n else n
+    return waits
+

@@ -17,18 +17,21 @@ FLEET = """[fleet]
 count = {count}
 initial_soc_pct = {soc}
 capacity_wh = {capacity}
-"""
+{turn}"""
 
 
 def write_case(tmp: pathlib.Path, *, map_rows: list[str], sites: str, count: int,
                tasks: str, hours: float = 0.25, warmup: float = 0.0, soc: object = 90,
-               capacity: float = 10000, extra: str = "") -> pathlib.Path:
-    """A scenario in ``tmp``: the map, its sites file, the scenario (defaults elsewhere)."""
+               capacity: float = 10000, extra: str = "",
+               turn_s: float | None = None) -> pathlib.Path:
+    """A scenario in ``tmp``: the map, its sites file, the scenario (defaults elsewhere;
+    ``turn_s`` None: the fleet's default turning time)."""
     (tmp / "hall.map").write_text("type octile\nheight %d\nwidth %d\nmap\n%s\n"
                                   % (len(map_rows), len(map_rows[0]), "\n".join(map_rows)))
     (tmp / "hall.sites.toml").write_text(textwrap.dedent(sites))
-    text = ("[layout]\nmap = \"hall.map\"\n" + FLEET.format(count=count, soc=soc,
-                                                            capacity=capacity)
+    text = ("[layout]\nmap = \"hall.map\"\n" + FLEET.format(
+                count=count, soc=soc, capacity=capacity,
+                turn="" if turn_s is None else f"turn_s = {turn_s}\n")
             + textwrap.dedent(tasks) + f"[shift]\nhours = {hours}\nwarmup_h = {warmup}\n"
             + textwrap.dedent(extra))
     (tmp / "case.toml").write_text(text)
@@ -115,7 +118,7 @@ CORRIDOR_SITES = """\
 @pytest.mark.slow
 def test_an_idle_agv_in_a_one_lane_corridor_is_moved_aside_and_every_task_is_delivered(tmp_path):
     (tmp_path / "tasks.csv").write_text("time_s,from,to\n0,W,E\n200,E,W\n")
-    path = write_case(tmp_path, map_rows=CORRIDOR, sites=CORRIDOR_SITES, count=2,
+    path = write_case(tmp_path, map_rows=CORRIDOR, sites=CORRIDOR_SITES, count=2, turn_s=0,
                       tasks="[tasks]\nschedule = \"tasks.csv\"\n",
                       extra="[policy]\ndispatch = \"fcfs\"\n[planner]\nname = \"pp-sipp\"\n")
     scenario, log = run(path, tmp_path)
@@ -132,7 +135,10 @@ def test_an_idle_agv_in_a_one_lane_corridor_is_moved_aside_and_every_task_is_del
 def test_breakdowns_while_moving_aside_or_waiting_keep_the_run_whole(tmp_path, seed):
     tasks = "".join(f"{20 * i},{'W' if i % 2 else 'E'},{'E' if i % 2 else 'W'}\n" for i in range(30))
     (tmp_path / "tasks.csv").write_text("time_s,from,to\n" + tasks)
+    # omnidirectional (turn_s = 0): without breakdowns the corridor delivers all 30 tasks in
+    # the half hour; with 2 s turns it delivers 24 (measured), and the bound below means less
     path = write_case(tmp_path, map_rows=CORRIDOR, sites=CORRIDOR_SITES, count=2, hours=0.5,
+                      turn_s=0,
                       tasks="[tasks]\nschedule = \"tasks.csv\"\n",
                       extra=f"[scenario]\nseed = {seed}\n[breakdowns]\nmtbf_h = 0.03\n"
                             "mttr_min = 0.5\n")
@@ -159,34 +165,51 @@ LINE_SITES = """\
     """
 
 
-def _line_run(tmp: pathlib.Path, count: int):
+def _line_run(tmp: pathlib.Path, count: int, turn_s: float | None):
     path = write_case(tmp, map_rows=LINE, sites=LINE_SITES, count=count, hours=1.25,
                       warmup=0.25, tasks="[tasks]\nload_s = 20\nunload_s = 20\n[[tasks.flow]]\n"
-                                         "from = \"P\"\nto = \"D\"\nrate_per_h = 400\n")
+                                         "from = \"P\"\nto = \"D\"\nrate_per_h = 400\n",
+                      turn_s=turn_s)
     return run(path, tmp)
 
 
 @pytest.mark.slow
-def test_three_agvs_between_two_queued_stations_reach_their_cycle_time(tmp_path):
+@pytest.mark.parametrize("turn_s, share", [(0, 0.9), (None, 0.85)])
+def test_three_agvs_between_two_queued_stations_reach_their_cycle_time(tmp_path, turn_s, share):
     """The old model (station held from dispatch, waiting at the own depot) gave 57 of the 89
-    deliveries per hour such a fleet can do, with 67 % more loaded metres per task."""
+    deliveries per hour such a fleet can do, with 67 % more loaded metres per task.
+
+    Omnidirectional AGVs reach 90 % of three times one AGV's throughput (81 of 90 per hour,
+    measured). With the default turning time (2 s per quarter turn) one AGV alone does 26 per
+    hour and three do 67 (86 %): passing each other and leaving a station with the next AGV
+    in its queue costs turns that an AGV alone never makes.
+
+    Loaded metres per task: 38.4 m is the shortest route; executed by the plans' times alone
+    three omnidirectional AGVs drive 39.0 m, through the dependency graph 40.4 m and 81 instead
+    of 83 per hour (measured): plans ignore the acceleration after a stop, so a follower on
+    time meets a leader that is a fraction of a second late, waits for it, and its next plans
+    start elsewhere than planned."""
     (tmp_path / "one").mkdir()
     (tmp_path / "three").mkdir()
-    _, alone = _line_run(tmp_path / "one", 1)
-    scenario, log = _line_run(tmp_path / "three", 3)
+    _, alone = _line_run(tmp_path / "one", 1, turn_s)
+    scenario, log = _line_run(tmp_path / "three", 3, turn_s)
     assert alone.complete and log.complete, (alone.reason, log.reason)
     # what the fleet's cycle time allows: three times one AGV's throughput when it is alone
-    # (its cycle includes acceleration, braking and the planner's step boundaries)
+    # (its cycle includes acceleration, braking, turns and the planner's step boundaries)
     allowed = 3 * summary_row(alone)["throughput_per_hour"]
     got = summary_row(log)["throughput_per_hour"]
-    assert got >= 0.9 * allowed, (got, allowed)
+    assert got >= share * allowed, (got, allowed)
     legs = 24 * scenario.pitch_m                          # P -> D, the shortest route
-    assert 3600 * 3 / (2 * legs / scenario.fleet.speed_mps + 40) == pytest.approx(allowed, rel=0.1)
+    if scenario.fleet.turn_s == 0:
+        assert 3600 * 3 / (2 * legs / scenario.fleet.speed_mps + 40) == pytest.approx(allowed,
+                                                                                  rel=0.1)
     loaded = sum(v.distance_loaded_m for v in log.vehicles)
     tasks = sum(v.tasks_done for v in log.vehicles)
-    assert loaded / tasks == pytest.approx(legs, rel=0.05)
+    assert loaded / tasks == pytest.approx(legs, rel=0.06)
     waited = state_seconds(log, "waiting_queue") + state_seconds(log, "waiting_station")
     assert waited > 0                                     # the line really formed
+    # turns are driving, not waiting: an AGV alone plans no waits for traffic
+    assert not [c for c in alone.conflicts if c.kind == "wait"]
 
 
 # -- full queues, every AGV for one station, a charger queue spilling to waiting points -----
