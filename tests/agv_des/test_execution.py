@@ -142,7 +142,7 @@ def test_delays_and_breakdowns_mid_route_stay_collision_free_with_the_graph(tmp_
     """factory_20 with delays (5 % of moves, 10 s mean), turning as shipped and breakdowns
     that strike while driving: robust execution keeps every AGV apart; the same run by
     times only is reported beside it (measured, not asserted to be bad)."""
-    from agv_des.__main__ import main
+    from agv_des.cli import main   # not agv_des.__main__: its exit path ignores SIGINT
 
     common = ["--hours", "1", "--planner", "pp-sipp",
               "--param", "execution.delay_prob=0.05", "--param", "execution.delay_mean_s=10",
