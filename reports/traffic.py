@@ -32,6 +32,7 @@ KNOWN_KINDS = {
     "watchdog": ("watchdogs", None),
     "breakdown": ("breakdowns", "breakdown_s"),
     "execution_wait": ("execution_waits", "execution_wait_s"),
+    "stalled": ("stalls", "stall_s"),
 }
 
 

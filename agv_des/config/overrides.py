@@ -21,7 +21,7 @@ def parse_param(text: str) -> tuple[str, str]:
     """``"fleet.speed_mps=1.2"`` -> ``("fleet.speed_mps", "1.2")`` (for ``--param``)."""
     key, sep, value = text.partition("=")
     if not sep or not key.strip():
-        raise UsageError(f"expected KEY=VALUE (e.g. fleet.speed_mps=1.2), got {text!r}")
+        raise UsageError(f"--param: expected KEY=VALUE (e.g. fleet.speed_mps=1.2), got {text!r}")
     return key.strip(), value.strip()
 
 

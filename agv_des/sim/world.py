@@ -125,6 +125,7 @@ class World:
         self.mover = start_sumo(scenario, out_dir, gui=gui, seed=self.seed)
         self.mover.should_stop = self._should_stop
         self.mover.on_graph_wait = self._on_graph_wait
+        self.mover.on_stall = self._on_stall
         socs = self.fleet.initial_socs(np.random.default_rng(soc_seq))
         self.agvs: list[Agv] = []
         depot_names = list(self.fleet.depots)
@@ -228,6 +229,10 @@ class World:
     def _on_graph_wait(self, t: float, agv: int, seconds: float, detail: str) -> None:
         """The dependency graph held an AGV (it waited for a late one ahead of it)."""
         self.log.conflicts.append(ConflictRecord(t, "execution_wait", agv, seconds, detail))
+
+    def _on_stall(self, t: float, agv: int, seconds: float, detail: str) -> None:
+        """An AGV under way was stuck behind another for executor.STALL_S or longer."""
+        self.log.conflicts.append(ConflictRecord(t, "stalled", agv, seconds, detail))
 
     def _on_conflict(self, kind: str, agv: int, detail: str) -> None:
         self.log.conflicts.append(ConflictRecord(self.env.now, kind, agv, 0.0, detail))
@@ -391,6 +396,8 @@ class World:
             # (a run stopped while SUMO caught up an idle stretch has nothing left to move)
             self.mover.should_stop = None
             self.mover.advance(end)
+        if sumo:
+            self.mover.close_stalls(end)
         for a in self.agvs:
             if a.charging is not None:
                 a.end_charging(end)  # the partial charge up to the end of the shift

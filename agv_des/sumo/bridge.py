@@ -94,6 +94,7 @@ class Mover(Protocol):
     def halt(self, agv: int, until_s: float) -> None: ...
     def where(self, agv: int) -> str: ...
     def execution_times(self, agv: int) -> dict[str, float]: ...
+    def close_stalls(self, now: float) -> None: ...
     def close(self) -> None: ...
 
 
@@ -133,6 +134,9 @@ class SumoBridge(PlanExecutor):
         self.on_graph_wait: Callable[[float, int, float, str], None] | None = None
         #: the graph allowed a move it had to take back (a vehicle too close to stop): 0
         self.missed_decisions = 0
+        #: called as (t_start, agv, seconds, detail) for each stall (executor.STALL_S)
+        self.on_stall: Callable[[float, int, float, str], None] | None = None
+        self._stall_every = max(1, int(round(10.0 / self.step_s)))  # look every 10 s
         self.measure = bool(measure)  # False: no per-step safety queries (benchmark replays)
         #: a stop request the long idle catch-ups look at (set by the world)
         self.should_stop: Callable[[], bool] | None = None
@@ -416,6 +420,8 @@ class SumoBridge(PlanExecutor):
             for v in self._moving.values():
                 if not v.standing and v.poll_step <= self._step:
                     self._poll(v, now)
+            if self._step % self._stall_every == 0:
+                self._check_stalls(now)
             if self.measure:
                 self._check_events(tr)
                 if self._step >= self._next_check:

@@ -37,7 +37,7 @@ from typing import Sequence
 
 import numpy as np
 
-__all__ = ["PlanExecutor", "STOP_BACKOFF_M", "HISTORY_EDGES", "PARK_S"]
+__all__ = ["PlanExecutor", "STOP_BACKOFF_M", "HISTORY_EDGES", "PARK_S", "STALL_S"]
 
 Cell = tuple[int, int]
 
@@ -50,6 +50,10 @@ STOP_BACKOFF_M = 0.01
 #: exceeds this many edges is re-inserted where it stands (at a standstill, before its next
 #: route), which drops that history and keeps SUMO's memory flat over long shifts.
 HISTORY_EDGES = 2000
+#: An AGV under way that has not reached a node for this long (s) although its plan, its turn,
+#: its delay and any repair let it move is *stalled*: it waits behind another AGV (by time:
+#: in SUMO's lane; robust: in the dependency graph). Each episode is recorded once.
+STALL_S = 600.0
 
 
 @dataclass
@@ -97,6 +101,9 @@ class _Vehicle:
     turning_s: float = 0.0       # totals over the shift, for vehicles.csv
     delayed_s: float = 0.0
     held_s: float = 0.0
+    progress_s: float = 0.0      # when it last reached a node, got a plan or was released
+    stall_since: float | None = None  # stuck since then (see PlanExecutor._check_stalls)
+    stall_detail: str = ""
 
 
 #: Move directions of a 4-connected grid (index = heading): east, south, west, north.
@@ -123,7 +130,8 @@ class PlanExecutor:
     A mixin: it works on the bridge's vehicles (``_vehicles``, ``_holding``, ``_halted``), its
     SUMO handle (``_traci``, ``_call``, ``_step``, ``step_s``), its edge geometry (``_geom``)
     and the execution settings the bridge's constructor stores (``robust``, ``turn_s``,
-    ``delay_prob``, ``delay_mean_s``, ``speed_factor``, ``graph``, ``_decide_m``, ``lags``).
+    ``delay_prob``, ``delay_mean_s``, ``speed_factor``, ``graph``, ``_decide_m``, ``lags``,
+    ``on_graph_wait``, ``on_stall``).
     """
 
     def _set_plan(self, v: _Vehicle, legs: list[list], route: list[str], t0: float) -> None:
@@ -153,6 +161,7 @@ class PlanExecutor:
         v.decide = 0
         v.standing = True
         v.arrived_s = t0   # a turn at the start begins with the plan
+        v.progress_s = t0
         v.speed_factor = (float(rng.uniform(*self.speed_factor)) if self.speed_factor else 1.0)
         if self.robust:
             self.graph.plan(agv, [n.cell for n in nodes], [n.t_in for n in nodes])
@@ -242,6 +251,7 @@ class PlanExecutor:
             v.wait_since = v.wait_for = None
         if self.robust:
             self.graph.grant(v.agv, j + 1)
+        self._progress(v, now)
         v.standing = False
         v.decide = j + 1
         v.poll_step = self._step + 1
@@ -250,11 +260,60 @@ class PlanExecutor:
 
     def _reach(self, v: _Vehicle, k: int, t: float) -> None:
         """``v``'s front reached nodes up to ``k`` (at ``t``, for the last one)."""
+        if v.at < k:
+            self._progress(v, t)
         while v.at < k:
             v.at += 1
             self.lags.append(t - v.nodes[v.at].t_in)
             if self.robust:
                 self.graph.left(v.agv, v.at - 1)
+
+    # -- stalls ---------------------------------------------------------------------------
+    def _progress(self, v: _Vehicle, t: float) -> None:
+        """``v`` moved on at ``t``: a stall it was in ends (and is reported)."""
+        v.progress_s = t
+        if v.stall_since is not None:
+            self._report_stall(v, t)
+
+    def _report_stall(self, v: _Vehicle, t: float) -> None:
+        if self.on_stall is not None:
+            self.on_stall(v.stall_since, v.agv, t - v.stall_since, v.stall_detail)
+        v.stall_since = None
+        v.stall_detail = ""
+
+    def _may_move_since(self, v: _Vehicle) -> float:
+        """Since when nothing of its own keeps ``v`` from moving on (plan, turn, delay,
+        repair)."""
+        since = max(v.progress_s, v.broken_until)
+        if v.standing:
+            n = v.nodes[v.hold]
+            since = max(since, n.t_out, v.arrived_s + n.turn_s + n.delay_s)
+        return since
+
+    def _check_stalls(self, now: float) -> None:
+        """Mark AGVs under way that have been stuck for :data:`STALL_S` (``stall_since``)."""
+        for v in self._moving.values():
+            if v.stall_since is not None or v.halted:
+                continue
+            since = self._may_move_since(v)
+            if now - since < STALL_S:
+                continue
+            here = self.where(v.agv)
+            if v.standing and v.wait_since is not None:
+                why = f"held by the dependency graph for AGV {v.wait_for}"
+            else:
+                leader = self._call(self._traci.vehicle.getLeader, v.vid, 2.0 * self.pitch)
+                other = self._by_vid.get(leader[0]) if leader else None
+                why = (f"behind AGV {other.agv} in SUMO" if other is not None
+                       else "not moving in SUMO")
+            v.stall_since = since
+            v.stall_detail = f"stuck {here}, {why}"
+
+    def close_stalls(self, now: float) -> None:
+        """Report the stalls still open at ``now`` (the end of the shift)."""
+        for v in self._vehicles.values():
+            if v.stall_since is not None:
+                self._report_stall(v, now)
 
     def _poll(self, v: _Vehicle, now: float) -> None:
         """Where is ``v``: record the nodes passed, decide the next node's departure while

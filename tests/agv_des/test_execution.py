@@ -165,5 +165,11 @@ def test_delays_and_breakdowns_mid_route_stay_collision_free_with_the_graph(tmp_
                  str(tmp_path / "by_time"), "--param", "execution.robust=false"] + common) == 0
     n = _summary(tmp_path / "by_time")
     assert n["complete"] == "true"
-    assert not any(c["kind"] == "execution_wait"
-                   for c in csv.DictReader(open(tmp_path / "by_time" / "conflicts.csv")))
+    by_time = list(csv.DictReader(open(tmp_path / "by_time" / "conflicts.csv")))
+    assert not any(c["kind"] == "execution_wait" for c in by_time)
+    # by time, a late AGV is overtaken into a station's queue and the one it overtook waits
+    # behind it in SUMO's lane for good (measured: one stall of 1063 s); the graph has none
+    assert int(r["stalls"]) == 0
+    stalls = [c for c in by_time if c["kind"] == "stalled"]
+    assert int(n["stalls"]) == len(stalls) >= 1
+    assert all("behind AGV" in c["detail"] and float(c["seconds"]) >= 600 for c in stalls)
