@@ -29,6 +29,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/mapf.py --json benchmarks/results/mapf.json
 	$(PY) benchmarks/shift.py --json benchmarks/results/shift.json
 	$(PY) benchmarks/sweep.py --json benchmarks/results/sweep.json
+	$(PY) benchmarks/execution.py --hours 4 --seeds 5 --json benchmarks/results/execution.json
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache

@@ -62,9 +62,12 @@ def _run(scenario: str, params: dict, seed: int, hours: float, out: str) -> dict
         argv += ["--param", f"{k}={str(v).lower() if isinstance(v, bool) else v}"]
     with contextlib.redirect_stdout(io.StringIO()):
         code = main(argv)
-    if code != 0:
-        raise SystemExit(f"execution benchmark: the run {argv} ended with exit code {code}")
     out_dir = pathlib.Path(out)
+    if not (out_dir / "shift_summary.csv").is_file():
+        raise SystemExit(f"execution benchmark: the run {argv} ended with exit code {code} "
+                         f"and no report")
+    # an incomplete run (the watchdog ended a jammed fleet) is a result: its report covers
+    # the simulated part and says complete=false
     row = next(csv.DictReader(open(out_dir / "shift_summary.csv")))
     vehicles = list(csv.DictReader(open(out_dir / "vehicles.csv")))
     for key in ("turning_s", "delayed_s", "held_s"):

@@ -403,8 +403,11 @@ class ExecutionSpec(_Spec):
     ``false`` executes them by their times only (the contrast). Late AGVs are not
     re-planned (there is no ``replan_after_s`` yet): a route re-planned against the
     reservations of AGVs that run late can be ordered behind a visit that itself waits for
-    the re-planned AGV, a cycle the graph cannot resolve (seen in a trial run), so that part
-    of the issue is left open.
+    the re-planned AGV, a cycle the graph cannot resolve (seen in a trial run). Letting the
+    AGVs held by a late one go first instead (re-ordering the cells' queues, each change
+    checked for cycles) stalled a trial too: the next plans, made against the late AGVs'
+    stale reservations, closed cycles through the new orders. Both need reservations that
+    say where late AGVs really will be; see the README.
     """
 
     robust: bool = _f(_Bool(), True)

@@ -1,0 +1,40 @@
+"""The benchmark scripts run end to end on a small case (their figures are measured by hand,
+on a quiet machine: README, Benchmarks)."""
+
+from __future__ import annotations
+
+import json
+import pathlib
+import subprocess
+import sys
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.slow
+def test_the_execution_benchmark_writes_its_table_and_json(tmp_path):
+    out = tmp_path / "execution.json"
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "execution.py"), "--scenario",
+         str(ROOT / "scenarios" / "paper_map1.toml"), "--hours", "0.2", "--seeds", "2",
+         "--variants", "turning,turning_by_time", "--json", str(out)],
+        cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert "wall turning / turning_by_time" in proc.stdout
+    doc = json.loads(out.read_text())
+    assert set(doc["variants"]) == {"turning", "turning_by_time"}
+    robust = doc["variants"]["turning"]
+    assert len(robust["per_seed"]) == 2 and robust["complete"] is True
+    mean, half = robust["throughput_per_hour"]
+    per_seed = [float(r["throughput_per_hour"]) for r in robust["per_seed"]]
+    assert mean == pytest.approx(sum(per_seed) / 2) and half >= 0
+    assert doc["wall_ratio_turning"] > 0
+
+
+def test_the_execution_benchmark_names_an_unknown_variant():
+    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "execution.py"),
+                           "--variants", "ideal,fast"], cwd=ROOT, capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 2 and "--variants: unknown fast" in proc.stderr
