@@ -406,8 +406,10 @@ class ExecutionSpec(_Spec):
     the re-planned AGV, a cycle the graph cannot resolve (seen in a trial run). Letting the
     AGVs held by a late one go first instead (re-ordering the cells' queues, each change
     checked for cycles) stalled a trial too: the next plans, made against the late AGVs'
-    stale reservations, closed cycles through the new orders. Both need reservations that
-    say where late AGVs really will be; see the README.
+    stale reservations, closed cycles through the new orders. Cutting a late AGV's route
+    where it stands and re-planning it lowered throughput and left AGVs that could not be
+    planned out of others' routes. All need reservations that say where late AGVs really
+    will be; see the README.
     """
 
     robust: bool = _f(_Bool(), True)
