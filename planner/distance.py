@@ -1,16 +1,16 @@
 """Exact distance fields: Dijkstra from one cell to every cell (BFS when 4-connected).
 
-Used for lower bounds (sum of 4-connected BFS distances in the MAPF benchmark), as the
+Compiled with numba (a pure-Python BFS took 12 ms per field on the 161 x 63 warehouse map,
+3 s of a 0.4 h warehouse_100 run). Used for lower bounds (sum of 4-connected BFS distances in the MAPF benchmark), as the
 admissible, exact heuristic of SIPP and space-time A*, and for dispatch by path length.
 """
 
 from __future__ import annotations
 
 import heapq
-import math
-from collections import deque
 
 import numpy as np
+from numba import njit
 
 from planner.grid import Cell, Grid
 
@@ -26,27 +26,52 @@ def distance_field(grid: Grid, source: Cell, *, connectivity: int = 8,
     """
     source = grid.require_free(source, "source")
     nbr, cost = grid.neighbor_table(connectivity, corner_cutting=corner_cutting)
-    n = grid.width * grid.height
-    dist = np.full(n, math.inf)
     s = grid.index(source)
-    dist[s] = 0.0
     if connectivity == 4:
-        queue = deque([s])
-        while queue:
-            u = queue.popleft()
-            du = dist[u] + 1.0
-            for v in nbr[u]:
-                if v >= 0 and dist[v] == math.inf:
-                    dist[v] = du
-                    queue.append(int(v))
+        dist = _bfs(nbr, np.int64(s))
     else:
-        heap = [(0.0, s)]
-        while heap:
-            d, u = heapq.heappop(heap)
-            if d > dist[u]:
-                continue
-            for v, c in zip(nbr[u], cost[u]):
-                if v >= 0 and d + c < dist[v] - 1e-12:
-                    dist[v] = d + c
-                    heapq.heappush(heap, (d + c, int(v)))
+        dist = _dijkstra(nbr, cost, np.int64(s))
     return dist.reshape(grid.height, grid.width)
+
+
+@njit(cache=True)
+def _bfs(nbr: np.ndarray, s: np.int64) -> np.ndarray:  # pragma: no cover - compiled
+    """Unit-cost BFS over the neighbour table (-1: no neighbour)."""
+    n = nbr.shape[0]
+    dist = np.full(n, np.inf)
+    queue = np.empty(n, np.int64)
+    dist[s] = 0.0
+    queue[0] = s
+    head, tail = 0, 1
+    while head < tail:
+        u = queue[head]
+        head += 1
+        du = dist[u] + 1.0
+        for k in range(nbr.shape[1]):
+            v = nbr[u, k]
+            if v >= 0 and dist[v] == np.inf:
+                dist[v] = du
+                queue[tail] = v
+                tail += 1
+    return dist
+
+
+@njit(cache=True)
+def _dijkstra(nbr: np.ndarray, cost: np.ndarray, s: np.int64) -> np.ndarray:  # pragma: no cover
+    """Dijkstra over the neighbour table with its move costs."""
+    n = nbr.shape[0]
+    dist = np.full(n, np.inf)
+    dist[s] = 0.0
+    heap = [(0.0, s)]
+    while heap:
+        d, u = heapq.heappop(heap)
+        if d > dist[u]:
+            continue
+        for k in range(nbr.shape[1]):
+            v = nbr[u, k]
+            if v >= 0:
+                nd = d + cost[u, k]
+                if nd < dist[v] - 1e-12:
+                    dist[v] = nd
+                    heapq.heappush(heap, (nd, np.int64(v)))
+    return dist
