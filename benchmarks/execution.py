@@ -1,7 +1,7 @@
 """Imperfect execution: what turning, delays and the action dependency graph do to the
 answers, and what the graph costs in wall time (issue 13).
 
-Runs ``factory_20.toml`` (or ``--scenario``) for ``--hours`` over ``--seeds`` seeds, in five
+Runs ``factory_20.toml`` (or ``--scenario``) for ``--hours`` over ``--seeds`` seeds, in six
 variants measured side by side in one process, one after another (seed by seed, so load on
 the machine hits every variant alike):
 
@@ -12,6 +12,8 @@ the machine hits every variant alike):
   plan and drive almost the same routes;
 * ``delays``: turning, ``delay_prob`` 0.05 with a 10 s mean, breakdowns that strike while
   driving (``mtbf_h`` 2, ``mttr_min`` 5), the graph on;
+* ``delays_no_overtake``: the same without overtaking (``execution.overtake = false``): AGVs
+  due after a late one in some cell wait for it there;
 * ``delays_by_time``: the same by the plans' times only (the contrast: collisions and
   separation as they come).
 
@@ -47,6 +49,7 @@ VARIANTS = {
     "turning": {},
     "turning_by_time": dict(BY_TIME),
     "delays": dict(DELAYS),
+    "delays_no_overtake": dict(DELAYS, **{"execution.overtake": False}),
     "delays_by_time": dict(DELAYS, **BY_TIME),
 }
 #: Student t quantiles (two-sided 95 %) by degrees of freedom

@@ -82,7 +82,7 @@ _LABELS = {
     "plans_failed": "Failed plans", "plan_retry_s": "Retry delays", "deadlocks": "Deadlocks",
     "watchdogs": "Watchdog stops", "breakdowns": "Breakdowns", "breakdown_s": "Broken down",
     "execution_waits": "Held by the graph", "execution_wait_s": "Held by the graph (time)",
-    "stalls": "Stalled AGVs", "stall_s": "Stalled (time)",
+    "stalls": "Stalled AGVs", "stall_s": "Stalled (time)", "overtakes": "Overtakes",
     "conflicts_other": "Other conflicts", "planner_calls": "Planner calls",
     "planner_seconds": "Planner CPU time", "wall_seconds": "Wall time",
     "complete": "Complete", "reason": "Reason",
@@ -105,7 +105,8 @@ _GROUPS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("Traffic and safety", ("collisions", "min_separation_m", "teleports", "replans", "waits",
                             "wait_s", "plans_failed", "plan_retry_s", "deadlocks",
                             "watchdogs", "breakdowns", "breakdown_s", "execution_waits",
-                            "execution_wait_s", "stalls", "stall_s", "conflicts_other")),
+                            "execution_wait_s", "stalls", "stall_s", "overtakes",
+                            "conflicts_other")),
     ("Run", ("fleet_size", "shift_hours", "warmup_h", "complete", "reason",
              "planner_calls", "planner_seconds", "wall_seconds")),
 )

@@ -33,6 +33,7 @@ KNOWN_KINDS = {
     "breakdown": ("breakdowns", "breakdown_s"),
     "execution_wait": ("execution_waits", "execution_wait_s"),
     "stalled": ("stalls", "stall_s"),
+    "overtake": ("overtakes", None),
 }
 
 

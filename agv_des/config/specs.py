@@ -416,6 +416,8 @@ class ExecutionSpec(_Spec):
     delay_prob: float = _f(_Num(0, 1), 0.0)
     delay_mean_s: float = _f(_Num(0, 3600, unit="s"), 10.0)
     speed_factor: tuple[float, float] | None = _f(_Optional(_Fraction2()), None)
+    overtake: bool = _f(_Bool(), True)
+    overtake_after_s: float = _f(_Num(0, 3600, lo_open=True, unit="s"), 30.0)
 
 
 #: TOML table -> spec class, in validation order. ``chargers`` is name -> ChargerSpec keys.

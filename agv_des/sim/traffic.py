@@ -123,6 +123,11 @@ class Traffic:
         self._blockers = blockers
         self._on_aside = on_aside
         self._should_stop = should_stop
+        #: asked whether a solved batch's routes may be executed (the dependency graph stays
+        #: free of cycles); None: always
+        self.accept: Callable[[list[tuple[int, tuple, tuple]]], bool] | None = None
+        #: batches re-planned because a route would have closed a cycle in the graph
+        self.rejections = 0
         # pp-iac: move tables, heuristics, pheromone and routes kept across the shift's batches
         self.colony_cache = ColonyCache(grid) if planner == "iac" else None
         self.fail_streak: dict[int, int] = {}
@@ -180,6 +185,19 @@ class Traffic:
             self._batches += 1
             if self._on_plan is not None:
                 self._on_plan(now, len(todo), elapsed)
+            rejected = self._rejected(res, k0) if res.solved and self.accept else None
+            if rejected is not None:
+                # executing this batch could deadlock the dependency graph: the AGV whose
+                # route closes the cycle waits for its next try, the others are re-planned
+                self.rejections += 1
+                for r in todo:
+                    self.table.park(r.agv, self.cells[r.agv], from_time=k0)
+                if self._on_conflict is not None:
+                    self._on_conflict("plan_rejected", rejected,
+                                      "its route would close a cycle in the dependency graph")
+                results[rejected] = None
+                todo = [r for r in todo if r.agv != rejected]
+                continue
             if res.solved:
                 order = list(res.order)
                 self.batches.append((now, k0, tuple(order)))
@@ -211,6 +229,19 @@ class Traffic:
             results.update(self._resolve([r], k0, now, kind="move_aside"))
         for r in batch:
             r.event.succeed(results.get(r.agv))
+
+    def _rejected(self, res, k0: int) -> int | None:
+        """The first AGV, in priority order, whose route added to those before it would close
+        a cycle in the dependency graph (``accept``); None when the batch may run."""
+        plans = []
+        for agv in res.order:
+            plan = res.plans[agv]
+            cells = tuple(tuple(c) for c in plan.cells)
+            times = tuple((plan.start_time + i) * self.step_s for i in range(len(cells)))
+            plans.append((agv, cells, times))
+            if not self.accept(plans):
+                return agv
+        return None
 
     def _route(self, plan, *, rank: int, size: int) -> Route:
         cells = tuple(tuple(c) for c in plan.cells)
@@ -250,11 +281,17 @@ class Traffic:
         self._batches += 1
         who = ", ".join(map(str, ids)) + (f" (moving aside {', '.join(map(str, aside))})"
                                           if aside else "")
-        if not res.solved:
+        rejected = self._rejected(res, k0) if res.solved and self.accept else None
+        if not res.solved or rejected is not None:
             for a in agents:
                 self.table.park(a.id, self.cells[a.id], from_time=k0)
+            if rejected is not None:
+                self.rejections += 1
+                reason = f"AGV {rejected}'s route would close a cycle in the dependency graph"
+            else:
+                reason = res.reason
             if self._on_conflict is not None and kind == "deadlock":
-                self._on_conflict("deadlock", ids[0], f"unresolved: AGVs {who}: {res.reason}")
+                self._on_conflict("deadlock", ids[0], f"unresolved: AGVs {who}: {reason}")
             return {}
         order = list(res.order)
         self.batches.append((now, k0, tuple(order)))

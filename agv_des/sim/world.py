@@ -126,6 +126,9 @@ class World:
         self.mover.should_stop = self._should_stop
         self.mover.on_graph_wait = self._on_graph_wait
         self.mover.on_stall = self._on_stall
+        self.mover.on_overtake = self._on_overtake
+        if scenario.execution.robust:
+            self.traffic.accept = self.mover.accepts
         socs = self.fleet.initial_socs(np.random.default_rng(soc_seq))
         self.agvs: list[Agv] = []
         depot_names = list(self.fleet.depots)
@@ -233,6 +236,12 @@ class World:
     def _on_stall(self, t: float, agv: int, seconds: float, detail: str) -> None:
         """An AGV under way was stuck behind another for executor.STALL_S or longer."""
         self.log.conflicts.append(ConflictRecord(t, "stalled", agv, seconds, detail))
+
+    def _on_overtake(self, t: float, agv: int, late: int, visits: int, lateness: float) -> None:
+        """The graph let an AGV go before one running late (ExecutionSpec.overtake)."""
+        self.log.conflicts.append(ConflictRecord(
+            t, "overtake", agv, 0.0, f"went before AGV {late} ({lateness:.0f} s late) in "
+                                     f"{visits} cell{'s' if visits != 1 else ''}"))
 
     def _on_conflict(self, kind: str, agv: int, detail: str) -> None:
         self.log.conflicts.append(ConflictRecord(self.env.now, kind, agv, 0.0, detail))

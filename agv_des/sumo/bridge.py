@@ -95,6 +95,7 @@ class Mover(Protocol):
     def where(self, agv: int) -> str: ...
     def execution_times(self, agv: int) -> dict[str, float]: ...
     def close_stalls(self, now: float) -> None: ...
+    def accepts(self, plans: list[tuple[int, Sequence[Cell], Sequence[float]]]) -> bool: ...
     def close(self) -> None: ...
 
 
@@ -111,7 +112,7 @@ class SumoBridge(PlanExecutor):
                  measure: bool = True, max_speed_mps: float = 1.0, decel_mps2: float = 0.8,
                  robust: bool = True, turn_s: float = 0.0, delay_prob: float = 0.0,
                  delay_mean_s: float = 0.0, speed_factor: tuple[float, float] | None = None,
-                 execution_seed: int = 0) -> None:
+                 overtake_after_s: float | None = None, execution_seed: int = 0) -> None:
         self.step_s = float(step_s)
         self.max_speed = float(max_speed_mps)
         #: the dependency graph is used (``[execution] robust``); off: plans run by time only
@@ -120,6 +121,10 @@ class SumoBridge(PlanExecutor):
         self.delay_prob = float(delay_prob)
         self.delay_mean_s = float(delay_mean_s)
         self.speed_factor = speed_factor
+        #: AGVs held for a visit of one this late (s) go first (None: never; ExecutionSpec)
+        self.overtake_after_s = None if overtake_after_s is None else float(overtake_after_s)
+        #: called as (t, agv, late_agv, visits moved, lateness s) for each overtake
+        self.on_overtake: Callable[[float, int, int, int, float], None] | None = None
         # one random stream per AGV for delays and speeds: fleets of any size share them
         self._exec_seed = int(execution_seed)
         self._exec_rngs: dict[int, np.random.Generator] = {}

@@ -127,6 +127,103 @@ class Dependencies:
         self._remove(visits[k])
         visits[k] = None
 
+    def overtake(self, agv: int, late: int) -> int:
+        """Let ``agv`` go before ``late`` wherever ``late`` is ordered first: each visit of
+        ``late`` not granted yet that precedes one of ``agv``'s pending visits in a cell is
+        moved to just after it. The new order is kept only if the dependencies stay acyclic
+        (:meth:`acyclic`); returns the number of visits moved (0: refused, or nothing to
+        move).
+
+        This is how a broken-down or badly delayed AGV stops holding everyone planned after
+        it: the ones waiting for it pass first, and it follows them when it moves again.
+        """
+        if agv == late:
+            return 0
+        undo: list[tuple[Cell, list[_Visit], list[tuple[float, int]]]] = []
+        moved = 0
+        for v in self._mine.get(agv, []):
+            if v is None or v.granted:
+                continue
+            q = self._queues[v.cell]
+            i_v = next(i for i, w in enumerate(q) if w is v)
+            ahead = [i for i in range(i_v) if q[i].agv == late and not q[i].granted]
+            if not ahead:
+                continue
+            keys = self._keys[v.cell]
+            undo.append((v.cell, list(q), list(keys)))
+            key_v = keys[i_v]
+            for i in reversed(ahead):   # after v, in their own order
+                w = q.pop(i)
+                keys.pop(i)
+                j = next(k for k, x in enumerate(q) if x is v) + 1
+                q.insert(j, w)
+                keys.insert(j, key_v)
+                moved += 1
+        if moved and not self.acyclic():
+            for cell, q, keys in undo:
+                self._queues[cell] = q
+                self._keys[cell] = keys
+            return 0
+        return moved
+
+    def would_accept(self, plans: list[tuple[int, list[Cell], list[float]]]) -> bool:
+        """Would the dependencies stay acyclic with these new plans (``(agv, cells, t_in)``
+        as for :meth:`plan`, applied in order)? Nothing is changed."""
+        trial = Dependencies.__new__(Dependencies)
+        trial._queues = {c: list(q) for c, q in self._queues.items()}
+        trial._keys = {c: list(k) for c, k in self._keys.items()}
+        trial._mine = {a: list(v) for a, v in self._mine.items()}
+        trial._count = self._count
+        trial.inversions = 0
+        for agv, cells, t_in in plans:
+            trial.plan(agv, cells, t_in)
+        return trial.acyclic()
+
+    def acyclic(self) -> bool:
+        """Can every pending event happen? (Kahn's algorithm over entries into cells: an
+        entry waits for the AGV's previous entry and for the end of every other AGV's visit
+        ordered before it in the cell; a plan's last visit never ends by itself.) False when
+        the dependencies have a cycle or a visit waits behind an AGV's goal."""
+        index: dict[int, tuple[int, int]] = {}
+        succ: dict[tuple[int, int], list[tuple[int, int]]] = {}
+        indeg: dict[tuple[int, int], int] = {}
+        parked = 0
+        for agv, visits in self._mine.items():
+            for i, v in enumerate(visits):
+                if v is None:
+                    continue
+                index[id(v)] = (agv, i)
+                end = (agv, i + 1)
+                # the last visit of a plan (its goal) ends only with the AGV's next plan, which
+                # nothing guarantees: its end never comes, and a visit queued behind it waits
+                # for good (only an overtake or an inconsistent plan can queue one there)
+                indeg.setdefault(end, 1 if i == len(visits) - 1 else 0)
+                parked += i == len(visits) - 1
+                if not v.granted:
+                    indeg.setdefault((agv, i), 0)
+                    succ.setdefault((agv, i), []).append(end)
+                    indeg[end] += 1
+        for q in self._queues.values():
+            for a, b in zip(q, q[1:]):
+                if a.agv == b.agv or b.granted:
+                    continue
+                ia, ib = index.get(id(a)), index.get(id(b))
+                if ia is None or ib is None:
+                    continue
+                src = (ia[0], ia[1] + 1)
+                succ.setdefault(src, []).append(ib)
+                indeg[ib] = indeg.get(ib, 0) + 1
+        ready = [n for n, d in indeg.items() if d == 0]
+        seen = 0
+        while ready:
+            n = ready.pop()
+            seen += 1
+            for m in succ.get(n, ()):
+                indeg[m] -= 1
+                if indeg[m] == 0:
+                    ready.append(m)
+        return seen == len(indeg) - parked
+
     def pending(self, cell: Cell) -> list[int]:
         """The AGVs of the visits of ``cell`` not ended yet, in order (tests, reports)."""
         return [v.agv for v in self._queues.get(cell, [])]

@@ -104,6 +104,7 @@ class _Vehicle:
     progress_s: float = 0.0      # when it last reached a node, got a plan or was released
     stall_since: float | None = None  # stuck since then (see PlanExecutor._check_stalls)
     stall_detail: str = ""
+    overtake_retry_s: float = 0.0  # when a refused overtake may be tried again
 
 
 #: Move directions of a 4-connected grid (index = heading): east, south, west, north.
@@ -166,6 +167,24 @@ class PlanExecutor:
         if self.robust:
             self.graph.plan(agv, [n.cell for n in nodes], [n.t_in for n in nodes])
 
+    def accepts(self, plans: list[tuple[int, Sequence[Cell], Sequence[float]]]) -> bool:
+        """Would executing these plans (``(agv, cells, times)`` as for :meth:`drive`) keep
+        the dependency graph free of cycles? Always true with ``robust`` off."""
+        if not self.robust:
+            return True
+        nodes = []
+        for agv, cells, times in plans:
+            cs: list[Cell] = []
+            ts: list[float] = []
+            for c, t in zip(cells, times):
+                c = tuple(c)
+                if not cs or cs[-1] != c:
+                    cs.append(c)
+                    ts.append(float(t))
+            if len(cs) > 1:
+                nodes.append((agv, cs, ts))
+        return self.graph.would_accept(nodes) if nodes else True
+
     def halt(self, agv: int, until_s: float) -> None:
         """A breakdown: AGV ``agv`` stops where it is, at once (braking at its deceleration,
         between two nodes if need be), and stays until ``until_s``. A standing AGV stays."""
@@ -210,8 +229,34 @@ class PlanExecutor:
             if v.wait_since is None:
                 v.wait_since = now
                 v.wait_for = self.graph.blocker(v.agv, v.hold + 1)
-            return False
+            if not (self.overtake_after_s is not None and now >= v.overtake_retry_s
+                    and self._overtake(v, now)):
+                return False
         return self._traci.vehicle.getSpeed(v.vid) == 0.0
+
+    def _overtake(self, v: _Vehicle, now: float) -> bool:
+        """``v`` is held at its stop for a late AGV: let it go first (ExecutionSpec.overtake)
+        when that AGV is more than ``overtake_after_s`` behind its plan where ``v`` waits
+        for it. True when ``v`` may now enter its next cell."""
+        k = v.hold + 1
+        late = self.graph.blocker(v.agv, k)
+        x = self._vehicles.get(late) if late is not None else None
+        v.overtake_retry_s = now + 5.0   # a refused order is tried again 5 s later
+        if x is None or not x.moving:
+            return False
+        cell = v.nodes[k].cell
+        planned = [n.t_in for n in x.nodes[x.at + 1:] if n.cell == cell]
+        if not planned or now - planned[0] <= self.overtake_after_s:
+            return False
+        moved = self.graph.overtake(v.agv, late)
+        if not moved:
+            return False
+        if self.on_overtake is not None:
+            self.on_overtake(now, v.agv, late, moved, now - planned[0])
+        if self.graph.may_enter(v.agv, k):
+            return True
+        v.overtake_retry_s = now       # held by another AGV as well: look again next step
+        return False
 
     def _release(self, v: _Vehicle, now: float) -> None:
         """Let ``v`` leave its stop: the next leg first where the stop ends one."""

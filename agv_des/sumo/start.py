@@ -38,4 +38,5 @@ def start_sumo(scenario, out_dir: str, *, gui: bool = False, seed: int = 0,
                       max_speed_mps=f.speed_mps, decel_mps2=f.decel_mps2,
                       robust=ex.robust, turn_s=f.turn_s, delay_prob=ex.delay_prob,
                       delay_mean_s=ex.delay_mean_s, speed_factor=ex.speed_factor,
+                      overtake_after_s=ex.overtake_after_s if ex.overtake else None,
                       execution_seed=seed)

@@ -60,6 +60,49 @@ def test_a_new_plan_drops_the_visits_of_the_old_one_not_made():
     assert g.pending((0, 0)) == [1]            # its current visit goes on
 
 
+def test_an_agv_held_for_a_late_one_overtakes_it_where_they_share_cells():
+    g = Dependencies()
+    g.place(1, (0, 0))
+    g.place(2, (0, 1))
+    g.plan(1, [(0, 0), (1, 0), (2, 0), (3, 0)], [0.0, 1.0, 2.0, 3.0])   # 1 breaks down here
+    g.plan(2, [(0, 1), (1, 1), (1, 0), (2, 0), (2, 1)], [0.0, 1.0, 4.0, 5.0, 6.0])
+    assert not g.may_enter(2, 2) and g.blocker(2, 2) == 1
+    assert g.overtake(2, 1) == 2                     # (1, 0) and (2, 0)
+    assert g.pending((1, 0)) == [2, 1] and g.pending((2, 0)) == [2, 1]
+    assert g.acyclic() and g.may_enter(2, 2) and not g.may_enter(1, 1)
+    for k in (1, 2, 3):                               # 2 drives through; then 1 may go
+        g.grant(2, k)
+        g.left(2, k - 1)
+    g.left(2, 3)
+    assert g.may_enter(1, 1) and g.overtake(2, 1) == 0
+
+
+def test_an_overtake_that_would_close_a_cycle_is_refused_and_leaves_the_order():
+    g = Dependencies()
+    g.place(1, (0, 0))
+    g.place(2, (2, 0))
+    g.plan(1, [(0, 0), (1, 0), (1, 1)], [0.0, 1.0, 2.0])    # 1 stands in (0, 0), late
+    g.plan(2, [(2, 0), (1, 0), (0, 0)], [0.0, 3.0, 4.0])    # head-on: 2 needs (0, 0)
+    assert g.blocker(2, 1) == 1
+    # 2 first at (1, 0) would wait there for 1 to leave (0, 0), which waits for (1, 0)
+    assert g.overtake(2, 1) == 0
+    assert g.pending((1, 0)) == [1, 2] and g.acyclic()
+    assert g.blocker(2, 1) == 1
+
+
+def test_a_visit_behind_an_agvs_goal_waits_for_good_and_overtaking_into_a_goal_is_refused():
+    g = Dependencies()
+    g.place(1, (0, 0))
+    g.place(2, (0, 1))
+    g.plan(1, [(0, 0), (1, 0), (2, 0)], [0.0, 1.0, 2.0])
+    g.plan(2, [(0, 1), (1, 1), (1, 0)], [0.0, 1.0, 5.0])    # 2 parks on (1, 0), after 1
+    assert g.acyclic()
+    # 2 going first would park on (1, 0) while 1 still has to pass it: refused
+    assert g.overtake(2, 1) == 0 and g.pending((1, 0)) == [1, 2]
+    g.plan(3, [(3, 0), (2, 0)], [0.0, 9.0])                 # 3 parks on 1's goal: never
+    assert not g.acyclic()
+
+
 # -- in SUMO ----------------------------------------------------------------------------------
 def _scenario(tmp_path, **params):
     from agv_des.config import load_scenario
@@ -141,7 +184,7 @@ def _summary(out):
 def test_delays_and_breakdowns_mid_route_stay_collision_free_with_the_graph(tmp_path):
     """factory_20 with delays (5 % of moves, 10 s mean), turning as shipped and breakdowns
     that strike while driving: robust execution keeps every AGV apart; the same run by
-    times only is reported beside it (measured, not asserted to be bad)."""
+    times only is reported beside it, and the same run without overtaking."""
     from agv_des.cli import main   # not agv_des.__main__: its exit path ignores SIGINT
 
     common = ["--hours", "1", "--planner", "pp-sipp",
@@ -173,3 +216,14 @@ def test_delays_and_breakdowns_mid_route_stay_collision_free_with_the_graph(tmp_
     stalls = [c for c in by_time if c["kind"] == "stalled"]
     assert int(n["stalls"]) == len(stalls) >= 1
     assert all("behind AGV" in c["detail"] and float(c["seconds"]) >= 600 for c in stalls)
+    # without overtaking, every AGV due after a broken-down one in some cell waits for its
+    # repair there: more of the fleet's time is held by the graph
+    assert any(c["kind"] == "overtake" for c in conflicts) and int(r["overtakes"]) > 0
+    assert main(["run", str(ROOT / "scenarios" / "factory_20.toml"), "--out",
+                 str(tmp_path / "no_overtake"), "--param", "execution.overtake=false"]
+                + common) == 0
+    o = _summary(tmp_path / "no_overtake")
+    assert o["complete"] == "true" and int(o["collisions"]) == 0 and int(o["overtakes"]) == 0
+    held = sum(float(v["held_s"]) for v in csv.DictReader(open(tmp_path / "no_overtake"
+                                                                / "vehicles.csv")))
+    assert held > sum(float(v["held_s"]) for v in vehicles)
