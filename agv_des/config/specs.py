@@ -400,16 +400,16 @@ class ExecutionSpec(_Spec):
     ``uniform(low, high) x fleet.speed_mps``. Both come from a random stream of each AGV's
     own, so fleets of any size share the task stream and AGV k's delays. ``robust``
     executes plans through the action dependency graph (:mod:`agv_des.sumo.execution`);
-    ``false`` executes them by their times only (the contrast). Late AGVs are not
-    re-planned (there is no ``replan_after_s`` yet): a route re-planned against the
-    reservations of AGVs that run late can be ordered behind a visit that itself waits for
-    the re-planned AGV, a cycle the graph cannot resolve (seen in a trial run). Letting the
-    AGVs held by a late one go first instead (re-ordering the cells' queues, each change
-    checked for cycles) stalled a trial too: the next plans, made against the late AGVs'
-    stale reservations, closed cycles through the new orders. Cutting a late AGV's route
-    where it stands and re-planning it lowered throughput and left AGVs that could not be
-    planned out of others' routes. All need reservations that say where late AGVs really
-    will be; see the README.
+    ``false`` executes them by their times only (the contrast).
+
+    ``overtake``: an AGV the graph holds for one that runs more than ``overtake_after_s``
+    behind its plan (broken down, badly delayed) goes first wherever the two share cells,
+    when every pending event can still happen afterwards
+    (:meth:`~agv_des.sumo.execution.Dependencies.overtake`); the late AGV follows. Without it
+    a broken AGV's remaining route keeps its place in every cell's order and holds everyone
+    due after it there until it is repaired. Routes are not re-planned (no
+    ``replan_after_s``): an AGV that needs the very cell a broken AGV stands in waits for
+    the repair. Three trials of re-planning were removed (the README has them).
     """
 
     robust: bool = _f(_Bool(), True)

@@ -9,11 +9,24 @@ a cell only once every visit ordered before its own there has ended (that AGV's 
 reached the node after the cell). A late AGV therefore delays only the AGVs that come after
 it in some cell, by exactly as long as they would otherwise meet it.
 
-Why it cannot deadlock: a visit's entry waits only for visits whose planned times are
-earlier, and an AGV's own visits follow each other in planned time. The dependencies
-therefore point from earlier to later planned times and form no cycle; the pending event
-with the earliest planned time always has every dependency met, so some AGV can always move
-(unless it is broken down, in which case the ones after it wait until it is repaired).
+Why it cannot deadlock, and why that is also checked: a visit's entry waits only for visits
+whose planned times are earlier, and an AGV's own visits follow each other in planned time.
+The dependencies therefore point from earlier to later planned times and form no cycle; the
+pending event with the earliest planned time always has every dependency met, so some AGV can
+always move (unless it is broken down, in which case the ones after it wait until it is
+repaired). The argument holds for plans made against reservations that match where the AGVs
+are; a plan made while others run late (their reservations lie in the past) can break it.
+So every batch of new plans is checked before it runs (:meth:`Dependencies.would_accept`):
+:meth:`Dependencies.acyclic` runs Kahn's algorithm over the pending entries (an entry waits
+for the AGV's previous entry and for the end of each other AGV's visit queued before it; the
+last visit of a plan, its goal, never ends by itself, since only the AGV's next plan moves
+it). A batch that would leave an event that can never happen is re-planned later.
+
+Overtaking (:meth:`Dependencies.overtake`): an AGV held for one that runs far behind its plan
+(broken down) goes first wherever the two share cells: the late AGV's visits not yet let in
+are moved to just after the held AGV's. The new order is kept only if it passes the same
+check; it is refused, for instance, when the two would meet head-on in a corridor, or when
+the held AGV's goal lies on the late AGV's way.
 
 Plans are added while others execute: prioritized planning plans a new route against the
 reservations of AGVs under way, so its visits slot in by planned time between theirs. A
