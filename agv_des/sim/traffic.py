@@ -239,9 +239,14 @@ class Traffic:
             cells = tuple(tuple(c) for c in plan.cells)
             times = tuple((plan.start_time + i) * self.step_s for i in range(len(cells)))
             plans.append((agv, cells, times))
-            if not self.accept(plans):
-                return agv
-        return None
+        if self.accept(plans):   # the common case: one check for the whole batch
+            return None
+        # name one: the first whose route, with those before it, cannot run (a route may
+        # also wait for a later one to move out of its way, so the whole batch comes last)
+        for i in range(1, len(plans)):
+            if not self.accept(plans[:i]):
+                return plans[i - 1][0]
+        return plans[-1][0]
 
     def _route(self, plan, *, rank: int, size: int) -> Route:
         cells = tuple(tuple(c) for c in plan.cells)

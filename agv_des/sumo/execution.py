@@ -70,6 +70,11 @@ class Dependencies:
         self._count = 0
         #: new visits placed after a granted visit that was planned later (see docstring)
         self.inversions = 0
+        self._cow: set[Cell] | None = None   # a trial copy: cells whose queues it owns
+        #: pending visits queued out of planned-time order (overtaken, or inverted behind a
+        #: granted visit), by id: while there are none, the planned-time argument of the
+        #: module docstring holds and new plans need no check
+        self._unordered: set[int] = set()
 
     def place(self, agv: int, cell: Cell, t: float = 0.0) -> None:
         """An AGV stands at ``cell`` from time ``t`` on (inserted there, in the cell)."""
@@ -154,6 +159,7 @@ class Dependencies:
             return 0
         undo: list[tuple[Cell, list[_Visit], list[tuple[float, int]]]] = []
         moved = 0
+        moved_visits: list[_Visit] = []
         for v in self._mine.get(agv, []):
             if v is None or v.granted:
                 continue
@@ -172,25 +178,121 @@ class Dependencies:
                 q.insert(j, w)
                 keys.insert(j, key_v)
                 moved += 1
-        if moved and not self.acyclic():
+                moved_visits.append(w)
+                self._unordered.add(id(w))
+        index = self._indexer()
+        if moved and not self._can_happen([index(w) for w in moved_visits], index):
             for cell, q, keys in undo:
                 self._queues[cell] = q
                 self._keys[cell] = keys
+            for w in moved_visits:
+                self._unordered.discard(id(w))
             return 0
         return moved
 
-    def would_accept(self, plans: list[tuple[int, list[Cell], list[float]]]) -> bool:
-        """Would the dependencies stay acyclic with these new plans (``(agv, cells, t_in)``
-        as for :meth:`plan`, applied in order)? Nothing is changed."""
+    def would_accept(self, plans: list[tuple[int, list[Cell], list[float]]], *,
+                     trust_order: bool = True) -> bool:
+        """Could every pending event still happen with these new plans (``(agv, cells,
+        t_in)`` as for :meth:`plan`, applied in order)? Nothing is changed.
+
+        With ``trust_order`` (plans made against reservations of these very planned times)
+        and every queue in planned-time order, the module docstring's argument answers yes
+        without a look; otherwise the events the new plans reach are checked."""
+        if trust_order and not self._unordered:
+            return True
         trial = Dependencies.__new__(Dependencies)
-        trial._queues = {c: list(q) for c, q in self._queues.items()}
-        trial._keys = {c: list(k) for c, k in self._keys.items()}
-        trial._mine = {a: list(v) for a, v in self._mine.items()}
+        trial._unordered = set()
+        trial._queues = dict(self._queues)   # copied on write, per cell (_writable)
+        trial._keys = dict(self._keys)
+        trial._mine = dict(self._mine)       # plan() gives each planned AGV a new list
         trial._count = self._count
         trial.inversions = 0
+        trial._cow = set()
+        starts: list[tuple[int, int]] = []
         for agv, cells, t_in in plans:
             trial.plan(agv, cells, t_in)
-        return trial.acyclic()
+            starts += [(agv, k) for k in range(1, len(cells) + 1)]
+        return trial._can_happen(starts, trial._indexer())
+
+    # -- the check -------------------------------------------------------------------------
+    def _indexer(self):
+        """visit -> (agv, its index in the AGV's visit list), looked up once per AGV."""
+        cache: dict[int, tuple[int, int]] = {}
+
+        def index(v: _Visit) -> tuple[int, int]:
+            got = cache.get(id(v))
+            if got is None:
+                for i, w in enumerate(self._mine.get(v.agv, [])):
+                    if w is not None:
+                        cache[id(w)] = (v.agv, i)
+                got = cache[id(v)]
+            return got
+        return index
+
+    def _succ(self, node: tuple[int, int], index) -> list[tuple[int, int]]:
+        """Events that wait for event ``node`` = (agv, i): AGV ``agv``'s front reaches node
+        ``i`` (entry of its visit ``i``, end of its visit ``i - 1``)."""
+        agv, i = node
+        visits = self._mine.get(agv, [])
+        out = []
+        if i < len(visits) and visits[i] is not None and not visits[i].granted:
+            out.append((agv, i + 1))
+        if 0 < i <= len(visits) and visits[i - 1] is not None:
+            q = self._queues.get(visits[i - 1].cell, [])
+            k = next(k for k, w in enumerate(q) if w is visits[i - 1])
+            if k + 1 < len(q) and q[k + 1].agv != agv and not q[k + 1].granted:
+                out.append(index(q[k + 1]))
+        return out
+
+    def _preds(self, node: tuple[int, int], index) -> tuple[list[tuple[int, int]], int]:
+        """Events ``node`` waits for, and 1 when it also waits for a plan's end (never)."""
+        agv, j = node
+        visits = self._mine.get(agv, [])
+        out = []
+        if 0 < j <= len(visits) and visits[j - 1] is not None and not visits[j - 1].granted:
+            out.append((agv, j - 1))
+        if j < len(visits) and visits[j] is not None and not visits[j].granted:
+            q = self._queues.get(visits[j].cell, [])
+            k = next(k for k, w in enumerate(q) if w is visits[j])
+            if k > 0 and q[k - 1].agv != agv:
+                p_agv, p_i = index(q[k - 1])
+                out.append((p_agv, p_i + 1))
+        return out, int(j == len(visits))
+
+    def _is_end(self, node: tuple[int, int]) -> bool:
+        """Is ``node`` the end of an AGV's plan (its goal visit ends only with a next plan)?"""
+        return node[1] == len(self._mine.get(node[0], []))
+
+    def _can_happen(self, starts: list[tuple[int, int]], index) -> bool:
+        """Can every event that depends on one of ``starts`` still happen, given that every
+        other pending event can (the state before a change was checked)? Kahn's algorithm
+        on the events reachable from ``starts``; an event they do not reach is unchanged."""
+        reach: set[tuple[int, int]] = set()
+        stack = list(starts)
+        while stack:
+            n = stack.pop()
+            if n in reach:
+                continue
+            reach.add(n)
+            stack.extend(self._succ(n, index))
+        indeg: dict[tuple[int, int], int] = {}
+        ends = 0   # ends of plans: they wait for the next plan, never for these events
+        for n in reach:
+            preds, never = self._preds(n, index)
+            # a predecessor the change does not reach can happen, unless it is a plan's end
+            indeg[n] = never + sum(1 for p in preds if p in reach or self._is_end(p))
+            ends += never
+        ready = [n for n, d in indeg.items() if d == 0]
+        seen = 0
+        while ready:
+            n = ready.pop()
+            seen += 1
+            for m in self._succ(n, index):
+                if m in indeg:
+                    indeg[m] -= 1
+                    if indeg[m] == 0:
+                        ready.append(m)
+        return seen == len(indeg) - ends
 
     def acyclic(self) -> bool:
         """Can every pending event happen? (Kahn's algorithm over entries into cells: an
@@ -246,7 +348,16 @@ class Dependencies:
         self._count += 1
         return _Visit(agv, tuple(cell), float(t), self._count)
 
+    def _writable(self, cell: Cell) -> None:
+        """In a trial copy, give ``cell`` its own queue before changing it."""
+        if self._cow is not None and cell not in self._cow:
+            self._cow.add(cell)
+            if cell in self._queues:
+                self._queues[cell] = list(self._queues[cell])
+                self._keys[cell] = list(self._keys[cell])
+
     def _insert(self, v: _Visit) -> None:
+        self._writable(v.cell)
         q = self._queues.setdefault(v.cell, [])
         keys = self._keys.setdefault(v.cell, [])
         key = (v.t_in, v.order)
@@ -256,12 +367,16 @@ class Dependencies:
             granted_end += 1
         if i < granted_end:
             self.inversions += 1
+            self._unordered.add(id(v))
             i = granted_end
             key = (max(v.t_in, keys[i - 1][0]), v.order)  # keep the keys sorted
         q.insert(i, v)
         keys.insert(i, key)
 
     def _remove(self, v: _Visit) -> None:
+        if self._cow is None:
+            self._unordered.discard(id(v))
+        self._writable(v.cell)
         q = self._queues.get(v.cell)
         if not q:
             return

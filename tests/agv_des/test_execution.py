@@ -227,3 +227,64 @@ def test_delays_and_breakdowns_mid_route_stay_collision_free_with_the_graph(tmp_
     held = sum(float(v["held_s"]) for v in csv.DictReader(open(tmp_path / "no_overtake"
                                                                 / "vehicles.csv")))
     assert held > sum(float(v["held_s"]) for v in vehicles)
+
+
+def _full_check(g: Dependencies, plans) -> bool:
+    """The reference: apply the plans to a deep copy and run Kahn over every event."""
+    import copy
+
+    trial = copy.deepcopy(g)
+    for agv, cells, t_in in plans:
+        trial.plan(agv, cells, t_in)
+    return trial.acyclic()
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_incremental_check_agrees_with_kahn_over_every_event(seed):
+    """would_accept and overtake look only at the events a change reaches; on random plans,
+    progress and overtakes of a small floor they must decide as the full check does."""
+    import random
+
+    rng = random.Random(seed)
+    cells = [(x, y) for x in range(4) for y in range(2)]
+    g = Dependencies()
+    for agv in range(1, 5):
+        g.place(agv, cells[agv * 2 - 1])
+    t = 0.0
+    decided = {True: 0, False: 0}
+    for _ in range(120):
+        t += 1.0
+        agv = rng.randint(1, 4)
+        op = rng.random()
+        visits = g._mine.get(agv, [])
+        k = next((i for i, v in enumerate(visits) if v is not None), None)
+        if op < 0.5:   # a new plan from where it stands, once its last one is done
+            if k != len(visits) - 1:
+                continue
+            path = [visits[k].cell]
+            for _ in range(rng.randint(1, 4)):
+                x, y = path[-1]
+                nxt = rng.choice([c for c in cells if abs(c[0] - x) + abs(c[1] - y) == 1])
+                path.append(nxt)
+            path = [c for i, c in enumerate(path) if i == 0 or c != path[i - 1]]
+            times = [t + k + rng.random() * 3 for k in range(len(path))]
+            plan = (agv, path, times)
+            fast = g.would_accept([plan], trust_order=False)
+            assert fast == _full_check(g, [plan])
+            decided[fast] += 1
+            if fast:
+                g.plan(*plan)
+        elif op < 0.8:   # progress: the AGV moves on when the graph lets it
+            if k is not None and k + 1 < len(visits) and g.may_enter(agv, k + 1):
+                g.grant(agv, k + 1)
+                g.left(agv, k)
+        else:            # an overtake, checked against the full check
+            late = rng.randint(1, 4)
+            before = _full_check(g, [])
+            moved = g.overtake(agv, late)
+            assert before and g.acyclic()
+            if moved == 0:
+                continue
+            assert g.acyclic()
+        assert g.acyclic()
+    assert decided[True] and decided[False]   # both answers were exercised
