@@ -28,28 +28,32 @@ def distance_field(grid: Grid, source: Cell, *, connectivity: int = 8,
     nbr, cost = grid.neighbor_table(connectivity, corner_cutting=corner_cutting)
     s = grid.index(source)
     if connectivity == 4:
-        dist = _bfs(nbr, np.int64(s))
+        steps = bfs_steps(nbr, np.int64(s))
+        dist = steps.astype(np.float64)
+        dist[steps < 0] = np.inf
     else:
         dist = _dijkstra(nbr, cost, np.int64(s))
     return dist.reshape(grid.height, grid.width)
 
 
 @njit(cache=True)
-def _bfs(nbr: np.ndarray, s: np.int64) -> np.ndarray:  # pragma: no cover - compiled
-    """Unit-cost BFS over the neighbour table (-1: no neighbour)."""
+def bfs_steps(nbr: np.ndarray, source: np.int64) -> np.ndarray:  # pragma: no cover - compiled
+    """Unit-cost BFS over a neighbour table (-1: no neighbour): steps from ``source`` to
+    every cell index, -1 where unreachable (int32). The reservation table's heuristic
+    fields and :func:`distance_field` (4-connected) share it."""
     n = nbr.shape[0]
-    dist = np.full(n, np.inf)
-    queue = np.empty(n, np.int64)
-    dist[s] = 0.0
-    queue[0] = s
+    dist = np.full(n, -1, dtype=np.int32)
+    queue = np.empty(n, dtype=np.int64)
+    dist[source] = 0
+    queue[0] = source
     head, tail = 0, 1
     while head < tail:
         u = queue[head]
         head += 1
-        du = dist[u] + 1.0
-        for k in range(nbr.shape[1]):
-            v = nbr[u, k]
-            if v >= 0 and dist[v] == np.inf:
+        du = dist[u] + 1
+        for m in range(nbr.shape[1]):
+            v = nbr[u, m]
+            if v >= 0 and dist[v] < 0:
                 dist[v] = du
                 queue[tail] = v
                 tail += 1

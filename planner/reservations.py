@@ -36,6 +36,7 @@ from typing import Iterator
 import numpy as np
 from numba import njit
 
+from planner.distance import bfs_steps
 from planner.errors import ParameterError
 from planner.grid import Cell, Grid, moves
 
@@ -463,7 +464,7 @@ class ReservationTable:
         field = self._fields.get(key)
         if field is None:
             nbr, _ = self.grid.neighbor_table(connectivity)
-            field = _bfs(nbr, np.int64(g))
+            field = bfs_steps(nbr, np.int64(g))
             field.setflags(write=False)
             self._fields[key] = field
             if len(self._fields) > _HEURISTIC_CACHE:
@@ -471,28 +472,6 @@ class ReservationTable:
         else:
             self._fields.move_to_end(key)
         return field
-
-
-@njit(cache=True)
-def _bfs(nbr, source):
-    n = nbr.shape[0]
-    dist = np.full(n, -1, dtype=np.int32)
-    queue = np.empty(n, dtype=np.int64)
-    dist[source] = 0
-    queue[0] = source
-    head, tail = 0, 1
-    while head < tail:
-        u = queue[head]
-        head += 1
-        du = dist[u] + 1
-        for m in range(nbr.shape[1]):
-            v = nbr[u, m]
-            if v >= 0 and dist[v] < 0:
-                dist[v] = du
-                queue[tail] = v
-                tail += 1
-    return dist
-
 
 
 @njit(cache=True)
