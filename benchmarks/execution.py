@@ -52,9 +52,6 @@ VARIANTS = {
     "delays_no_overtake": dict(DELAYS, **{"execution.overtake": False}),
     "delays_by_time": dict(DELAYS, **BY_TIME),
 }
-#: Student t quantiles (two-sided 95 %) by degrees of freedom
-_T95 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306,
-        9: 2.262, 10: 2.228}
 
 
 def _run(scenario: str, params: dict, seed: int, hours: float, out: str) -> dict:
@@ -79,11 +76,11 @@ def _run(scenario: str, params: dict, seed: int, hours: float, out: str) -> dict
 
 
 def _mean_ci(values: list[float]) -> tuple[float, float]:
-    m = statistics.fmean(values)
-    if len(values) < 2:
-        return m, math.nan
-    t = _T95.get(len(values) - 1, 1.96)
-    return m, t * statistics.stdev(values) / math.sqrt(len(values))
+    """Mean and half-width of the Student-t 95 % interval (NaN below two values)."""
+    from agv_des.sweep.stats import mean_ci
+
+    m, low, high = mean_ci(values)
+    return m, (high - low) / 2.0
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -46,6 +46,7 @@ import math
 import time
 from collections import deque
 from dataclasses import dataclass
+from itertools import groupby
 from typing import Callable
 
 import simpy
@@ -126,8 +127,6 @@ class Traffic:
         #: asked whether a solved batch's routes may be executed (the dependency graph stays
         #: free of cycles); None: always
         self.accept: Callable[[list[tuple[int, tuple, tuple]]], bool] | None = None
-        #: batches re-planned because a route would have closed a cycle in the graph
-        self.rejections = 0
         # pp-iac: move tables, heuristics, pheromone and routes kept across the shift's batches
         self.colony_cache = ColonyCache(grid) if planner == "iac" else None
         self.fail_streak: dict[int, int] = {}
@@ -185,11 +184,10 @@ class Traffic:
             self._batches += 1
             if self._on_plan is not None:
                 self._on_plan(now, len(todo), elapsed)
-            rejected = self._rejected(res, k0) if res.solved and self.accept else None
+            rejected = self._rejected(res) if res.solved and self.accept else None
             if rejected is not None:
                 # executing this batch could deadlock the dependency graph: the AGV whose
                 # route closes the cycle waits for its next try, the others are re-planned
-                self.rejections += 1
                 for r in todo:
                     self.table.park(r.agv, self.cells[r.agv], from_time=k0)
                 if self._on_conflict is not None:
@@ -230,15 +228,15 @@ class Traffic:
         for r in batch:
             r.event.succeed(results.get(r.agv))
 
-    def _rejected(self, res, k0: int) -> int | None:
+    def _timed(self, plan) -> tuple[tuple[Cell, ...], tuple[float, ...]]:
+        """A plan's cells and the simulated time (s) of each."""
+        cells = tuple(tuple(c) for c in plan.cells)
+        return cells, tuple((plan.start_time + i) * self.step_s for i in range(len(cells)))
+
+    def _rejected(self, res) -> int | None:
         """The first AGV, in priority order, whose route added to those before it would close
         a cycle in the dependency graph (``accept``); None when the batch may run."""
-        plans = []
-        for agv in res.order:
-            plan = res.plans[agv]
-            cells = tuple(tuple(c) for c in plan.cells)
-            times = tuple((plan.start_time + i) * self.step_s for i in range(len(cells)))
-            plans.append((agv, cells, times))
+        plans = [(agv, *self._timed(res.plans[agv])) for agv in res.order]
         if self.accept(plans):   # the common case: one check for the whole batch
             return None
         # name one: the first whose route, with those before it, cannot run (a route may
@@ -249,10 +247,9 @@ class Traffic:
         return plans[-1][0]
 
     def _route(self, plan, *, rank: int, size: int) -> Route:
-        cells = tuple(tuple(c) for c in plan.cells)
+        cells, times = self._timed(plan)
         start_heading = self.headings.get(plan.agent_id)
         self.headings[plan.agent_id] = end_heading(cells, start_heading)
-        times = tuple((plan.start_time + i) * self.step_s for i in range(len(cells)))
         waits = planned_waits(cells, start_heading, self.turn_steps)
         return Route(agv=plan.agent_id, cells=cells, times=times, start_step=plan.start_time,
                      wait_steps=waits, priority_rank=rank, batch_size=size)
@@ -286,12 +283,11 @@ class Traffic:
         self._batches += 1
         who = ", ".join(map(str, ids)) + (f" (moving aside {', '.join(map(str, aside))})"
                                           if aside else "")
-        rejected = self._rejected(res, k0) if res.solved and self.accept else None
+        rejected = self._rejected(res) if res.solved and self.accept else None
         if not res.solved or rejected is not None:
             for a in agents:
                 self.table.park(a.id, self.cells[a.id], from_time=k0)
             if rejected is not None:
-                self.rejections += 1
                 reason = f"AGV {rejected}'s route would close a cycle in the dependency graph"
             else:
                 reason = res.reason
@@ -329,20 +325,15 @@ def planned_waits(cells: tuple[Cell, ...], start_heading: int | None, turn_steps
     >>> planned_waits(((0, 0), (0, 0), (1, 0)), None, 2)                 # unknown heading
     1
     """
+    runs = [(c, len(list(group))) for c, group in groupby(cells)]
     waits = 0
     h = start_heading
-    k = 0
-    n = len(cells)
-    while k < n - 1:
-        j = k
-        while j + 1 < n and cells[j + 1] == cells[k]:
-            j += 1
-        still = j - k
-        if j + 1 < n:
-            out = heading(cells[j], cells[j + 1])
+    for (cell, n), following in zip(runs, runs[1:] + [None]):
+        still = n - 1
+        if following is not None:
+            out = heading(cell, following[0])
             still -= min(still, turn_cost(h, out, turn_steps))
             h = out
         waits += still
-        k = j + 1 if j + 1 < n else n
     return waits
 

@@ -35,7 +35,7 @@ import numpy as np
 
 from agv_des.errors import RunStopped, SimulationError
 from agv_des.sumo.execution import Dependencies
-from agv_des.sumo.executor import PARK_S, PlanExecutor, _Vehicle
+from agv_des.sumo.executor import PARK_S, PlanExecutor, _collapse, _Vehicle
 from agv_des.sumo.separation import _all_pairs, _closest
 from networks.build import sumo_binary
 
@@ -90,7 +90,6 @@ class Mover(Protocol):
     def distance_m(self, agv: int) -> float: ...
     def moving_count(self) -> int: ...
     def set_state_colour(self, agv: int, state: str) -> None: ...
-    def stopped_at(self, agv: int) -> float: ...
     def halt(self, agv: int, until_s: float) -> None: ...
     def where(self, agv: int) -> str: ...
     def execution_times(self, agv: int) -> dict[str, float]: ...
@@ -317,13 +316,7 @@ class SumoBridge(PlanExecutor):
             raise SimulationError(f"AGV {agv}: plan starts at {cells[0]}, vehicle stands at {v.cell}")
         if v.moving:
             raise SimulationError(f"AGV {agv}: a new plan while the last one is under way")
-        # collapse waits: runs of equal cells -> [cell, arrival time, departure time]
-        legs: list[list] = []
-        for c, tc_ in zip(cells, times):
-            if legs and legs[-1][0] == c:
-                legs[-1][2] = tc_
-            else:
-                legs.append([c, tc_, tc_])
+        legs = _collapse(cells, times)   # runs of equal cells: [cell, arrival, departure]
         if len(legs) == 1:
             return
         route = [v.edge_in]
@@ -351,10 +344,6 @@ class SumoBridge(PlanExecutor):
 
     def moving_count(self) -> int:
         return len(self._moving)
-
-    def stopped_at(self, agv: int) -> float:
-        """SUMO time (s) at which AGV ``agv`` last came to its goal stop."""
-        return self._vehicles[agv].stopped_step * self.step_s
 
     @property
     def step_index(self) -> int:

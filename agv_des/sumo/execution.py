@@ -180,7 +180,7 @@ class Dependencies:
                 moved += 1
                 moved_visits.append(w)
                 self._unordered.add(id(w))
-        index = self._indexer()
+        index = self._indexer() if moved else None
         if moved and not self._can_happen([index(w) for w in moved_visits], index):
             for cell, q, keys in undo:
                 self._queues[cell] = q

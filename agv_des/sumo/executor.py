@@ -107,6 +107,18 @@ class _Vehicle:
     overtake_retry_s: float = 0.0  # when a refused overtake may be tried again
 
 
+def _collapse(cells: Sequence[Cell], times: Sequence[float]) -> list[list]:
+    """A plan's runs of equal cells as ``[cell, arrival time, departure time]``."""
+    legs: list[list] = []
+    for c, t in zip(cells, times):
+        c = tuple(c)
+        if legs and legs[-1][0] == c:
+            legs[-1][2] = t
+        else:
+            legs.append([c, t, t])
+    return legs
+
+
 #: Move directions of a 4-connected grid (index = heading): east, south, west, north.
 _DIRS = ((1, 0), (0, 1), (-1, 0), (0, -1))
 
@@ -174,15 +186,9 @@ class PlanExecutor:
             return True
         nodes = []
         for agv, cells, times in plans:
-            cs: list[Cell] = []
-            ts: list[float] = []
-            for c, t in zip(cells, times):
-                c = tuple(c)
-                if not cs or cs[-1] != c:
-                    cs.append(c)
-                    ts.append(float(t))
-            if len(cs) > 1:
-                nodes.append((agv, cs, ts))
+            legs = _collapse(cells, times)
+            if len(legs) > 1:
+                nodes.append((agv, [c for c, _, _ in legs], [float(t) for _, t, _ in legs]))
         return self.graph.would_accept(nodes) if nodes else True
 
     def halt(self, agv: int, until_s: float) -> None:
