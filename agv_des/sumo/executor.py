@@ -37,6 +37,8 @@ from typing import Sequence
 
 import numpy as np
 
+from planner.grid import heading, turn_cost
+
 __all__ = ["PlanExecutor", "STOP_BACKOFF_M", "HISTORY_EDGES", "PARK_S", "STALL_S"]
 
 Cell = tuple[int, int]
@@ -82,7 +84,7 @@ class _Vehicle:
     history: int = 0             # edges driven since the vehicle was (re-)inserted
     odometer_m: float = 0.0      # distance driven before the last re-insertion
     subscribed: bool = False     # in SUMO's batched subscription answer (moving vehicles)
-    heading: int | None = None   # direction of its last move (index into _DIRS)
+    heading: int | None = None   # direction of its last move (planner.grid.heading)
     # the plan being executed (see SumoBridge's docstring)
     nodes: list[_Node] = field(default_factory=list)
     legs: list[tuple[int, int]] = field(default_factory=list)  # node ranges, no edge twice
@@ -119,21 +121,12 @@ def _collapse(cells: Sequence[Cell], times: Sequence[float]) -> list[list]:
     return legs
 
 
-#: Move directions of a 4-connected grid (index = heading): east, south, west, north.
-_DIRS = ((1, 0), (0, 1), (-1, 0), (0, -1))
-
-
-def _heading(a: Cell, b: Cell) -> int | None:
-    d = (b[0] - a[0], b[1] - a[1])
-    return _DIRS.index(d) if d in _DIRS else None
-
-
-def _quarters(h1: int | None, h2: int | None) -> int:
-    """Quarter turns from heading ``h1`` to ``h2`` (0, 1 or 2; 0 when either is unknown)."""
-    if h1 is None or h2 is None:
-        return 0
-    d = (h2 - h1) % 4
-    return 2 if d == 2 else (1 if d else 0)
+def _quarter_turns(h_from: int | None, h_to: int) -> float:
+    """Quarter turns in place from heading ``h_from`` to ``h_to`` (:func:`planner.grid.heading`;
+    0 when ``h_from`` is unknown): the planner's own turn rule, so SUMO turns where and as long
+    as the plan does (half a quarter for 45 degrees on 8-connected grids). With two steps per
+    quarter turn, :func:`planner.grid.turn_cost` counts eighths of a full turn."""
+    return 0.5 * turn_cost(h_from, h_to, 2)
 
 
 
@@ -154,17 +147,17 @@ class PlanExecutor:
         agv = v.agv
         rng = self._rng(agv) if (self.delay_prob > 0.0 or self.speed_factor) else None
         nodes: list[_Node] = []
-        heading = v.heading
+        h = v.heading
         for k, (c, t_in, t_out) in enumerate(legs):
             node = _Node(c, route[k], float(t_in), float(t_out))
             if k + 1 < len(legs):
-                out = _heading(c, legs[k + 1][0])
-                node.turn_s = _quarters(heading, out) * self.turn_s
-                heading = out
+                out = heading(c, legs[k + 1][0])
+                node.turn_s = _quarter_turns(h, out) * self.turn_s
+                h = out
                 if self.delay_prob > 0.0 and rng.random() < self.delay_prob:
                     node.delay_s = float(rng.exponential(self.delay_mean_s))
             nodes.append(node)
-        v.heading = heading
+        v.heading = h
         v.nodes = nodes
         v.legs = [(a, b) for a, b, _, _ in segments]
         self.forced_halts += sum(f for _, _, _, f in segments)
