@@ -1,7 +1,7 @@
 """Imperfect execution: what turning, delays and the action dependency graph do to the
 answers, and what the graph costs in wall time (issue 13).
 
-Runs ``factory_20.toml`` (or ``--scenario``) for ``--hours`` over ``--seeds`` seeds, in six
+Runs ``factory_20.toml`` (or ``--scenario``) for ``--hours`` over ``--seeds`` seeds, in seven
 variants measured side by side in one process, one after another (seed by seed, so load on
 the machine hits every variant alike):
 
@@ -12,8 +12,10 @@ the machine hits every variant alike):
   plan and drive almost the same routes;
 * ``delays``: turning, ``delay_prob`` 0.05 with a 10 s mean, breakdowns that strike while
   driving (``mtbf_h`` 2, ``mttr_min`` 5), the graph on;
-* ``delays_no_overtake``: the same without overtaking (``execution.overtake = false``): AGVs
-  due after a late one in some cell wait for it there;
+* ``delays_no_replan``: the same without re-planning late AGVs (``execution.replan =
+  false``): an AGV that needs the cell a broken AGV stands in waits for the repair;
+* ``delays_no_overtake``: the same without overtaking and re-planning: AGVs due after a late
+  one in some cell wait for it there;
 * ``delays_by_time``: the same by the plans' times only (the contrast: collisions and
   separation as they come).
 
@@ -49,7 +51,9 @@ VARIANTS = {
     "turning": {},
     "turning_by_time": dict(BY_TIME),
     "delays": dict(DELAYS),
-    "delays_no_overtake": dict(DELAYS, **{"execution.overtake": False}),
+    "delays_no_replan": dict(DELAYS, **{"execution.replan": False}),
+    "delays_no_overtake": dict(DELAYS, **{"execution.overtake": False,
+                                          "execution.replan": False}),
     "delays_by_time": dict(DELAYS, **BY_TIME),
 }
 
@@ -125,6 +129,8 @@ def main(argv: list[str] | None = None) -> int:
             "turning_pct": 100.0 * sum(r["turning_s"] for r in runs) / fleet_s,
             "delayed_pct": 100.0 * sum(r["delayed_s"] for r in runs) / fleet_s,
             "held_pct": 100.0 * sum(r["held_s"] for r in runs) / fleet_s,
+            "reroutes": stat("reroutes"),
+            "overtakes": stat("overtakes"),
             "collisions": sum(int(r["collisions"]) for r in runs),
             "min_separation_m": min(float(r["min_separation_m"]) for r in runs),
             "complete": all(r["complete"] == "true" for r in runs),

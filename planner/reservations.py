@@ -229,6 +229,15 @@ class ReservationTable:
         other._fields = self._fields
         return other
 
+    def snapshot(self) -> tuple:
+        """Everything the table holds, to be put back with :meth:`restore` (a caller that
+        tries changes and may take them back)."""
+        return self._snapshot()
+
+    def restore(self, snap: tuple) -> None:
+        """Put back what :meth:`snapshot` returned (every change since is undone)."""
+        self._restore(snap)
+
     def _snapshot(self) -> tuple:
         return (self._cnt.copy(), self._lo.copy(), self._hi.copy(), self._ag.copy(),
                 self._pruned_before)
@@ -325,6 +334,18 @@ class ReservationTable:
         self.release(agent, from_time=t)
         self._add_runs(agent, np.array([c], dtype=np.int64), np.array([t], dtype=np.int64),
                        np.array([FOREVER], dtype=np.int64))
+
+    def occupy(self, agent_id: int, cell: Cell, *, from_time: int, to_time: int) -> None:
+        """``agent_id`` also covers ``cell`` during ``[from_time, to_time]``, beside its plan
+        (a body standing between two cells covers both). Kept until released."""
+        agent = self._agent(agent_id)
+        t0, t1 = self._time(from_time, "from_time"), self._time(to_time, "to_time")
+        if t1 < t0:
+            raise ParameterError(f"to_time {t1} before from_time {t0}")
+        self._check_not_pruned(t0, "from_time")
+        c = self._cell_index(cell)
+        self._add_runs(agent, np.array([c], dtype=np.int64), np.array([t0], dtype=np.int64),
+                       np.array([t1], dtype=np.int64))
 
     def release(self, agent_id: int, *, from_time: int) -> int:
         """Drop ``agent_id``'s reservations from ``from_time`` on (the agent gets a new plan,

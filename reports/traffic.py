@@ -34,6 +34,7 @@ KNOWN_KINDS = {
     "execution_wait": ("execution_waits", "execution_wait_s"),
     "stalled": ("stalls", "stall_s"),
     "overtake": ("overtakes", None),
+    "reroute": ("reroutes", None),
 }
 
 

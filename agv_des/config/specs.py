@@ -407,9 +407,15 @@ class ExecutionSpec(_Spec):
     when every pending event can still happen afterwards
     (:meth:`~agv_des.sumo.execution.Dependencies.overtake`); the late AGV follows. Without it
     a broken AGV's remaining route keeps its place in every cell's order and holds everyone
-    due after it there until it is repaired. Routes are not re-planned (no
-    ``replan_after_s``): an AGV that needs the very cell a broken AGV stands in waits for
-    the repair. Three trials of re-planning were removed (the README has them).
+    due after it there until it is repaired.
+
+    ``replan``: an AGV standing at a node of its plan more than ``replan_after_s`` after
+    the plan's departure from there (broken down, held for a late AGV, badly delayed) is
+    re-planned from where it stands to the same goal, together with the AGVs standing
+    held for it (its dependants), against reservations that say where late AGVs really are
+    (:meth:`agv_des.sim.traffic.Traffic.replan`). A new route is executed only when every
+    pending event of the dependency graph can still happen; otherwise the old plan goes on
+    and the AGV is tried again ``replan_after_s`` later. Needs ``robust``.
     """
 
     robust: bool = _f(_Bool(), True)
@@ -418,6 +424,8 @@ class ExecutionSpec(_Spec):
     speed_factor: tuple[float, float] | None = _f(_Optional(_Fraction2()), None)
     overtake: bool = _f(_Bool(), True)
     overtake_after_s: float = _f(_Num(0, 3600, lo_open=True, unit="s"), 30.0)
+    replan: bool = _f(_Bool(), True)
+    replan_after_s: float = _f(_Num(0, 3600, lo_open=True, unit="s"), 60.0)
 
 
 #: TOML table -> spec class, in validation order. ``chargers`` is name -> ChargerSpec keys.

@@ -34,6 +34,18 @@ planning (start cells not avoided: a lower AGV may move out of the way) with up 
 ``on_conflict`` as a ``deadlock`` record saying whether it was resolved; an unresolved one is
 tried again at the next retry, and the simulation's watchdog ends a run that stays stuck.
 
+Late AGVs (``[execution] replan``): the executor knows which AGVs run more than
+``replan_after_s`` behind their plans; their reservations are stale (in the past), and a
+plan made against them would route AGVs into cells a late AGV still stands in. ``late``
+gives their remaining routes re-timed to where they really are (from the next step on, at
+the cell they stand at or are committed to, until they can move, then their planned route
+shifted by their lateness; a body halted between two nodes covers both cells), and every
+batch puts those into the table before it plans. Such plans are checked against the
+dependency graph in full (``accept`` with ``trust_order=False``): they are not ordered by
+the graph's planned times. :meth:`Traffic.replan` plans AGVs standing late at a node of
+their plans anew, from there to the same goal (the world's re-planning of late AGVs and
+their dependants).
+
 Stop requests: ``should_stop`` is passed to the planner, which raises
 :class:`planner.errors.PlanningInterrupted` within about 0.1 s of wall time; the world ends the
 run with its partial report.
@@ -54,7 +66,7 @@ import simpy
 from planner.grid import Cell, Grid, end_heading, heading, turn_cost
 from planner.pp_iac import ColonyCache
 from planner.prioritized import Agent, prioritized_plan
-from planner.reservations import ReservationTable
+from planner.reservations import Plan, ReservationTable
 
 __all__ = ["DEADLOCK_AFTER", "RESOLVE_RESTARTS", "Route", "Traffic", "planned_waits"]
 
@@ -126,7 +138,13 @@ class Traffic:
         self._should_stop = should_stop
         #: asked whether a solved batch's routes may be executed (the dependency graph stays
         #: free of cycles); None: always
-        self.accept: Callable[[list[tuple[int, tuple, tuple]]], bool] | None = None
+        self.accept: Callable[..., bool] | None = None
+        #: (first step, AGVs to leave out, graph=...) -> [(agv, cells from that step, extra
+        #: cell or None)]: remaining routes of AGVs running late, re-timed (module docstring)
+        self.late: Callable[..., list[tuple[int, list[Cell], Cell | None]]] | None = None
+        #: AGVs whose reservations were re-timed by the last batch (plans made then are
+        #: checked against the dependency graph in full)
+        self.retimed: tuple[int, ...] = ()
         # pp-iac: move tables, heuristics, pheromone and routes kept across the shift's batches
         self.colony_cache = ColonyCache(grid) if planner == "iac" else None
         self.fail_streak: dict[int, int] = {}
@@ -164,6 +182,7 @@ class Traffic:
         now = self.env.now
         self.table.prune(before=k0 - 2 * self.table.dt_steps - 2)
         todo = sorted(batch, key=lambda r: r.agv)
+        self._retime(k0, {r.agv for r in batch})
         results: dict[int, Route | None] = {}
         while todo:
             agents = [Agent(id=r.agv, start=self.cells[r.agv], goal=r.goal, battery=r.battery,
@@ -171,19 +190,7 @@ class Traffic:
             urgent = tuple(r.agv for r in todo if r.urgent)
             for r in todo:
                 self.table.release(r.agv, from_time=k0)
-            t0 = time.perf_counter()
-            res = prioritized_plan(self.grid, agents, reservations=self.table,
-                                   planner=self.planner, connectivity=self.connectivity,
-                                   priority="battery", urgent=urgent,
-                                   seed=self.seed + self._batches, commit=True,
-                                   should_stop=self._should_stop, colony_cache=self.colony_cache,
-                                   turn_steps=self.turn_steps, **self.options)
-            elapsed = time.perf_counter() - t0
-            self.seconds += elapsed
-            self.calls += 1
-            self._batches += 1
-            if self._on_plan is not None:
-                self._on_plan(now, len(todo), elapsed)
+            res = self._plan(agents, now, urgent=urgent)
             rejected = self._rejected(res) if res.solved and self.accept else None
             if rejected is not None:
                 # executing this batch could deadlock the dependency graph: the AGV whose
@@ -228,21 +235,97 @@ class Traffic:
         for r in batch:
             r.event.succeed(results.get(r.agv))
 
+    def _plan(self, agents: list[Agent], now: float, *, urgent: tuple[int, ...] = ()):
+        """One batch of prioritized planning against the table, committed when solved."""
+        t0 = time.perf_counter()
+        res = prioritized_plan(self.grid, agents, reservations=self.table,
+                               planner=self.planner, connectivity=self.connectivity,
+                               priority="battery", urgent=urgent,
+                               seed=self.seed + self._batches, commit=True,
+                               should_stop=self._should_stop, colony_cache=self.colony_cache,
+                               turn_steps=self.turn_steps, **self.options)
+        elapsed = time.perf_counter() - t0
+        self.seconds += elapsed
+        self.calls += 1
+        self._batches += 1
+        if self._on_plan is not None:
+            self._on_plan(now, len(agents), elapsed)
+        return res
+
+    def _retime(self, k0: int, leave_out: set, *, replanning: bool = False) -> None:
+        """Reservations of AGVs running late, re-timed from step ``k0`` (module docstring)."""
+        self.retimed = ()
+        if self.late is None:
+            return
+        done = []
+        for agv, cells, extra in self.late(k0, leave_out, graph=not replanning):
+            plan = Plan(agv, k0, tuple(cells))
+            self.table.reserve(plan)
+            if extra is not None:
+                first = next((i for i, c in enumerate(cells) if c != cells[0]), len(cells))
+                self.table.occupy(agv, extra, from_time=k0, to_time=k0 + first - 1)
+            done.append(agv)
+        self.retimed = tuple(done)
+
+    def replan(self, starts: list[tuple[int, Cell, float, int | None]]) -> dict[int, Route]:
+        """New routes for AGVs standing late at a node of their plans: ``(agv, cell, earliest
+        start s, heading there)`` each, planned together (battery order) from there to the
+        goal of their current route, against the rest, late AGVs re-timed. An AGV whose
+        route cannot be found, or would close a cycle in the dependency graph, keeps its
+        route (and its reservations); the others are planned without it. Returns the new
+        routes by AGV."""
+        now = self.env.now
+        k0 = self.step_at(now)
+        self.table.prune(before=k0 - 2 * self.table.dt_steps - 2)
+        todo = sorted(starts)
+        self._retime(k0, {a for a, _, _, _ in todo}, replanning=True)
+        snap = self.table.snapshot()
+        res = None
+        while todo:
+            agents = [Agent(id=a, start=cell, goal=self.cells[a],
+                            battery=self.batteries.get(a, 100.0),
+                            start_time=max(k0, self.step_at(t)), heading=h)
+                      for a, cell, t, h in todo]
+            for a in agents:
+                self.table.park(a.id, a.start, from_time=k0)
+            res = self._plan(agents, now)
+            drop = None
+            if res.solved:
+                drop = self._rejected(res, trust_order=False) if self.accept else None
+                if drop is None:
+                    break
+            else:
+                drop = res.failed_agent
+            self.table.restore(snap)
+            res = None
+            todo = [s for s in todo if s[0] != drop] if drop is not None else []
+        if res is None:
+            return {}
+        order = list(res.order)
+        self.batches.append((now, k0, tuple(order)))
+        out = {}
+        for a, _, _, h in todo:
+            self.headings[a] = h
+            out[a] = self._route(res.plans[a], rank=order.index(a), size=len(todo))
+        return out
+
     def _timed(self, plan) -> tuple[tuple[Cell, ...], tuple[float, ...]]:
         """A plan's cells and the simulated time (s) of each."""
         cells = tuple(tuple(c) for c in plan.cells)
         return cells, tuple((plan.start_time + i) * self.step_s for i in range(len(cells)))
 
-    def _rejected(self, res) -> int | None:
+    def _rejected(self, res, *, trust_order: bool = True) -> int | None:
         """The first AGV, in priority order, whose route added to those before it would close
-        a cycle in the dependency graph (``accept``); None when the batch may run."""
+        a cycle in the dependency graph (``accept``); None when the batch may run. Plans
+        made against re-timed reservations are checked in full (``trust_order`` off)."""
+        trust = trust_order and not self.retimed
         plans = [(agv, *self._timed(res.plans[agv])) for agv in res.order]
-        if self.accept(plans):   # the common case: one check for the whole batch
+        if self.accept(plans, trust_order=trust):   # the common case: one check
             return None
         # name one: the first whose route, with those before it, cannot run (a route may
         # also wait for a later one to move out of its way, so the whole batch comes last)
         for i in range(1, len(plans)):
-            if not self.accept(plans[:i]):
+            if not self.accept(plans[:i], trust_order=trust):
                 return plans[i - 1][0]
         return plans[-1][0]
 

@@ -129,6 +129,8 @@ class World:
         self.mover.on_overtake = self._on_overtake
         if scenario.execution.robust:
             self.traffic.accept = self.mover.accepts
+            if scenario.execution.replan:
+                self.traffic.late = self.mover.late
         socs = self.fleet.initial_socs(np.random.default_rng(soc_seq))
         self.agvs: list[Agv] = []
         depot_names = list(self.fleet.depots)
@@ -324,6 +326,33 @@ class World:
             yield self.env.timeout(max(mover.time - self.env.now, 0.0))
             for agv in arrived:
                 self._arrived(agv)
+            if mover.replan_ready:
+                self._replan_late()
+
+    def _replan_late(self) -> None:
+        """Re-plan the AGVs the executor found late, with their dependants, from where they
+        stand (ExecutionSpec.replan); SimPy and SUMO are at the same time here."""
+        mover = self.mover
+        agvs, mover.replan_ready = mover.replan_ready, []
+        starts = mover.replan_starts(agvs)
+        try:
+            routes = self.traffic.replan(starts) if starts else {}
+            for agv, route in routes.items():
+                mover.redrive(agv, route.cells, route.times)
+        finally:
+            mover.end_replan()
+        for agv, cell, _, _ in starts:
+            route = routes.get(agv)
+            if route is None:
+                mover.refused(agv)
+                continue
+            self.agvs[agv - 1].record_route(route.cells)
+            if self.trace is not None:
+                self.trace.append((self.env.now, agv, route.cells, route.times))
+            self.log.conflicts.append(ConflictRecord(
+                self.env.now, "reroute", agv, route.arrival_s - self.env.now,
+                f"re-planned late from {cell} to {route.cells[-1]}"
+                f"{' with ' + ', '.join(map(str, sorted(set(routes) - {agv}))) if len(routes) > 1 else ''}"))
 
     def _sampler(self):
         while True:

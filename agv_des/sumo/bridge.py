@@ -94,7 +94,8 @@ class Mover(Protocol):
     def where(self, agv: int) -> str: ...
     def execution_times(self, agv: int) -> dict[str, float]: ...
     def close_stalls(self, now: float) -> None: ...
-    def accepts(self, plans: list[tuple[int, Sequence[Cell], Sequence[float]]]) -> bool: ...
+    def accepts(self, plans: list[tuple[int, Sequence[Cell], Sequence[float]]], *,
+                trust_order: bool = True) -> bool: ...
     def close(self) -> None: ...
 
 
@@ -111,7 +112,8 @@ class SumoBridge(PlanExecutor):
                  measure: bool = True, max_speed_mps: float = 1.0, decel_mps2: float = 0.8,
                  robust: bool = True, turn_s: float = 0.0, delay_prob: float = 0.0,
                  delay_mean_s: float = 0.0, speed_factor: tuple[float, float] | None = None,
-                 overtake_after_s: float | None = None, execution_seed: int = 0) -> None:
+                 overtake_after_s: float | None = None, replan_after_s: float | None = None,
+                 plan_step_s: float = 1.0, execution_seed: int = 0) -> None:
         self.step_s = float(step_s)
         self.max_speed = float(max_speed_mps)
         #: the dependency graph is used (``[execution] robust``); off: plans run by time only
@@ -122,6 +124,15 @@ class SumoBridge(PlanExecutor):
         self.speed_factor = speed_factor
         #: AGVs held for a visit of one this late (s) go first (None: never; ExecutionSpec)
         self.overtake_after_s = None if overtake_after_s is None else float(overtake_after_s)
+        #: AGVs standing this late (s) at a node are re-planned (None: never; ExecutionSpec)
+        self.replan_after_s = None if replan_after_s is None else float(replan_after_s)
+        self.plan_step_s = float(plan_step_s)
+        #: AGVs found late enough to re-plan (the world takes them between SUMO steps)
+        self.replan_ready: list[int] = []
+        self.replans = 0
+        self.retimes = 0   # late AGVs whose graph visits were re-timed (and others let first)
+        self._retime_after: dict[int, dict[int, float]] = {}   # see PlanExecutor.late
+        self._late_every = max(1, int(round(1.0 / self.step_s)))  # look every second
         #: called as (t, agv, late_agv, visits moved, lateness s) for each overtake
         self.on_overtake: Callable[[float, int, int, int, float], None] | None = None
         # one random stream per AGV for delays and speeds: fleets of any size share them
@@ -359,7 +370,8 @@ class SumoBridge(PlanExecutor):
         """Step SUMO up to simulated time ``t``; returns the AGVs that reached their goal.
 
         With ``until_arrival`` it returns right after the first step in which an AGV arrived
-        (the caller then brings SimPy to :attr:`time`).
+        or AGVs were found late enough to re-plan (:attr:`replan_ready`; the caller then
+        brings SimPy to :attr:`time`).
         """
         try:
             return self._advance(t, until_arrival)
@@ -416,11 +428,14 @@ class SumoBridge(PlanExecutor):
                     self._poll(v, now)
             if self._step % self._stall_every == 0:
                 self._check_stalls(now)
+            if (self.replan_after_s is not None and not self.replan_ready
+                    and self._step % self._late_every == 0):
+                self._find_late(now)
             if self.measure:
                 self._check_events(tr)
                 if self._step >= self._next_check:
                     self._check_separation(tr)
-            if arrived and until_arrival:
+            if (arrived or self.replan_ready) and until_arrival:
                 break
         return arrived
 

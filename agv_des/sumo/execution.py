@@ -28,6 +28,15 @@ are moved to just after the held AGV's. The new order is kept only if it passes 
 check; it is refused, for instance, when the two would meet head-on in a corridor, or when
 the held AGV's goal lies on the late AGV's way.
 
+Re-timing (:meth:`Dependencies.retime`): an AGV running far behind its plan is expected at
+its remaining cells later than planned; its visits not let in yet take those times and move
+back in each cell's order accordingly, so the AGVs due there in between go first (an overtake
+of every AGV at once). Reservations are re-timed the same way before plans are made against
+them (:mod:`agv_des.sim.traffic`), so a plan that passes a cell before a late AGV's new time
+is ordered before it there. Kept only if every pending event can still happen; a trial
+(:meth:`Dependencies.would_accept` with ``retimes``) checks new plans and re-timings together
+when the old plans of the re-planned AGVs would stand in the way of the re-timing.
+
 Plans are added while others execute: prioritized planning plans a new route against the
 reservations of AGVs under way, so its visits slot in by planned time between theirs. A
 visit whose AGV has already been allowed in (``granted``: it is in the cell or committed to
@@ -44,7 +53,7 @@ with :meth:`grant` (allowed in) and :meth:`left` (front reached the next node).
 from __future__ import annotations
 
 from bisect import bisect_right
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 __all__ = ["Dependencies"]
 
@@ -190,15 +199,70 @@ class Dependencies:
             return 0
         return moved
 
+    def retime(self, agv: int, t_in: dict[int, float]) -> int:
+        """``agv`` runs late: its visits by node index ``k`` not granted yet are expected at
+        ``t_in[k]`` (later than planned). Each moves back in its cell's order to where that
+        time puts it (never before a granted visit): the AGVs due there before it now go
+        first, as :meth:`overtake` lets one AGV go first. Kept only if every pending event
+        can still happen afterwards; returns the number of visits that moved behind others
+        (0: refused, or nothing to move).
+
+        Plans made against reservations re-timed the same way
+        (:meth:`agv_des.sim.traffic.Traffic.late`) are then ordered as they were planned."""
+        undo, moved, passed = self._retime(agv, t_in)
+        if passed and not self._can_happen([(agv, k) for k, _, _ in moved], self._indexer()):
+            for cell, q, keys in reversed(undo):
+                self._queues[cell] = q
+                self._keys[cell] = keys
+            for _, v, t in moved:
+                v.t_in = t
+                self._unordered.discard(id(v))
+            return 0
+        return passed
+
+    def _retime(self, agv: int, t_in: dict[int, float]):
+        """:meth:`retime` without the check: (undo, [(k, visit, old t_in)], visits passed)."""
+        visits = self._mine.get(agv, [])
+        undo: list[tuple[Cell, list[_Visit], list[tuple[float, int]]]] = []
+        moved: list[tuple[int, _Visit, float]] = []
+        passed = 0   # visits that moved behind others
+        for k, t in sorted(t_in.items()):
+            v = visits[k] if 0 <= k < len(visits) else None
+            if v is None or v.granted or t <= v.t_in + 1e-9:
+                continue
+            self._writable(v.cell)
+            q, keys = self._queues[v.cell], self._keys[v.cell]
+            i = next(i for i, w in enumerate(q) if w is v)
+            if self._cow is not None:   # a trial copy changes copies of the visits
+                v = replace(v)
+                q[i] = visits[k] = v
+            key = (float(t), v.order)
+            j = bisect_right(keys, key, lo=i + 1)  # after every earlier key behind it
+            undo.append((v.cell, list(q), list(keys)))
+            moved.append((k, v, v.t_in))
+            v.t_in = float(t)
+            if j == i + 1:  # nobody to let go first: only the time changes
+                keys[i] = key
+                continue
+            q.insert(j, v)
+            keys.insert(j, key)
+            del q[i]
+            del keys[i]
+            passed += 1
+            self._unordered.add(id(v))
+        return undo, moved, passed
+
     def would_accept(self, plans: list[tuple[int, list[Cell], list[float]]], *,
-                     trust_order: bool = True) -> bool:
+                     trust_order: bool = True,
+                     retimes: dict[int, dict[int, float]] | None = None) -> bool:
         """Could every pending event still happen with these new plans (``(agv, cells,
-        t_in)`` as for :meth:`plan`, applied in order)? Nothing is changed.
+        t_in)`` as for :meth:`plan`, applied in order), followed by ``retimes`` (AGV ->
+        ``t_in`` of :meth:`retime`)? Nothing is changed.
 
         With ``trust_order`` (plans made against reservations of these very planned times)
         and every queue in planned-time order, the module docstring's argument answers yes
         without a look; otherwise the events the new plans reach are checked."""
-        if trust_order and not self._unordered:
+        if trust_order and not self._unordered and not retimes:
             return True
         trial = Dependencies.__new__(Dependencies)
         trial._unordered = set()
@@ -212,6 +276,9 @@ class Dependencies:
         for agv, cells, t_in in plans:
             trial.plan(agv, cells, t_in)
             starts += [(agv, k) for k in range(1, len(cells) + 1)]
+        for agv, t_in in (retimes or {}).items():
+            trial._mine[agv] = list(trial._mine.get(agv, []))
+            starts += [(agv, k) for k, _, _ in trial._retime(agv, t_in)[1]]
         return trial._can_happen(starts, trial._indexer())
 
     # -- the check -------------------------------------------------------------------------

@@ -26,17 +26,27 @@ graph (the plan-executing half of :class:`agv_des.sumo.bridge.SumoBridge`).
 * A breakdown halts a driving vehicle where it is (``setSpeed(0)``: braking at its
   deceleration, between two nodes if need be) until the repair ends; a standing one stays.
 
+* Re-planning (``replan_after_s``; ExecutionSpec.replan): once a second the executor looks for
+  AGVs standing at a node of their plan more than ``replan_after_s`` after the plan's
+  departure from there, with the AGVs standing held for them (transitively); SUMO's advance
+  then returns, and the world re-plans them (:meth:`PlanExecutor.redrive` replaces the rest
+  of a plan: the stop the vehicle stands at stays, a later stop of the old leg is removed).
+  :meth:`PlanExecutor.late` gives the remaining routes of AGVs this late re-timed for the
+  reservation table, and re-times their graph visits the same way.
+
 Lateness is recorded at every node reached (:attr:`PlanExecutor.lags`: front at the node minus
 the planned arrival).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
 
+from agv_des.errors import SimulationError
 from planner.grid import heading, turn_cost
 
 __all__ = ["PlanExecutor", "STOP_BACKOFF_M", "HISTORY_EDGES", "PARK_S", "STALL_S"]
@@ -107,6 +117,8 @@ class _Vehicle:
     stall_since: float | None = None  # stuck since then (see PlanExecutor._check_stalls)
     stall_detail: str = ""
     overtake_retry_s: float = 0.0  # when a refused overtake may be tried again
+    replan_retry_s: float = 0.0    # when a refused re-plan may be tried again
+    start_heading: int | None = None  # heading when the plan began
 
 
 def _collapse(cells: Sequence[Cell], times: Sequence[float]) -> list[list]:
@@ -147,7 +159,7 @@ class PlanExecutor:
         agv = v.agv
         rng = self._rng(agv) if (self.delay_prob > 0.0 or self.speed_factor) else None
         nodes: list[_Node] = []
-        h = v.heading
+        h = v.start_heading = v.heading
         for k, (c, t_in, t_out) in enumerate(legs):
             node = _Node(c, route[k], float(t_in), float(t_out))
             if k + 1 < len(legs):
@@ -172,9 +184,12 @@ class PlanExecutor:
         if self.robust:
             self.graph.plan(agv, [n.cell for n in nodes], [n.t_in for n in nodes])
 
-    def accepts(self, plans: list[tuple[int, Sequence[Cell], Sequence[float]]]) -> bool:
+    def accepts(self, plans: list[tuple[int, Sequence[Cell], Sequence[float]]], *,
+                trust_order: bool = True) -> bool:
         """Would executing these plans (``(agv, cells, times)`` as for :meth:`drive`) keep
-        the dependency graph free of cycles? Always true with ``robust`` off."""
+        the dependency graph free of cycles? Always true with ``robust`` off.
+        ``trust_order=False``: the plans were not made against reservations of the graph's
+        planned times (re-timed or re-planned AGVs): check them in full."""
         if not self.robust:
             return True
         nodes = []
@@ -182,7 +197,10 @@ class PlanExecutor:
             legs = _collapse(cells, times)
             if len(legs) > 1:
                 nodes.append((agv, [c for c, _, _ in legs], [float(t) for _, t, _ in legs]))
-        return self.graph.would_accept(nodes) if nodes else True
+        if not nodes:
+            return True
+        return self.graph.would_accept(nodes, trust_order=trust_order,
+                                       retimes=self._retime_after)
 
     def halt(self, agv: int, until_s: float) -> None:
         """A breakdown: AGV ``agv`` stops where it is, at once (braking at its deceleration,
@@ -231,7 +249,9 @@ class PlanExecutor:
             if not (self.overtake_after_s is not None and now >= v.overtake_retry_s
                     and self._overtake(v, now)):
                 return False
-        return self._traci.vehicle.getSpeed(v.vid) == 0.0
+        # SUMO has it at its stop (not merely at speed 0: a vehicle re-inserted where it
+        # stands may take a step longer to reach its stop, and resume() would then fail)
+        return bool(self._traci.vehicle.isStopped(v.vid))
 
     def _overtake(self, v: _Vehicle, now: float) -> bool:
         """``v`` is held at its stop for a late AGV: let it go first (ExecutionSpec.overtake)
@@ -286,13 +306,7 @@ class PlanExecutor:
         stood = now - v.arrived_s
         v.turning_s += min(n.turn_s, stood)
         v.delayed_s += min(n.delay_s, max(stood - n.turn_s, 0.0))
-        if v.wait_since is not None:
-            held = now - v.wait_since
-            v.held_s += held
-            if self.on_graph_wait is not None:
-                self.on_graph_wait(v.wait_since, v.agv, held,
-                                   f"waited for AGV {v.wait_for} at {v.nodes[j + 1].cell}")
-            v.wait_since = v.wait_for = None
+        self._end_wait(v, now, v.nodes[j + 1].cell)
         if self.robust:
             self.graph.grant(v.agv, j + 1)
         self._progress(v, now)
@@ -301,6 +315,16 @@ class PlanExecutor:
         v.poll_step = self._step + 1
         del self._holding[v.agv]
         self._next_check = min(self._next_check, self._step + 1)
+
+    def _end_wait(self, v: _Vehicle, now: float, cell: Cell) -> None:
+        """A hold of the dependency graph on ``v`` (for the move into ``cell``) ends now."""
+        if v.wait_since is not None:
+            held = now - v.wait_since
+            v.held_s += held
+            if self.on_graph_wait is not None:
+                self.on_graph_wait(v.wait_since, v.agv, held,
+                                   f"waited for AGV {v.wait_for} at {cell}")
+            v.wait_since = v.wait_for = None
 
     def _reach(self, v: _Vehicle, k: int, t: float) -> None:
         """``v``'s front reached nodes up to ``k`` (at ``t``, for the last one)."""
@@ -311,6 +335,137 @@ class PlanExecutor:
             self.lags.append(t - v.nodes[v.at].t_in)
             if self.robust:
                 self.graph.left(v.agv, v.at - 1)
+
+    # -- late AGVs: re-timing and re-planning (ExecutionSpec.replan) ------------------------
+    def _lateness(self, v: _Vehicle, now: float) -> float:
+        """How far ``v`` runs behind its plan now (s): past the planned departure from the
+        node it stands at, or past the planned arrival at the node it drives to."""
+        if v.standing:
+            return now - v.nodes[v.hold].t_out
+        return now - v.nodes[min(v.at + 1, len(v.nodes) - 1)].t_in
+
+    def _find_late(self, now: float) -> None:
+        """AGVs to re-plan (``replan_ready``): each standing at a node of its plan more than
+        ``replan_after_s`` late, with every AGV standing held by the graph for one of them."""
+        late = {v.agv: v for v in self._holding.values()
+                if v.standing and now >= v.replan_retry_s
+                and self._lateness(v, now) > self.replan_after_s}
+        if not late:
+            return
+        grew = True
+        while grew:   # dependants: held for one of the group, directly or through others
+            grew = False
+            for v in self._holding.values():
+                if (v.agv not in late and v.standing and v.wait_since is not None
+                        and v.wait_for in late and now >= v.replan_retry_s):
+                    late[v.agv] = v
+                    grew = True
+        self.replan_ready = sorted(late)
+
+    def replan_starts(self, agvs: Sequence[int]) -> list[tuple[int, Cell, float, int | None]]:
+        """``(agv, cell, earliest start s, heading)`` of AGVs standing at a node of their
+        plans, for :meth:`agv_des.sim.traffic.Traffic.replan`."""
+        now = self.time
+        out = []
+        for agv in agvs:
+            v = self._vehicles[agv]
+            if not (v.moving and v.standing and self._holding.get(agv) is v):
+                continue
+            j = v.hold
+            h = heading(v.nodes[j - 1].cell, v.nodes[j].cell) if j else v.start_heading
+            out.append((agv, v.nodes[j].cell, max(now, v.broken_until), h))
+        return out
+
+    def refused(self, agv: int) -> None:
+        """No new route for ``agv`` now: it goes on with its plan, and is looked at again
+        ``replan_after_s`` later."""
+        v = self._vehicles[agv]
+        v.replan_retry_s = self.time + self.replan_after_s
+
+    def redrive(self, agv: int, cells: Sequence[Cell], times: Sequence[float]) -> None:
+        """Replace the rest of ``agv``'s plan (it stands at a node of it, ``cells[0]``) by a
+        new plan, executed as :meth:`drive` executes one."""
+        v = self._vehicles[agv]
+        now = self.time
+        j = v.hold
+        n = v.nodes[j]
+        if not (v.moving and v.standing and tuple(cells[0]) == n.cell):
+            raise SimulationError(f"AGV {agv}: re-planned from {tuple(cells[0])}, but it "
+                                  f"{'stands at ' + str(n.cell) if v.standing else 'drives'}")
+        stood = now - v.arrived_s       # the stop so far, as _release books it
+        v.turning_s += min(n.turn_s, stood)
+        v.delayed_s += min(n.delay_s, max(stood - n.turn_s, 0.0))
+        self._end_wait(v, now, n.cell if j + 1 >= len(v.nodes) else v.nodes[j + 1].cell)
+        t = self._traci
+        # SUMO keeps the stop it stands at (the new leg's first edge); a later one (the old
+        # leg's end) would halt the vehicle where the new plan does not stop
+        while len(self._call(t.vehicle.getStops, v.vid)) > 1:
+            self._call(t.vehicle.replaceStop, v.vid, 1, "")
+        v.heading = heading(v.nodes[j - 1].cell, n.cell) if j else v.start_heading
+        v.cell = n.cell
+        v.edge_in = n.edge
+        v.route = [n.edge]
+        v.moving = False
+        del self._moving[agv]
+        del self._holding[agv]
+        self.replans += 1
+        self.drive(agv, cells, times)
+
+    def late(self, k0: int, leave_out: set, *,
+             graph: bool = True) -> list[tuple[int, list[Cell], Cell | None]]:
+        """Remaining routes of AGVs more than ``replan_after_s`` late, re-timed from planner
+        step ``k0`` (``plan_step_s`` apart): each AGV stands at (or is committed to) node
+        ``j`` until it can move on, then follows its plan shifted by its lateness. Returns
+        ``(agv, cell per step from k0, the other cell a body between two nodes covers until
+        it reaches node j, or None)`` (:meth:`agv_des.sim.traffic.Traffic.late`).
+
+        The dependency graph is re-timed the same way (:meth:`Dependencies.retime`: AGVs due
+        in its cells before its new times go first there), when every pending event can
+        still happen afterwards; plans made against these reservations are then ordered in
+        the graph as they were planned. ``graph=False`` (re-planning AGVs whose old plans
+        are still in the graph): the graph is re-timed by :meth:`end_replan` instead, and
+        :meth:`accepts` checks new plans with those times."""
+        self._retime_after = {}
+        if self.replan_after_s is None:
+            return []
+        now = self.time
+        step = self.plan_step_s
+        out = []
+        for v in self._moving.values():
+            if v.agv in leave_out or self._lateness(v, now) <= self.replan_after_s:
+                continue
+            nodes = v.nodes
+            if v.standing:
+                j, extra = v.hold, None
+                n = nodes[j]
+                free = max(now, v.broken_until, v.arrived_s + n.turn_s + n.delay_s)
+                until = max(k0, math.ceil(free / step - 1e-9))
+            else:
+                j = min(v.at + 1, len(nodes) - 1)
+                extra = nodes[v.at].cell
+                free = max(now, v.broken_until) + step
+                until = max(k0, math.ceil(free / step - 1e-9))
+                until += int(round((nodes[j].t_out - nodes[j].t_in) / step))
+            cells = [nodes[j].cell] * (until - k0 + 1)
+            for n in nodes[j + 1:]:
+                cells += [n.cell] * (int(round((n.t_out - n.t_in) / step)) + 1)
+            out.append((v.agv, cells, extra))
+            if self.robust and j + 1 < len(nodes):
+                shift = (until + 1) * step - nodes[j + 1].t_in
+                times = {k: nodes[k].t_in + shift for k in range(j + 1, len(nodes))}
+                if not graph:
+                    self._retime_after[v.agv] = times
+                elif self.graph.retime(v.agv, times):
+                    self.retimes += 1
+        return out
+
+    def end_replan(self) -> None:
+        """The re-planned routes are executed: re-time the late AGVs' graph visits that
+        :meth:`late` held back (``graph=False``) now that the old plans are gone."""
+        for agv, times in self._retime_after.items():
+            if self.graph.retime(agv, times):
+                self.retimes += 1
+        self._retime_after = {}
 
     # -- stalls ---------------------------------------------------------------------------
     def _progress(self, v: _Vehicle, t: float) -> None:

@@ -39,4 +39,6 @@ def start_sumo(scenario, out_dir: str, *, gui: bool = False, seed: int = 0,
                       robust=ex.robust, turn_s=f.turn_s, delay_prob=ex.delay_prob,
                       delay_mean_s=ex.delay_mean_s, speed_factor=ex.speed_factor,
                       overtake_after_s=ex.overtake_after_s if ex.overtake else None,
+                      replan_after_s=(ex.replan_after_s if ex.replan and ex.robust else None),
+                      plan_step_s=scenario.plan_step_s,
                       execution_seed=seed)

@@ -103,6 +103,42 @@ def test_a_visit_behind_an_agvs_goal_waits_for_good_and_overtaking_into_a_goal_i
     assert not g.acyclic()
 
 
+def test_a_late_agvs_visits_are_retimed_and_the_agvs_due_before_its_new_times_go_first():
+    g = Dependencies()
+    g.place(1, (0, 0))
+    g.place(2, (0, 1))
+    g.plan(1, [(0, 0), (1, 0), (2, 0), (3, 0)], [0.0, 1.0, 2.0, 3.0])   # 1 breaks down
+    g.plan(2, [(0, 1), (1, 1), (2, 1), (2, 0), (2, 2)], [0.0, 1.0, 2.0, 6.0, 7.0])
+    assert g.pending((2, 0)) == [1, 2]
+    assert g.retime(1, {1: 11.0, 2: 12.0, 3: 13.0}) == 1     # only (2, 0) is shared
+    assert g.pending((2, 0)) == [2, 1] and g.acyclic()
+    assert g.may_enter(2, 3) and not g.may_enter(1, 2)
+    # a plan made against the re-timed reservations slots in by those times
+    g.place(3, (5, 0))
+    g.plan(3, [(5, 0), (4, 0), (3, 0)], [0.0, 8.0, 9.0])
+    assert g.pending((3, 0)) == [3, 1]
+    assert g.retime(1, {1: 11.0}) == 0                         # not later: nothing moves
+
+
+def test_a_retime_that_would_close_a_cycle_is_refused_and_a_trial_changes_nothing():
+    g = Dependencies()
+    g.place(1, (0, 0))
+    g.place(2, (3, 0))
+    g.plan(1, [(0, 0), (1, 0), (2, 0), (2, 1)], [0.0, 1.0, 2.0, 3.0])
+    g.plan(2, [(3, 0), (2, 0), (1, 0)], [0.0, 4.0, 5.0])   # 2 parks on (1, 0), after 1
+    assert g.acyclic()
+    # 1 behind 2 in (1, 0) would wait for 2's goal visit to end: never
+    assert g.retime(1, {1: 9.0, 2: 10.0, 3: 11.0}) == 0
+    assert g.pending((1, 0)) == [1, 2] and g.acyclic()
+    before = [(v.cell, v.t_in) for v in g._mine[1] if v is not None]
+    assert not g.would_accept([], trust_order=False, retimes={1: {1: 9.0, 2: 10.0, 3: 11.0}})
+    # with 2 re-planned away from 1's way first, the same re-timing can happen
+    assert g.would_accept([(2, [(3, 0), (3, 1)], [4.0, 5.0])], trust_order=False,
+                          retimes={1: {1: 9.0, 2: 10.0, 3: 11.0}})
+    assert [(v.cell, v.t_in) for v in g._mine[1] if v is not None] == before
+    assert g.pending((1, 0)) == [1, 2]
+
+
 # -- in SUMO ----------------------------------------------------------------------------------
 def _scenario(tmp_path, **params):
     from agv_des.config import load_scenario
@@ -288,3 +324,61 @@ def test_the_incremental_check_agrees_with_kahn_over_every_event(seed):
             assert g.acyclic()
         assert g.acyclic()
     assert decided[True] and decided[False]   # both answers were exercised
+
+
+# -- re-planning late AGVs (ExecutionSpec.replan) ----------------------------------------------
+DETOUR = ROOT / "tests" / "agv_des" / "fixtures" / "detour.toml"
+REPAIR_S = 400.0
+
+
+def _detour_run(tmp_path, **params):
+    """The detour fixture with AGV 1 broken down for REPAIR_S between two nodes of row 1
+    while AGV 2 follows it there; returns (log, time of the breakdown)."""
+    from agv_des.config import load_scenario
+    from agv_des.sim import World
+
+    scenario = load_scenario(DETOUR).with_overrides(params=params)
+    world = World(scenario, seed=0, hours=scenario.shift.hours, out_dir=str(tmp_path))
+    world.repair_time_s = lambda agv: REPAIR_S
+    struck = []
+
+    def strike():   # the first moment AGV 1 drives between two nodes of row 1, AGV 2 behind
+        while not (world.mover.where(1).startswith("between (") and
+                   world.mover.where(1).endswith(", 1)") and world.agvs[1].arrival is not None):
+            yield world.env.timeout(0.5)
+        struck.append(world.env.now)
+        world.agvs[0].fail()
+
+    world.env.process(strike())
+    try:
+        log = world.run()
+    finally:
+        world.close()
+    return scenario, log, struck[0]
+
+
+@pytest.mark.parametrize("replan", [True, False])
+def test_an_agv_held_behind_a_broken_one_is_replanned_round_it(tmp_path, replan):
+    """AGV 1 breaks down in row 0 with AGV 2 right behind it. Re-planned after
+    ``replan_after_s`` (60 s), AGV 2 turns back and drives round the ring, loading at P2 long
+    before the repair ends; without re-planning it waits for the repair."""
+    from .test_simulation import check_invariants
+
+    scenario, log, t_fail = _detour_run(tmp_path, **{"execution.replan": replan})
+    check_invariants(log, scenario)
+    assert log.complete and log.collisions == 0 and log.min_separation_m >= 1.0
+    assert all(t.delivered_s is not None for t in log.tasks)
+    task2 = next(t for t in log.tasks if t.agv == 2)
+    reroutes = [c for c in log.conflicts if c.kind == "reroute"]
+    repaired = t_fail + REPAIR_S
+    if replan:
+        # AGV 2, once, replan_after_s (60 s) behind its plan and at most a few seconds more
+        first = reroutes[0]
+        assert first.agv == 2 and 60.0 < first.t_s - t_fail < 65.0, reroutes
+        assert [c.agv for c in reroutes if c.t_s < repaired] == [2]
+        # round the ring (20 moves and 4 turns, about 40 s) instead of 340 s of waiting
+        assert task2.arrived_pickup_s < first.t_s + 60.0 < repaired
+        assert task2.delivered_s < repaired
+    else:
+        assert not reroutes
+        assert task2.arrived_pickup_s > repaired

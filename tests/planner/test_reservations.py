@@ -58,6 +58,23 @@ def test_park_release_and_prune():
         t.reserve(Plan(3, 1, [(3, 2)]))
 
 
+def test_occupy_adds_a_second_cell_and_snapshot_restore_undo_changes():
+    t = ReservationTable(OPEN, dt_steps=1)
+    t.reserve(Plan(1, 5, [(1, 0), (1, 0), (2, 0)]))
+    snap = t.snapshot()
+    t.occupy(1, (0, 0), from_time=5, to_time=6)      # a body between (0, 0) and (1, 0)
+    assert t.runs((0, 0)) == [(1, 5, 6)]
+    assert t.is_blocked((0, 0), 7) and not t.is_blocked((0, 0), 8)   # + dt
+    assert not t.is_blocked((0, 0), 6, agent=1)       # never blocks its own agent
+    t.release(1, from_time=6)
+    assert t.runs((0, 0)) == [(1, 5, 5)]               # released like any reservation
+    t.park(2, (3, 2), from_time=5)
+    t.restore(snap)
+    assert t.runs((0, 0)) == [] and t.runs((3, 2)) == [] and t.runs((2, 0)) == [(1, 7, FOREVER)]
+    with pytest.raises(ParameterError):
+        t.occupy(1, (0, 0), from_time=6, to_time=5)
+
+
 def test_capacity_grows_and_copy_is_independent():
     t = ReservationTable(OPEN, capacity=1)
     for a in range(6):
