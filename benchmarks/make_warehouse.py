@@ -171,8 +171,14 @@ def flows(sites: dict, total_per_h: float) -> list[tuple[str, str, float]]:
     return sorted(out, key=lambda f: f[0])
 
 
+#: the comment written beside a turning time whose meaning is known
+TURN_NOTE = {1.575: ("                     # a quarter turn in place (57 deg/s); with the "
+                     "stop's braking\n                                   # and acceleration "
+                     "it takes exactly 2 plan steps")}
+
+
 def scenario_toml(agvs: int, name: str, map_rel: str, sites_rel: str | None,
-                  total_per_h: float, sites: dict, planner: str) -> str:
+                  total_per_h: float, sites: dict, planner: str, turn_s: float) -> str:
     n_chg = len(sites["chargers"])
     lines = [
         f"# {agvs} AGVs on the public MovingAI warehouse map {MAP_NAME} (161 x 63 cells, "
@@ -211,6 +217,7 @@ def scenario_toml(agvs: int, name: str, map_rel: str, sites_rel: str | None,
         "wh_per_m_empty = 0.025",
         "wh_per_m_loaded = 0.040",
         "idle_w = 35",
+        f"turn_s = {turn_s:g}" + TURN_NOTE.get(turn_s, ""),
         "",
         "[tasks]",
         "load_s = 20",
@@ -249,7 +256,7 @@ def scenario_toml(agvs: int, name: str, map_rel: str, sites_rel: str | None,
 
 
 def write(agvs: int, out: pathlib.Path, *, rate_per_agv: float, power_kw: float,
-          planner: str) -> pathlib.Path:
+          planner: str, turn_s: float = 1.575) -> pathlib.Path:
     """Write the scenario (and its sites file) of an ``agvs``-AGV floor; returns its path.
 
     For the shipped floor (``out`` = ``scenarios/``) the map is copied into
@@ -274,7 +281,7 @@ def write(agvs: int, out: pathlib.Path, *, rate_per_agv: float, power_kw: float,
     path = out / f"{name}.toml"
     map_rel = os.path.relpath(map_path, out)
     path.write_text(scenario_toml(agvs, name, map_rel, sites_rel, rate_per_agv * agvs, sites,
-                                  planner))
+                                  planner, turn_s))
     return path
 
 
@@ -283,13 +290,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--agvs", type=int, default=100)
     p.add_argument("--out", default=str(ROOT / "scenarios"),
                    help="folder of the scenario (default: scenarios/, the shipped files)")
-    p.add_argument("--rate-per-agv", type=float, default=11.5,
-                   help="tasks per hour per AGV (default 11.5)")
+    p.add_argument("--rate-per-agv", type=float, default=8.5,
+                   help="tasks per hour per AGV (default 8.5)")
     p.add_argument("--power-kw", type=float, default=1.2, help="charging power per point")
     p.add_argument("--planner", default="pp-iac")
+    p.add_argument("--turn-s", type=float, default=1.575,
+                   help="seconds per quarter turn in place (default 1.575; 0: omnidirectional)")
     args = p.parse_args(argv)
     path = write(args.agvs, pathlib.Path(args.out), rate_per_agv=args.rate_per_agv,
-                 power_kw=args.power_kw, planner=args.planner)
+                 power_kw=args.power_kw, planner=args.planner, turn_s=args.turn_s)
     print(path)
     return 0
 

@@ -27,8 +27,9 @@ peak RSS is the run's own):
   means the 24 h peak is close to the 8 h peak.
 
 Any scenario: ``--scenario PATH --hours H`` runs the ``replay`` case on it (full run, SUMO
-alone with and without the measurement, the ratio) instead of the named cases; with
-``--json -`` the results go to stdout as JSON (the table to stderr)::
+alone with and without the measurement, the ratio) instead of the named cases (``--cases
+memory``: the memory case on it instead, ``--cases replay memory``: both); with ``--json -``
+the results go to stdout as JSON (the table to stderr)::
 
     .venv/bin/python benchmarks/shift.py --scenario scenarios/warehouse_100.toml --hours 1 --json -
 """
@@ -189,6 +190,25 @@ def _scenario_path(scenario: str) -> pathlib.Path:
     return ROOT / "scenarios" / f"{scenario}.toml"
 
 
+def memory_case(rows: list, scenario: str, planner: str | None) -> dict:
+    """Peak RSS of ``scenario`` over 8 h and over 24 h, each in a process of its own."""
+    label = pathlib.Path(scenario).stem
+    m8 = _child(["run", scenario, "8", planner or "-", "-", "workers"])
+    m24 = _child(["run", scenario, "24", planner or "-", "-", "workers"])
+    rows.append((f"{label} peak RSS 8 h / 24 h, simulation", "",
+                 f"{m8['rss_sim_mb']:.0f} / {m24['rss_sim_mb']:.0f} MB", "flat",
+                 f"{m24['tasks_delivered']} (24 h)", m24["collisions"],
+                 f"{m24['min_separation_m']:.2f}", "", ""))
+    rows.append((f"{label} peak RSS 8 h / 24 h, with report", "",
+                 f"{m8['rss_mb']:.0f} / {m24['rss_mb']:.0f} MB", "", "", "", "", "", ""))
+    rows.append(("  each plot worker, peak RSS 8 h / 24 h", "",
+                 f"{m8['rss_plot_worker_mb']:.0f} / {m24['rss_plot_worker_mb']:.0f} MB",
+                 "", "", "", "", "", ""))
+    return {"8h_rss_mb": m8["rss_mb"], "24h_rss_mb": m24["rss_mb"],
+            "8h_rss_sim_mb": m8["rss_sim_mb"], "24h_rss_sim_mb": m24["rss_sim_mb"],
+            "8h": m8, "24h": m24}
+
+
 def replay_case(rows: list, scenario: str, hours: float, planner: str | None) -> dict:
     """Full run of ``scenario`` recording its routes, then SUMO alone replaying them (bare,
     and with the per-step measurement); ratios of the wall times."""
@@ -228,7 +248,8 @@ def _rss_mb() -> float:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--cases", nargs="+", choices=CASES, default=list(CASES))
+    p.add_argument("--cases", nargs="+", choices=CASES,
+                   help="default: all; with --scenario only replay (memory may be added)")
     p.add_argument("--json", metavar="PATH", help="write the results as JSON ('-': stdout)")
     p.add_argument("--scenario", metavar="PATH",
                    help="run the replay case on this scenario instead of the named cases")
@@ -256,13 +277,18 @@ def main(argv: list[str] | None = None) -> int:
     head = ("case", "shift", "wall", "goal", "delivered", "collisions", "min sep m",
             "planner", "peak RSS")
     if args.scenario:
-        results["replay"] = replay_case(rows, args.scenario, args.hours, args.planner)
+        if "memory" in (args.cases or ()):
+            results["memory"] = memory_case(rows, args.scenario, args.planner)
+        if "replay" in (args.cases or ("replay",)):
+            results["replay"] = replay_case(rows, args.scenario, args.hours, args.planner)
         results["load_avg_end"] = os.getloadavg()
         print_table(head, rows, file=sys.stderr if args.json == "-" else None)
         print(f"load average at start / end: {results['load_avg']} / {results['load_avg_end']}",
               file=sys.stderr if args.json == "-" else None)
         write_json(args.json, results)
         return 0
+
+    args.cases = args.cases or list(CASES)
 
     def run(name, scenario, hours, planner, goal):
         r = _child(["run", scenario, str(hours), planner or "-", "-", "workers"])
@@ -298,18 +324,7 @@ def main(argv: list[str] | None = None) -> int:
                      "", "", "", "", "", f"{meas['rss_mb']:.0f} MB"))
         rows.append(("  ratio full / SUMO alone", "", f"{ratio:.2f}", "<= 2", "", "", "", "", ""))
     if "memory" in args.cases:
-        m8 = _child(["run", "factory_20", "8", "pp-sipp", "-", "workers"])
-        m24 = _child(["run", "factory_20", "24", "pp-sipp", "-", "workers"])
-        results["memory"] = {"8h_rss_mb": m8["rss_mb"], "24h_rss_mb": m24["rss_mb"],
-                             "8h_rss_sim_mb": m8["rss_sim_mb"],
-                             "24h_rss_sim_mb": m24["rss_sim_mb"], "8h": m8, "24h": m24}
-        rows.append(("factory_20 peak RSS 8 h / 24 h, simulation", "", f"{m8['rss_sim_mb']:.0f} / "
-                     f"{m24['rss_sim_mb']:.0f} MB", "flat", f"{m24['tasks_delivered']} (24 h)",
-                     m24["collisions"], f"{m24['min_separation_m']:.2f}", "", ""))
-        rows.append(("factory_20 peak RSS 8 h / 24 h, with report", "", f"{m8['rss_mb']:.0f} / "
-                     f"{m24['rss_mb']:.0f} MB", "", "", "", "", "", ""))
-        rows.append(("  each plot worker, peak RSS 8 h / 24 h", "", f"{m8['rss_plot_worker_mb']:.0f}"
-                     f" / {m24['rss_plot_worker_mb']:.0f} MB", "", "", "", "", "", ""))
+        results["memory"] = memory_case(rows, "factory_20", "pp-sipp")
 
     print_table(head, rows, file=sys.stderr if args.json == "-" else None)
     print(f"load average at start: {results['load_avg']}",

@@ -283,7 +283,7 @@ def prioritized_plan(grid: Grid, agents: Sequence[Agent], *,
         options = {**options, "seed": seed} if "seed" not in options else options
     deadline = None if time_limit is None else t_begin + float(time_limit)
     rng = np.random.default_rng(seed)
-    snapshot = table._snapshot()
+    snapshot = table.snapshot([a.id for a in agents])  # planning changes only theirs
     nbr, _ = grid.neighbor_table(connectivity)
     n_cells = grid.width * grid.height
     start_idx = {a.id: grid.index(a.start) for a in agents}
@@ -324,7 +324,7 @@ def prioritized_plan(grid: Grid, agents: Sequence[Agent], *,
                     failed, reason = i, f"time limit of {time_limit:g} s reached"
                     break
                 if should_stop is not None and should_stop():
-                    table._restore(snapshot)
+                    table.restore(snapshot)
                     raise PlanningInterrupted(f"prioritized planning interrupted by a stop "
                                               f"request before agent {i} (attempt {used + 1})")
                 kwargs = dict(options, turn_steps=turn_steps, heading=a.heading)
@@ -340,16 +340,16 @@ def prioritized_plan(grid: Grid, agents: Sequence[Agent], *,
                     failed, reason = i, str(exc).removeprefix(f"agent {i}: ")
                     break
                 except PlanningInterrupted:
-                    table._restore(snapshot)
+                    table.restore(snapshot)
                     raise
                 table.reserve(plan, park=True)
                 plans[i] = plan
         if failed is None:
             if not commit:
-                table._restore(snapshot)
+                table.restore(snapshot)
             return PPResult(True, tuple(order), plans, restarts=used,
                             seconds=time.perf_counter() - t_begin)
-        table._restore(snapshot)
+        table.restore(snapshot)
         out_of_time = deadline is not None and time.perf_counter() > deadline
         if used >= restarts or out_of_time or len(agents) < 2:
             if used:

@@ -31,7 +31,7 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from dataclasses import dataclass
-from typing import Iterator
+from typing import Iterator, Sequence
 
 import numpy as np
 from numba import njit
@@ -154,6 +154,49 @@ def _release(cnt, lo, hi, ag, agent, t):
 
 
 @njit(cache=True)
+def _runs_of(cnt, lo, hi, ag, agents):
+    """``(cells, t_from, t_to, agent)`` of every run of ``agents`` (sorted ids)."""
+    n = 0
+    for c in range(cnt.shape[0]):
+        for j in range(cnt[c]):
+            k = np.searchsorted(agents, ag[c, j])
+            if k < agents.shape[0] and agents[k] == ag[c, j]:
+                n += 1
+    cells = np.empty(n, np.int64)
+    los = np.empty(n, np.int64)
+    his = np.empty(n, np.int64)
+    ags = np.empty(n, np.int64)
+    i = 0
+    for c in range(cnt.shape[0]):
+        for j in range(cnt[c]):
+            k = np.searchsorted(agents, ag[c, j])
+            if k < agents.shape[0] and agents[k] == ag[c, j]:
+                cells[i] = c
+                los[i] = lo[c, j]
+                his[i] = hi[c, j]
+                ags[i] = ag[c, j]
+                i += 1
+    return cells, los, his, ags
+
+
+@njit(cache=True)
+def _drop_agents(cnt, lo, hi, ag, agents):
+    """Remove every run of ``agents`` (sorted ids)."""
+    for c in range(cnt.shape[0]):
+        n = cnt[c]
+        k = 0
+        for j in range(n):
+            i = np.searchsorted(agents, ag[c, j])
+            if i < agents.shape[0] and agents[i] == ag[c, j]:
+                continue
+            lo[c, k] = lo[c, j]
+            hi[c, k] = hi[c, j]
+            ag[c, k] = ag[c, j]
+            k += 1
+        cnt[c] = k
+
+
+@njit(cache=True)
 def _prune(cnt, lo, hi, ag, before):
     """Drop runs whose blocking window ends before ``before`` (``hi + dt < before``)."""
     dropped = 0
@@ -229,14 +272,31 @@ class ReservationTable:
         other._fields = self._fields
         return other
 
-    def snapshot(self) -> tuple:
-        """Everything the table holds, to be put back with :meth:`restore` (a caller that
-        tries changes and may take them back)."""
-        return self._snapshot()
+    def snapshot(self, agents: "Sequence[int] | None" = None) -> tuple:
+        """What the table holds, to be put back with :meth:`restore` (a caller that tries
+        changes and may take them back; the snapshot can be restored more than once).
+
+        With ``agents``, only their runs are kept: a restore then undoes changes to those
+        agents' reservations only, which is all that planning them changes, at the cost of
+        their runs instead of a copy of the whole table."""
+        if agents is None:
+            return self._snapshot()
+        ids = np.unique(np.array([self._agent(a) for a in agents], dtype=np.int64))
+        return ("agents", ids, *_runs_of(self._cnt, self._lo, self._hi, self._ag, ids),
+                self._pruned_before)
 
     def restore(self, snap: tuple) -> None:
-        """Put back what :meth:`snapshot` returned (every change since is undone)."""
-        self._restore(snap)
+        """Put back what :meth:`snapshot` returned."""
+        if not isinstance(snap[0], str):
+            self._restore(snap)
+            return
+        _, ids, cells, los, his, ags, pruned = snap
+        _drop_agents(self._cnt, self._lo, self._hi, self._ag, ids)
+        for a in ids:
+            mine = ags == a
+            if mine.any():
+                self._add_runs(int(a), cells[mine], los[mine], his[mine])
+        self._pruned_before = pruned
 
     def _snapshot(self) -> tuple:
         return (self._cnt.copy(), self._lo.copy(), self._hi.copy(), self._ag.copy(),

@@ -38,3 +38,20 @@ def test_the_execution_benchmark_names_an_unknown_variant():
                            "--variants", "ideal,fast"], cwd=ROOT, capture_output=True,
                           text=True, timeout=60)
     assert proc.returncode == 2 and "--variants: unknown fast" in proc.stderr
+
+
+@pytest.mark.slow
+def test_the_shift_benchmark_runs_replay_and_memory_on_any_scenario(tmp_path):
+    out = tmp_path / "shift.json"
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "shift.py"), "--scenario",
+         str(ROOT / "scenarios" / "paper_avoidance.toml"), "--hours", "0.05",
+         "--cases", "replay", "memory", "--json", str(out)],
+        capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    doc = json.loads(out.read_text())
+    assert doc["replay"]["ratio"] > 0 and doc["replay"]["full"]["collisions"] == 0
+    mem = doc["memory"]
+    assert 0 < mem["8h_rss_sim_mb"] <= mem["8h_rss_mb"]
+    assert mem["24h"]["tasks_arrived"] == mem["8h"]["tasks_arrived"] == 6   # its schedule
+    assert "peak RSS 8 h / 24 h" in proc.stdout

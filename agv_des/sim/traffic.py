@@ -279,7 +279,7 @@ class Traffic:
         self.table.prune(before=k0 - 2 * self.table.dt_steps - 2)
         todo = sorted(starts)
         self._retime(k0, {a for a, _, _, _ in todo}, replanning=True)
-        snap = self.table.snapshot()
+        snap = self.table.snapshot([a for a, _, _, _ in todo])   # only theirs change
         res = None
         while todo:
             agents = [Agent(id=a, start=cell, goal=self.cells[a],

@@ -108,3 +108,23 @@ def test_warehouse_100_short_run_keeps_the_invariants(tmp_path):
     assert log.teleports == 0
     assert log.min_separation_m >= scenario.fleet.length_m
     assert sum(1 for t in log.tasks if t.delivered_s is not None) > 0
+
+
+def test_the_shipped_warehouse_100_is_what_its_generator_writes(tmp_path):
+    """scenarios/warehouse_100.toml is generated (benchmarks/make_warehouse.py): hand edits
+    would drift from the 500- and 1000-AGV floors made by the same rules (as turning once
+    did: added by hand, the demand was not re-tuned and the floor tipped over)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "make_warehouse", ROOT / "benchmarks" / "make_warehouse.py")
+    gen = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(gen)
+    path = gen.write(100, tmp_path, rate_per_agv=8.5, power_kw=1.2, planner="pp-iac")
+
+    def body(text: str) -> list[str]:   # paths differ: the copy names its own sites file
+        return [l for l in text.splitlines() if not l.startswith(("map = ", "sites = "))]
+
+    assert body(path.read_text()) == body((ROOT / "scenarios" / "warehouse_100.toml").read_text())
+    assert (tmp_path / "warehouse_100.sites.toml").read_text() == \
+        (ROOT / "scenarios" / "maps" / "warehouse-10-20-10-2-1.sites.toml").read_text()

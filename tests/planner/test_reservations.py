@@ -75,6 +75,29 @@ def test_occupy_adds_a_second_cell_and_snapshot_restore_undo_changes():
         t.occupy(1, (0, 0), from_time=6, to_time=5)
 
 
+def test_a_snapshot_of_some_agents_restores_exactly_what_planning_them_changes():
+    rng = np.random.default_rng(3)
+    t = ReservationTable(OPEN, dt_steps=1, capacity=2)
+    for a in range(6):
+        cells = [(int(rng.integers(4)), int(rng.integers(3)))]
+        for _ in range(5):
+            x, y = cells[-1]
+            cells.append(min(((x + 1, y), (x, y + 1), (x, y)), key=lambda c: rng.random())
+                         if x < 3 and y < 2 else (x, y))
+        t.reserve(Plan(a, int(rng.integers(5)), cells))
+    before = {c: sorted(t.runs(c)) for c in OPEN.free_cells()}
+    snap = t.snapshot([1, 4])
+    t.release(1, from_time=0)
+    t.reserve(Plan(4, 2, [(0, 0), (1, 0), (2, 0), (3, 0), (3, 1), (3, 2)]))
+    for k in range(20):                               # grow the capacity on the way
+        t.occupy(4, (1, 1), from_time=100 + 2 * k, to_time=100 + 2 * k)
+    t.restore(snap)
+    assert {c: sorted(t.runs(c)) for c in OPEN.free_cells()} == before
+    t.park(1, (2, 2), from_time=0)
+    t.restore(snap)                                    # more than once
+    assert {c: sorted(t.runs(c)) for c in OPEN.free_cells()} == before
+
+
 def test_capacity_grows_and_copy_is_independent():
     t = ReservationTable(OPEN, capacity=1)
     for a in range(6):
