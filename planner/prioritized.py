@@ -315,8 +315,7 @@ def prioritized_plan(grid: Grid, agents: Sequence[Agent], *,
                 lower[start_idx[a.id]] = 1
         plans: dict[int, Plan] = {}
         if failed is None:
-            for a in agents:
-                table.release(a.id, from_time=a.start_time)
+            table.release_many({a.id: a.start_time for a in agents})
             for i in order:
                 a = by_id[i]
                 lower[start_idx[i]] = 0

@@ -154,6 +154,31 @@ def _release(cnt, lo, hi, ag, agent, t):
 
 
 @njit(cache=True)
+def _release_many(cnt, lo, hi, ag, agents, times):
+    """:func:`_release` for every ``agents[i]`` (sorted) at ``times[i]``, in one pass."""
+    changed = 0
+    for c in range(cnt.shape[0]):
+        n = cnt[c]
+        k = 0
+        for j in range(n):
+            keep = True
+            i = np.searchsorted(agents, ag[c, j])
+            if i < agents.shape[0] and agents[i] == ag[c, j] and hi[c, j] >= times[i]:
+                changed += 1
+                if lo[c, j] >= times[i]:
+                    keep = False
+                else:
+                    hi[c, j] = times[i] - 1
+            if keep:
+                lo[c, k] = lo[c, j]
+                hi[c, k] = hi[c, j]
+                ag[c, k] = ag[c, j]
+                k += 1
+        cnt[c] = k
+    return changed
+
+
+@njit(cache=True)
 def _runs_of(cnt, lo, hi, ag, agents):
     """``(cells, t_from, t_to, agent)`` of every run of ``agents`` (sorted ids)."""
     n = 0
@@ -413,6 +438,18 @@ class ReservationTable:
         agent = self._agent(agent_id)
         t = self._time(from_time, "from_time")
         return int(_release(self._cnt, self._lo, self._hi, self._ag, np.int64(agent), np.int64(t)))
+
+    def release_many(self, from_times: "dict[int, int]") -> int:
+        """:meth:`release` of several agents at once (agent id -> its ``from_time``), in one
+        pass over the table instead of one per agent. Returns how many runs changed."""
+        if not from_times:
+            return 0
+        items = sorted((self._agent(a), self._time(t, "from_time")) for a, t in from_times.items())
+        ids = np.array([a for a, _ in items], dtype=np.int64)
+        if len(set(ids.tolist())) != len(ids):
+            raise ParameterError("release_many: an agent id appears twice")
+        ts = np.array([t for _, t in items], dtype=np.int64)
+        return int(_release_many(self._cnt, self._lo, self._hi, self._ag, ids, ts))
 
     def prune(self, *, before: int) -> int:
         """Forget runs that can no longer block anything at or after ``before``.

@@ -188,8 +188,7 @@ class Traffic:
             agents = [Agent(id=r.agv, start=self.cells[r.agv], goal=r.goal, battery=r.battery,
                             start_time=k0, heading=self.headings.get(r.agv)) for r in todo]
             urgent = tuple(r.agv for r in todo if r.urgent)
-            for r in todo:
-                self.table.release(r.agv, from_time=k0)
+            self.table.release_many({r.agv: k0 for r in todo})
             res = self._plan(agents, now, urgent=urgent)
             rejected = self._rejected(res) if res.solved and self.accept else None
             if rejected is not None:
@@ -352,8 +351,7 @@ class Traffic:
                         start_time=k0, heading=self.headings.get(b)) for b, p in moves]
         agents += [Agent(id=r.agv, start=self.cells[r.agv], goal=r.goal, battery=r.battery,
                          start_time=k0, heading=self.headings.get(r.agv)) for r in stuck]
-        for a in agents:
-            self.table.release(a.id, from_time=k0)
+        self.table.release_many({a.id: k0 for a in agents})
         t0 = time.perf_counter()
         res = prioritized_plan(self.grid, agents, reservations=self.table, planner=self.planner,
                                connectivity=self.connectivity, priority="given",

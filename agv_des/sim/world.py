@@ -88,6 +88,7 @@ class World:
         self._abort_reason: str | None = None
         self._last_progress = 0.0
         self._distance_cache: dict[Cell, np.ndarray] = {}
+        self._charger_m: dict[Cell, float] = {}
 
         self.env = simpy.Environment()
         self.log = RunLog(scenario=scenario.name, seed=self.seed, fleet_size=self.fleet.count,
@@ -173,7 +174,13 @@ class World:
         return self.mover.distance_m(agv)
 
     def nearest_charger_m(self, cell: Cell) -> float:
-        return min(self.distance_m(cell, p) for c in self.chargers.values() for p in c.cells)
+        """Path length from ``cell`` to the nearest charging point (cached per cell: every
+        dispatch asks it of every task's drop station for every idle AGV)."""
+        got = self._charger_m.get(cell)
+        if got is None:
+            got = self._charger_m[cell] = min(self.distance_m(cell, p)
+                                              for c in self.chargers.values() for p in c.cells)
+        return got
 
     def is_urgent(self, agv: Agv) -> bool:
         return agv.idx in self.urgent

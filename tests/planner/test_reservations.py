@@ -98,6 +98,23 @@ def test_a_snapshot_of_some_agents_restores_exactly_what_planning_them_changes()
     assert {c: sorted(t.runs(c)) for c in OPEN.free_cells()} == before
 
 
+def test_release_many_is_release_of_each():
+    rng = np.random.default_rng(5)
+    a = ReservationTable(OPEN, capacity=2)
+    for agent in range(8):
+        for k in range(6):
+            c = (int(rng.integers(4)), int(rng.integers(3)))
+            t0 = int(rng.integers(40))
+            a.occupy(agent, c, from_time=t0, to_time=t0 + int(rng.integers(5)))
+    b = a.copy()
+    times = {1: 10, 3: 0, 4: 25, 7: 39}
+    changed = a.release_many(times)
+    assert changed == sum(b.release(agent, from_time=t) for agent, t in times.items()) > 0
+    assert {c: sorted(a.runs(c)) for c in OPEN.free_cells()} == \
+        {c: sorted(b.runs(c)) for c in OPEN.free_cells()}
+    assert a.release_many({}) == 0
+
+
 def test_capacity_grows_and_copy_is_independent():
     t = ReservationTable(OPEN, capacity=1)
     for a in range(6):
