@@ -30,7 +30,11 @@ is detected at its second failed request, one retry interval after the first. Re
 the stuck AGVs are planned together with the movable AGVs on their shortest paths (sent to
 free parking places, or stepping aside and back when none is free), by plain prioritized
 planning (start cells not avoided: a lower AGV may move out of the way) with up to
-:data:`RESOLVE_RESTARTS` random priority orders. Each attempt is reported through
+:data:`RESOLVE_RESTARTS` random priority orders. When none works, each stuck AGV in turn is
+planned first with a later start (:data:`RESOLVE_WAITS`), standing where it is while the
+others move aside: the first-planned AGV would otherwise drive at once, and an AGV that has
+to turn in place to get out of its way cannot escape in time (two AGVs facing each other in
+a corridor with 2 s turns). Each attempt is reported through
 ``on_conflict`` as a ``deadlock`` record saying whether it was resolved; an unresolved one is
 tried again at the next retry, and the simulation's watchdog ends a run that stays stuck.
 
@@ -57,7 +61,7 @@ import logging
 import math
 import time
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from itertools import groupby
 from typing import Callable
 
@@ -76,6 +80,9 @@ log = logging.getLogger(__name__)
 DEADLOCK_AFTER = 2
 #: Random priority orders tried when resolving a deadlock.
 RESOLVE_RESTARTS = 20
+#: Then, per stuck AGV, start delays tried for it (in quarter turns, or steps when AGVs turn
+#: in no time) while the others get out of its way.
+RESOLVE_WAITS = (2, 4, 8, 16)
 
 
 @dataclass(frozen=True)
@@ -353,15 +360,27 @@ class Traffic:
                          start_time=k0, heading=self.headings.get(r.agv)) for r in stuck]
         self.table.release_many({a.id: k0 for a in agents})
         t0 = time.perf_counter()
-        res = prioritized_plan(self.grid, agents, reservations=self.table, planner=self.planner,
-                               connectivity=self.connectivity, priority="given",
-                               restarts=RESOLVE_RESTARTS, seed=self.seed + self._batches,
-                               commit=True, avoid_starts=False, should_stop=self._should_stop,
-                               colony_cache=self.colony_cache, turn_steps=self.turn_steps,
-                               **self._resolve_options())
+        res = self._plan_plain(agents, RESOLVE_RESTARTS)
+        waited = ""
+        if not res.solved and kind == "deadlock" and len(stuck) > 1:
+            # a higher-priority AGV plans its way at once and the others cannot get out of
+            # it in time (turning in place makes the escape slower than the approach): one
+            # stuck AGV, planned first, waits where it stands while the others move aside
+            for waiter in ids:
+                for delay in RESOLVE_WAITS:
+                    d = delay * max(1, self.turn_steps)
+                    first = next(a for a in agents if a.id == waiter)
+                    order = [replace(first, start_time=k0 + d)] + \
+                        [a for a in agents if a.id != waiter]
+                    self.table.park(waiter, first.start, from_time=k0)
+                    res = self._plan_plain(order, 0)
+                    if res.solved:
+                        waited = f", AGV {waiter} waiting {d} steps"
+                        break
+                    self.table.release(waiter, from_time=k0)
+                if res.solved:
+                    break
         self.seconds += time.perf_counter() - t0
-        self.calls += 1
-        self._batches += 1
         who = ", ".join(map(str, ids)) + (f" (moving aside {', '.join(map(str, aside))})"
                                           if aside else "")
         rejected = self._rejected(res) if res.solved and self.accept else None
@@ -388,8 +407,22 @@ class Traffic:
                 self._on_aside(a.id, route)
         if self._on_conflict is not None and kind == "deadlock":
             self._on_conflict("deadlock", ids[0], f"resolved: AGVs {who}, "
-                                                  f"{res.restarts} restarts")
+                                                  f"{res.restarts} restarts{waited}")
         return out
+
+    def _plan_plain(self, agents: list[Agent], restarts: int):
+        """Classic prioritized planning of a resolution (start cells not avoided), in the
+        order given, then ``restarts`` random orders."""
+        res = prioritized_plan(self.grid, agents, reservations=self.table,
+                               planner=self.planner, connectivity=self.connectivity,
+                               priority="given", restarts=restarts,
+                               seed=self.seed + self._batches, commit=True,
+                               avoid_starts=False, should_stop=self._should_stop,
+                               colony_cache=self.colony_cache, turn_steps=self.turn_steps,
+                               **self._resolve_options())
+        self.calls += 1
+        self._batches += 1
+        return res
 
     def _resolve_options(self) -> dict:
         opts = dict(self.options)

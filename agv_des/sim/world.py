@@ -80,7 +80,9 @@ class World:
         self.retry_s = max(5.0, 2 * scenario.plan_step_s)
         self.max_charge_s = 24 * 3600.0
         self._progress = progress
-        #: when a list: every route handed to SUMO, as (t, agv, cells, times) (benchmarks)
+        #: when a list: every route handed to SUMO, as (t, agv, cells, times) (benchmarks; a
+        #: late AGV's re-planned route replaces one under way and is not in it: the replay
+        #: of benchmarks/shift.py is the SUMO cost of runs without execution delays)
         self.trace = trace
         self.stop = stop
         self.signum: int | None = None
@@ -354,8 +356,6 @@ class World:
                 mover.refused(agv)
                 continue
             self.agvs[agv - 1].record_route(route.cells)
-            if self.trace is not None:
-                self.trace.append((self.env.now, agv, route.cells, route.times))
             self.log.conflicts.append(ConflictRecord(
                 self.env.now, "reroute", agv, route.arrival_s - self.env.now,
                 f"re-planned late from {cell} to {route.cells[-1]}"
