@@ -129,33 +129,10 @@ def _insert_runs(cnt, lo, hi, ag, cells, los, his, agent, first):
 
 
 @njit(cache=True)
-def _release(cnt, lo, hi, ag, agent, t):
-    """Cut the runs of ``agent`` at ``t``: runs starting at or after ``t`` go, runs across
-    ``t`` end at ``t - 1``. Returns the number of runs removed or shortened."""
-    changed = 0
-    for c in range(cnt.shape[0]):
-        n = cnt[c]
-        k = 0
-        for j in range(n):
-            keep = True
-            if ag[c, j] == agent and hi[c, j] >= t:
-                changed += 1
-                if lo[c, j] >= t:
-                    keep = False
-                else:
-                    hi[c, j] = t - 1
-            if keep:
-                lo[c, k] = lo[c, j]
-                hi[c, k] = hi[c, j]
-                ag[c, k] = ag[c, j]
-                k += 1
-        cnt[c] = k
-    return changed
-
-
-@njit(cache=True)
 def _release_many(cnt, lo, hi, ag, agents, times):
-    """:func:`_release` for every ``agents[i]`` (sorted) at ``times[i]``, in one pass."""
+    """Cut the runs of every ``agents[i]`` (sorted ids) at ``times[i]``, in one pass: runs
+    starting at or after it go, runs across it end just before. Returns the number of runs
+    removed or shortened."""
     changed = 0
     for c in range(cnt.shape[0]):
         n = cnt[c]
@@ -202,23 +179,6 @@ def _runs_of(cnt, lo, hi, ag, agents):
                 ags[i] = ag[c, j]
                 i += 1
     return cells, los, his, ags
-
-
-@njit(cache=True)
-def _drop_agents(cnt, lo, hi, ag, agents):
-    """Remove every run of ``agents`` (sorted ids)."""
-    for c in range(cnt.shape[0]):
-        n = cnt[c]
-        k = 0
-        for j in range(n):
-            i = np.searchsorted(agents, ag[c, j])
-            if i < agents.shape[0] and agents[i] == ag[c, j]:
-                continue
-            lo[c, k] = lo[c, j]
-            hi[c, k] = hi[c, j]
-            ag[c, k] = ag[c, j]
-            k += 1
-        cnt[c] = k
 
 
 @njit(cache=True)
@@ -316,7 +276,8 @@ class ReservationTable:
             self._restore(snap)
             return
         _, ids, cells, los, his, ags, pruned = snap
-        _drop_agents(self._cnt, self._lo, self._hi, self._ag, ids)
+        _release_many(self._cnt, self._lo, self._hi, self._ag, ids,   # every run of theirs
+                      np.full(ids.shape[0], -FOREVER, dtype=np.int64))
         for a in ids:
             mine = ags == a
             if mine.any():
@@ -435,9 +396,7 @@ class ReservationTable:
     def release(self, agent_id: int, *, from_time: int) -> int:
         """Drop ``agent_id``'s reservations from ``from_time`` on (the agent gets a new plan,
         or leaves). Returns how many runs were removed or shortened."""
-        agent = self._agent(agent_id)
-        t = self._time(from_time, "from_time")
-        return int(_release(self._cnt, self._lo, self._hi, self._ag, np.int64(agent), np.int64(t)))
+        return self.release_many({agent_id: from_time})
 
     def release_many(self, from_times: "dict[int, int]") -> int:
         """:meth:`release` of several agents at once (agent id -> its ``from_time``), in one

@@ -356,10 +356,11 @@ class World:
                 mover.refused(agv)
                 continue
             self.agvs[agv - 1].record_route(route.cells)
+            others = ", ".join(map(str, sorted(set(routes) - {agv})))
             self.log.conflicts.append(ConflictRecord(
                 self.env.now, "reroute", agv, route.arrival_s - self.env.now,
                 f"re-planned late from {cell} to {route.cells[-1]}"
-                f"{' with ' + ', '.join(map(str, sorted(set(routes) - {agv}))) if len(routes) > 1 else ''}"))
+                + (f" with {others}" if others else "")))
 
     def _sampler(self):
         while True:

@@ -303,10 +303,7 @@ class PlanExecutor:
         else:
             v.hold = v.legs[v.leg][1]
         self._call(t.vehicle.resume, v.vid)
-        stood = now - v.arrived_s
-        v.turning_s += min(n.turn_s, stood)
-        v.delayed_s += min(n.delay_s, max(stood - n.turn_s, 0.0))
-        self._end_wait(v, now, v.nodes[j + 1].cell)
+        self._end_stop(v, j, now)
         if self.robust:
             self.graph.grant(v.agv, j + 1)
         self._progress(v, now)
@@ -316,9 +313,15 @@ class PlanExecutor:
         del self._holding[v.agv]
         self._next_check = min(self._next_check, self._step + 1)
 
-    def _end_wait(self, v: _Vehicle, now: float, cell: Cell) -> None:
-        """A hold of the dependency graph on ``v`` (for the move into ``cell``) ends now."""
+    def _end_stop(self, v: _Vehicle, j: int, now: float) -> None:
+        """``v``'s stop at node ``j`` ends now (released, or re-planned): book its turn, its
+        delay and the graph's hold on it (for the move into node ``j + 1``)."""
+        n = v.nodes[j]
+        stood = now - v.arrived_s
+        v.turning_s += min(n.turn_s, stood)
+        v.delayed_s += min(n.delay_s, max(stood - n.turn_s, 0.0))
         if v.wait_since is not None:
+            cell = v.nodes[j + 1].cell
             held = now - v.wait_since
             v.held_s += held
             if self.on_graph_wait is not None:
@@ -372,9 +375,14 @@ class PlanExecutor:
             if not (v.moving and v.standing and self._holding.get(agv) is v):
                 continue
             j = v.hold
-            h = heading(v.nodes[j - 1].cell, v.nodes[j].cell) if j else v.start_heading
+            h = self._heading_at(v, j)
             out.append((agv, v.nodes[j].cell, max(now, v.broken_until), h))
         return out
+
+    @staticmethod
+    def _heading_at(v: _Vehicle, j: int) -> int | None:
+        """``v``'s heading on arriving at node ``j`` of its plan."""
+        return heading(v.nodes[j - 1].cell, v.nodes[j].cell) if j else v.start_heading
 
     def refused(self, agv: int) -> None:
         """No new route for ``agv`` now: it goes on with its plan, and is looked at again
@@ -392,16 +400,13 @@ class PlanExecutor:
         if not (v.moving and v.standing and tuple(cells[0]) == n.cell):
             raise SimulationError(f"AGV {agv}: re-planned from {tuple(cells[0])}, but it "
                                   f"{'stands at ' + str(n.cell) if v.standing else 'drives'}")
-        stood = now - v.arrived_s       # the stop so far, as _release books it
-        v.turning_s += min(n.turn_s, stood)
-        v.delayed_s += min(n.delay_s, max(stood - n.turn_s, 0.0))
-        self._end_wait(v, now, n.cell if j + 1 >= len(v.nodes) else v.nodes[j + 1].cell)
+        self._end_stop(v, j, now)
         t = self._traci
         # SUMO keeps the stop it stands at (the new leg's first edge); a later one (the old
         # leg's end) would halt the vehicle where the new plan does not stop
         while len(self._call(t.vehicle.getStops, v.vid)) > 1:
             self._call(t.vehicle.replaceStop, v.vid, 1, "")
-        v.heading = heading(v.nodes[j - 1].cell, n.cell) if j else v.start_heading
+        v.heading = self._heading_at(v, j)
         v.cell = n.cell
         v.edge_in = n.edge
         v.route = [n.edge]
