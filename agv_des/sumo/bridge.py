@@ -9,7 +9,8 @@ How a planned path is executed (stops, releases, turning in place, delays, break
 action dependency graph) is the business of :class:`agv_des.sumo.executor.PlanExecutor`, which
 this class extends: the bridge owns SUMO, its clock and the measurements.
 
-Measured every SUMO step while any AGV moves (one batched subscription query):
+Measured every SUMO step while any AGV moves (direct getters on the steps that can change
+the record; see :meth:`SumoBridge._check_separation`):
 
 * ``min_separation_m``: the smallest distance between two AGV *centres* in workshop
   coordinates. The centre is taken half a body length behind SUMO's front position along the
@@ -25,6 +26,8 @@ text, so they can cross process boundaries (sweeps) and print as one line.
 
 from __future__ import annotations
 
+import heapq
+import itertools
 import logging
 import math
 import os
@@ -36,7 +39,7 @@ import numpy as np
 from agv_des.errors import RunStopped, SimulationError
 from agv_des.sumo.execution import Dependencies
 from agv_des.sumo.executor import PARK_S, PlanExecutor, _collapse, _Vehicle
-from agv_des.sumo.separation import _all_pairs, _closest
+from agv_des.sumo.separation import _all_pairs, _closest, _smallest, dist, within
 from networks.build import sumo_binary
 
 __all__ = ["Mover", "SumoBridge", "veh_id", "sumo_seed", "SUMO_MAX_SEED"]
@@ -189,7 +192,8 @@ class SumoBridge(PlanExecutor):
         self._still: np.ndarray | None = None          # cached centres of standing vehicles
         self._still_ids: list[int] = []
         self._still_pts: list[tuple[float, float]] = []
-        self._still_min = math.inf                       # closest pair of standing vehicles
+        #: pairs closer than a bucket side at the last full check: (step due, agv, agv, rate)
+        self._near: list[tuple[int, int, int, float]] = []
         self._reinserts = 0
         self.reinsertions = 0
         #: plans split where SUMO's stops would be ambiguous but the plan does not wait (the
@@ -239,10 +243,6 @@ class SumoBridge(PlanExecutor):
         # libsumo's raw step skips traci's step-listener bookkeeping (none are used here)
         self._sim_step = (self._traci.simulation.step if self._traci.__name__ == "libsumo"
                           else self._traci.simulationStep)
-        from traci import constants as tc
-
-        self._vars = (tc.VAR_ROAD_ID, tc.VAR_LANEPOSITION, tc.VAR_ROUTE_INDEX)
-        self._tc = tc
 
     def close(self) -> None:
         if self._traci is not None:
@@ -298,8 +298,6 @@ class SumoBridge(PlanExecutor):
         self._call(t.vehicle.add, v.vid, rid, typeID=self.vtype_id, depart="now",
                    departPos=f"{pos:.3f}", departSpeed="0")
         self._call(t.vehicle.setStop, v.vid, edge, pos=pos, laneIndex=0, duration=PARK_S)
-        v.subscribed = False
-        self._subscribe(v)
         v.route = [edge]
         v.route_base = 0
         v.history = 0
@@ -341,7 +339,7 @@ class SumoBridge(PlanExecutor):
         v.edge_in = route[-1]
         v.moving = True
         v.still_pt = None
-        self._subscribe(v)
+        v.fresh = True   # its pairs with standing AGVs are not watched until a full check
         self._moving[agv] = v
         self._holding[agv] = v
         self._still = None
@@ -433,7 +431,8 @@ class SumoBridge(PlanExecutor):
                 self._find_late(now)
             if self.measure:
                 self._check_events(tr)
-                if self._step >= self._next_check:
+                if self._step >= self._next_check or (self._near
+                                                      and self._near[0][0] <= self._step):
                     self._check_separation(tr)
             if (arrived or self.replan_ready) and until_arrival:
                 break
@@ -456,115 +455,194 @@ class SumoBridge(PlanExecutor):
     def _check_separation(self, tr) -> None:
         """The smallest distance between AGV centres, exact over every step.
 
-        Pairs are found on a grid of square buckets of side :attr:`bucket_m` (two cell
-        pitches, :func:`closest_pair`): only AGVs in the same or neighbouring buckets are
-        compared, so a check costs O(n). Every pair closer than a bucket side is compared;
-        when none is and the record is still above a bucket side (the first steps of a
-        sparse fleet) all pairs are compared once.
+        A *full check* reads the centre of every moving AGV and finds, on a grid of square
+        buckets of side :attr:`bucket_m` (two cell pitches, :func:`within`), every pair closer
+        than a bucket side that involves a moving AGV (standing pairs are measured once per
+        standstill): O(n) per check. Two centres approach each other by at most ``2 v_max``
+        per second (``v_max`` when one stands), so a pair at distance ``d`` cannot fall below
+        the record ``r`` within ``(d - r) / (2 v_max step)`` steps:
 
-        A check finds the closest pair that involves a moving AGV, ``d_now`` (or the bound
-        "at least a bucket side"); since two centres approach each other by at most
-        ``2 v_max`` per second, none of those pairs can fall below the record ``r`` within
-        the next ``(d_now - r) / (2 v_max step)`` steps, and those are skipped. Two standing
-        AGVs cannot approach each other until one is released, and every release forces a
-        check at the next step. The record is therefore the same as with a check at every
-        step, at a fraction of the cost.
+        * pairs at least a bucket side apart cannot within ``(side - r) / (2 v_max step)``
+          steps (10 on warehouse_100): the next full check comes then;
+        * each pair closer than that is kept with the step at which it could first beat the
+          record, and only that pair's two centres are read again then (:meth:`_check_near`).
 
-        Only moving vehicles are subscribed (:meth:`drive` subscribes, the first check after
-        a stop computes the standing centre once and unsubscribes), so SUMO's batched answer
-        grows with the movers, not the fleet.
+        A standing AGV's pairs with other standing ones do not change until it moves: the
+        first release after :meth:`drive` forces a full check at the next step. Until the
+        record is below a bucket side (the first steps of a sparse fleet) every check is
+        full and compares all pairs. The record is therefore the same as with a full check at
+        every step (a test compares both, bit for bit), at a fraction of the cost.
+
+        Positions are read with direct getters (road and lane position, the route index only
+        for a body across a node), of a standing AGV once per standstill. Subscriptions were
+        measured to cost more: SUMO computes every subscribed value at every step, read or
+        not (warehouse_100, 1 h: SUMO's step 14.7 s with the movers subscribed against 8.3 s
+        without).
         """
+        if self._step >= self._next_check:
+            self._check_full(tr)
+        elif self._near and self._near[0][0] <= self._step:
+            self._check_near(tr)
+
+    #: the reference the tests compare with: a full check at every step, no pair skipped
+    check_every_step = False
+
+    def _check_full(self, tr) -> None:
         if len(self._vehicles) < 2:
             self._next_check = self._step + 10**9
             return
-        results = tr.vehicle.getAllSubscriptionResults()
         cell = self.bucket_m
+        road, lanepos = tr.vehicle.getRoadID, tr.vehicle.getLanePosition
+        unseen = False   # a vehicle not yet in the network, or settling: again next step
+        settling = False
         if self._still is None:
-            # standing vehicles do not move: their centres are computed once per standstill
+            # standing vehicles do not move: their centres are computed once per standstill,
+            # from the step after the stop began (in that step SUMO still creeps the last
+            # 0.3 mm to the stop position: measured)
             ids, pts = [], []
             for v in self._vehicles.values():
                 if not v.moving:
-                    if v.still_pt is None:
-                        res = results.get(v.vid)
-                        if res is None:
+                    pt = v.still_pt
+                    if pt is None:
+                        edge = road(v.vid)
+                        if not edge:   # inserted, but not yet in the network
+                            unseen = True
                             continue
-                        v.still_pt = self._centre(v, res)
-                        self._unsubscribe(v)
+                        pt = self._centre(v, edge, lanepos(v.vid))
+                        if self._step > v.stopped_step:
+                            v.still_pt = pt
+                        else:
+                            settling = True
                     ids.append(v.agv)
-                    pts.append(v.still_pt)
+                    pts.append(pt)
             self._still_ids = ids
             self._still_pts = pts
             self._still = np.array(pts, dtype=float).reshape(-1, 2)
-            self._still_min = math.inf
             if len(pts) > 1:
                 d, i, j = _closest(self._still, cell=cell)
                 if math.isinf(d) and self.min_separation_m > cell:
                     d, i, j = _all_pairs(self._still)
-                self._still_min = d
-                if self._still_min < self.min_separation_m:  # two standing AGVs too close
-                    self.min_separation_m = self._still_min
+                if d < self.min_separation_m:  # two standing AGVs too close
+                    self.min_separation_m = d
                     self.min_separation_at = (self.time, *sorted((ids[i], ids[j])))
-        movers = [v for v in self._moving.values() if v.vid in results]
-        mpts = [self._centre(v, results[v.vid]) for v in movers]
+        movers, mpts = [], []
+        centre = self._centre
+        for v in self._moving.values():
+            edge = road(v.vid)
+            if edge:
+                movers.append(v)
+                mpts.append(centre(v, edge, lanepos(v.vid)))
+                v.fresh = False
+            else:
+                unseen = True
+        rate = self._closing_per_step
+        near: list[tuple[int, int, int, float]] = []   # (agv, agv, step seen, rate) below
         mm, ms = math.inf, math.inf   # closest mover-mover and mover-standing pairs
         mm_pair = ms_pair = None
         if len(mpts) + len(self._still_ids) <= 8:  # small fleets: plain Python is faster
             still = list(zip(self._still_ids, self._still_pts))
             for i, (x, y) in enumerate(mpts):
+                a = movers[i].agv
                 for j in range(i + 1, len(mpts)):
-                    d = math.hypot(x - mpts[j][0], y - mpts[j][1])
+                    d = dist(x - mpts[j][0], y - mpts[j][1])
+                    if d < cell:
+                        near.append((d, a, movers[j].agv, rate))
                     if d < mm:
-                        mm, mm_pair = d, (movers[i].agv, movers[j].agv)
+                        mm, mm_pair = d, (a, movers[j].agv)
                 for agv, (sx, sy) in still:
-                    d = math.hypot(x - sx, y - sy)
+                    d = dist(x - sx, y - sy)
+                    if d < cell:
+                        near.append((d, a, agv, 0.5 * rate))
                     if d < ms:
-                        ms, ms_pair = d, (movers[i].agv, agv)
+                        ms, ms_pair = d, (a, agv)
         elif mpts:
             m = np.array(mpts)
             exhaustive = self.min_separation_m > cell   # no record below a bucket side yet
             if len(m) > 1:
-                d, i, j = _closest(m, cell=cell)
+                ia, jb, dd = within(m, cell=cell)
+                near += zip(dd.tolist(), (movers[i].agv for i in ia.tolist()),
+                            (movers[j].agv for j in jb.tolist()), itertools.repeat(rate))
+                d, i, j = _smallest(ia, jb, dd, len(m))
                 if math.isinf(d):
                     d, i, j = _all_pairs(m) if exhaustive else (cell, -1, -1)
                 mm, mm_pair = d, (movers[i].agv, movers[j].agv) if i >= 0 else None
             if len(self._still):
-                d, i, j = _closest(m, self._still, cell=cell)
+                ia, jb, dd = within(m, self._still, cell=cell)
+                ids = self._still_ids
+                near += zip(dd.tolist(), (movers[i].agv for i in ia.tolist()),
+                            (ids[j] for j in jb.tolist()), itertools.repeat(0.5 * rate))
+                d, i, j = _smallest(ia, jb, dd, len(self._still))
                 if math.isinf(d):
                     d, i, j = _all_pairs(m, self._still) if exhaustive else (cell, -1, -1)
-                ms, ms_pair = d, (movers[i].agv, self._still_ids[j]) if i >= 0 else None
+                ms, ms_pair = d, (movers[i].agv, ids[j]) if i >= 0 else None
         pair = mm_pair if mm <= ms else ms_pair
         now_min = min(mm, ms)
         if now_min < self.min_separation_m:
             self.min_separation_m = now_min
             if pair is not None:
                 self.min_separation_at = (self.time, *sorted(pair))
-        # a moving pair closes in at up to 2 v_max, a mover and a standing AGV at up to v_max;
-        # mm and ms are the closest distances, or a lower bound (a bucket side) of them
         record = self.min_separation_m
-        skip = min((mm - record) / self._closing_per_step if math.isfinite(mm) else math.inf,
-                   2.0 * (ms - record) / self._closing_per_step if math.isfinite(ms) else math.inf)
-        self._next_check = self._step + max(1, int(skip) if math.isfinite(skip) else 1)
+        step = self._step
+        if record <= cell:
+            # pairs a bucket side apart or more: the next full check; closer ones: their own
+            skip = (cell - record) / rate
+            heap = [(step + max(1, int((d - record) / r)), a, b, r) for d, a, b, r in near]
+            heapq.heapify(heap)
+            self._near = heap
+        else:
+            # no record below a bucket side yet: mm and ms are exact, every check is full
+            skip = min((mm - record) / rate if math.isfinite(mm) else math.inf,
+                       2.0 * (ms - record) / rate if math.isfinite(ms) else math.inf)
+            self._near = []
+        if settling:   # the standing set is read again, and cached, at the next step
+            self._still = None
+        if unseen or settling or self.check_every_step:
+            skip = 1
+        self._next_check = step + max(1, int(skip) if math.isfinite(skip) else 1)
 
-    def _subscribe(self, v: _Vehicle) -> None:
-        # without the measurement nothing is subscribed: the bare replay is SUMO alone
-        if not v.subscribed and self.measure:
-            self._call(self._traci.vehicle.subscribe, v.vid, list(self._vars))
-            v.subscribed = True
+    def _check_near(self, tr) -> None:
+        """Read again the two centres of every kept pair whose step has come (see
+        :meth:`_check_separation`), and keep it with its next step."""
+        heap = self._near
+        step = self._step
+        due = []
+        while heap and heap[0][0] <= step:
+            due.append(heapq.heappop(heap))
+        pts: dict[int, tuple[float, float] | None] = {}
+        road, lanepos = tr.vehicle.getRoadID, tr.vehicle.getLanePosition
+        best, pair = math.inf, None
+        seen = []
+        for _, a, b, rate in due:
+            for agv in (a, b):
+                if agv not in pts:
+                    v = self._vehicles[agv]
+                    if not v.moving and v.still_pt is not None:
+                        pts[agv] = v.still_pt
+                    else:
+                        edge = road(v.vid)
+                        pts[agv] = self._centre(v, edge, lanepos(v.vid)) if edge else None
+            pa, pb = pts[a], pts[b]
+            if pa is None or pb is None:   # re-inserted this step: look again at the next
+                heapq.heappush(heap, (step + 1, a, b, rate))
+                continue
+            d = dist(pa[0] - pb[0], pa[1] - pb[1])
+            seen.append((d, a, b, rate))
+            if d < best:
+                best, pair = d, (a, b)
+        if best < self.min_separation_m:
+            self.min_separation_m = best
+            self.min_separation_at = (self.time, *sorted(pair))
+        record = self.min_separation_m
+        for d, a, b, rate in seen:
+            heapq.heappush(heap, (step + max(1, int((d - record) / rate)), a, b, rate))
 
-    def _unsubscribe(self, v: _Vehicle) -> None:
-        if v.subscribed and self.measure:
-            self._call(self._traci.vehicle.unsubscribe, v.vid)
-            v.subscribed = False
-
-    def _centre(self, v: _Vehicle, res: dict) -> tuple[float, float]:
-        tc = self._tc
-        edge = res.get(tc.VAR_ROAD_ID, "")
-        pos = float(res.get(tc.VAR_LANEPOSITION, 0.0)) - self.half_length
+    def _centre(self, v: _Vehicle, edge: str, lanepos: float) -> tuple[float, float]:
+        """The centre of ``v``, whose front is ``lanepos`` metres along ``edge``."""
+        pos = lanepos - self.half_length
         geom = self._geom.get(edge)
         if geom is not None and pos >= 0.0:  # the common case: the centre is on this edge
             return (geom[0] + geom[2] * pos, geom[1] + geom[3] * pos)
-        idx = int(res.get(tc.VAR_ROUTE_INDEX, 0)) - v.route_base
-        geom = self._geom.get(edge)
+        idx = int(self._traci.vehicle.getRouteIndex(v.vid)) - v.route_base
         if geom is None:  # on no known edge (cannot happen without internal lanes)
             geom = self._geom[v.edge_in]
             pos = geom[4] - self.half_length

@@ -91,9 +91,9 @@ class _Vehicle:
     route_base: int = 0          # SUMO's route index of ``route[0]`` (SUMO keeps the past)
     stopped_step: int = 1        # SUMO step in which the vehicle's current stop began
     still_pt: tuple[float, float] | None = None  # centre while standing (cached)
+    fresh: bool = False          # driven since the last full separation check
     history: int = 0             # edges driven since the vehicle was (re-)inserted
     odometer_m: float = 0.0      # distance driven before the last re-insertion
-    subscribed: bool = False     # in SUMO's batched subscription answer (moving vehicles)
     heading: int | None = None   # direction of its last move (planner.grid.heading)
     # the plan being executed (see SumoBridge's docstring)
     nodes: list[_Node] = field(default_factory=list)
@@ -311,7 +311,8 @@ class PlanExecutor:
         v.decide = j + 1
         v.poll_step = self._step + 1
         del self._holding[v.agv]
-        self._next_check = min(self._next_check, self._step + 1)
+        if v.fresh:   # its pairs with standing AGVs were not watched: look at all of them
+            self._next_check = min(self._next_check, self._step + 1)
 
     def _end_stop(self, v: _Vehicle, j: int, now: float) -> None:
         """``v``'s stop at node ``j`` ends now (released, or re-planned): book its turn, its

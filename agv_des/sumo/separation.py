@@ -14,31 +14,35 @@ import math
 
 import numpy as np
 
-__all__ = ["closest_pair", "ALL_PAIRS_BELOW"]
+__all__ = ["closest_pair", "within", "dist", "ALL_PAIRS_BELOW"]
 
 _NEIGHBOURS = [(dx, dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1)]
 
 
-def closest_pair(a: np.ndarray, b: np.ndarray | None = None, *,
-                 cell: float) -> tuple[float, int, int]:
-    """The closest pair of points between ``a`` (n x 2) and ``b`` (k x 2), or within ``a``
-    (``i < j``) without ``b``, comparing only points in the same or neighbouring square
-    buckets of side ``cell``: O(n + k + pairs compared) instead of O(n k).
+def _dist(dx, dy):
+    """``sqrt(dx * dx + dy * dy)``: only correctly rounded IEEE operations, so numpy arrays
+    and Python floats (:func:`dist`) give the same bits (``hypot`` does not: numpy's and
+    Python's differ in the last bit)."""
+    return np.sqrt(dx * dx + dy * dy)
 
-    Every pair closer than ``cell`` lies in neighbouring buckets, so the answer is exact
-    when it is at most ``cell``; a larger answer only says that no pair is closer than
-    ``cell``. Returns ``(distance, i, j)`` with ``i`` indexing ``a`` and ``j`` indexing
-    ``b`` (or ``a``); on equal distances the smallest ``(i, j)``, as a row-major
-    ``argmin`` over all pairs picks it; ``(inf, -1, -1)`` when no pair is compared.
-    Distances are ``numpy.hypot`` of the coordinate differences, as :func:`_all_pairs`
-    computes them, so both give the same bits.
-    """
+
+def dist(dx: float, dy: float) -> float:
+    """:func:`_dist` for two Python floats."""
+    return math.sqrt(dx * dx + dy * dy)
+
+
+def _candidates(a: np.ndarray, b: np.ndarray | None, cell: float
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every pair in the same or neighbouring buckets of side ``cell`` (``i < j`` within
+    ``a`` when ``b`` is None): ``(i, j, distance)`` arrays, in no particular order. Every
+    pair closer than ``cell`` is among them."""
     same = b is None
     if same:
         b = a
     n, k = len(a), len(b)
+    empty = np.empty(0, dtype=np.int64)
     if n == 0 or k == 0 or (same and n < 2):
-        return math.inf, -1, -1
+        return empty, empty, np.empty(0)
     ca = np.floor(a / cell).astype(np.int64)
     cb = ca if same else np.floor(b / cell).astype(np.int64)
     lo_xy = np.minimum(ca.min(axis=0), cb.min(axis=0)) - 1
@@ -55,20 +59,65 @@ def closest_pair(a: np.ndarray, b: np.ndarray | None = None, *,
     cnt = np.searchsorted(ks, targets, "right") - lo
     total = int(cnt.sum())
     if total == 0:
-        return math.inf, -1, -1
+        return empty, empty, np.empty(0)
     ia = np.repeat(np.repeat(np.arange(n), len(offs)), cnt)
     first = np.repeat(lo - (np.cumsum(cnt) - cnt), cnt)
     jb = order[first + np.arange(total)]
     if same:
         keep = ia < jb
         ia, jb = ia[keep], jb[keep]
-        if len(ia) == 0:
-            return math.inf, -1, -1
-    d = np.hypot(a[ia, 0] - b[jb, 0], a[ia, 1] - b[jb, 1])
+    d = _dist(a[ia, 0] - b[jb, 0], a[ia, 1] - b[jb, 1])
+    return ia, jb, d
+
+
+def _smallest(ia: np.ndarray, jb: np.ndarray, d: np.ndarray, k: int) -> tuple[float, int, int]:
+    """The closest of the pairs ``(ia, jb, d)``, the smallest ``(i, j)`` on equal
+    distances (``k``: the number of columns); ``(inf, -1, -1)`` for no pairs."""
+    if len(d) == 0:
+        return math.inf, -1, -1
     best = d.min()
     sel = np.flatnonzero(d == best)
     s = sel[int(np.argmin(ia[sel] * k + jb[sel]))] if len(sel) > 1 else sel[0]
     return float(best), int(ia[s]), int(jb[s])
+
+
+def closest_pair(a: np.ndarray, b: np.ndarray | None = None, *,
+                 cell: float) -> tuple[float, int, int]:
+    """The closest pair of points between ``a`` (n x 2) and ``b`` (k x 2), or within ``a``
+    (``i < j``) without ``b``, comparing only points in the same or neighbouring square
+    buckets of side ``cell``: O(n + k + pairs compared) instead of O(n k).
+
+    Every pair closer than ``cell`` lies in neighbouring buckets, so the answer is exact
+    when it is at most ``cell``; a larger answer only says that no pair is closer than
+    ``cell``. Returns ``(distance, i, j)`` with ``i`` indexing ``a`` and ``j`` indexing
+    ``b`` (or ``a``); on equal distances the smallest ``(i, j)``, as a row-major
+    ``argmin`` over all pairs picks it; ``(inf, -1, -1)`` when no pair is compared.
+    Distances are :func:`_dist` of the coordinate differences, as :func:`_all_pairs`
+    computes them, so both give the same bits.
+    """
+    ia, jb, d = _candidates(a, b, cell)
+    return _smallest(ia, jb, d, len(a) if b is None else len(b))
+
+
+def within(a: np.ndarray, b: np.ndarray | None = None, *,
+           cell: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every pair closer than ``cell``, as :func:`closest_pair` pairs them: ``(i, j,
+    distance)`` arrays (all pairs compared at once below :data:`ALL_PAIRS_BELOW` pairs, the
+    buckets above); the same distances, to the bit, either way."""
+    pairs = len(a) * (len(a) if b is None else len(b))
+    if pairs > ALL_PAIRS_BELOW:
+        ia, jb, d = _candidates(a, b, cell)
+        keep = d < cell
+        return ia[keep], jb[keep], d[keep]
+    if b is None:
+        if len(a) < 2:
+            return _candidates(a, None, cell)   # empty
+        d = _dist(a[:, None, 0] - a[None, :, 0], a[:, None, 1] - a[None, :, 1])
+        d += _lower_inf(len(a))
+    else:
+        d = _dist(a[:, None, 0] - b[None, :, 0], a[:, None, 1] - b[None, :, 1])
+    ia, jb = np.nonzero(d < cell)
+    return ia, jb, d[ia, jb]
 
 
 #: below this many pairs comparing all of them is faster than the buckets (numpy's call
@@ -95,12 +144,12 @@ def _all_pairs(a: np.ndarray, b: np.ndarray | None = None) -> tuple[float, int, 
     if b is None:
         if len(a) < 2:
             return math.inf, -1, -1
-        d = np.hypot(a[:, None, 0] - a[None, :, 0], a[:, None, 1] - a[None, :, 1])
+        d = _dist(a[:, None, 0] - a[None, :, 0], a[:, None, 1] - a[None, :, 1])
         d += _lower_inf(len(a))
     else:
         if len(a) == 0 or len(b) == 0:
             return math.inf, -1, -1
-        d = np.hypot(a[:, None, 0] - b[None, :, 0], a[:, None, 1] - b[None, :, 1])
+        d = _dist(a[:, None, 0] - b[None, :, 0], a[:, None, 1] - b[None, :, 1])
     k = int(d.argmin())
     i, j = divmod(k, d.shape[1])
     return float(d.flat[k]), i, j

@@ -3,25 +3,26 @@ back to an edge, and a short warehouse_100 run that keeps the invariants."""
 
 from __future__ import annotations
 
+import math
 import pathlib
 
 import numpy as np
 import pytest
 
 from agv_des.sumo.executor import _segments
-from agv_des.sumo.separation import _all_pairs, _closest, closest_pair
+from agv_des.sumo.separation import _all_pairs, _closest, closest_pair, dist, within
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 
 def _brute(a, b=None):
-    """Every pair in plain Python loops, numpy.hypot per pair: (distance, i, j), smallest
+    """Every pair in plain Python loops, ``separation.dist`` per pair: (distance, i, j), smallest
     (i, j) on ties."""
     best = (np.inf, -1, -1)
     other = a if b is None else b
     for i in range(len(a)):
         for j in range(i + 1 if b is None else 0, len(other)):
-            d = float(np.hypot(a[i, 0] - other[j, 0], a[i, 1] - other[j, 1]))
+            d = dist(float(a[i, 0] - other[j, 0]), float(a[i, 1] - other[j, 1]))
             if d < best[0]:
                 best = (d, i, j)
     return best
@@ -128,3 +129,66 @@ def test_the_shipped_warehouse_100_is_what_its_generator_writes(tmp_path):
     assert body(path.read_text()) == body((ROOT / "scenarios" / "warehouse_100.toml").read_text())
     assert (tmp_path / "warehouse_100.sites.toml").read_text() == \
         (ROOT / "scenarios" / "maps" / "warehouse-10-20-10-2-1.sites.toml").read_text()
+
+
+def _separation_run(tmp_path, name, hours, every_step, monkeypatch, **params):
+    """One run; the record is set back to a bucket side every 30 s (a full check of all
+    pairs, standing ones too, follows at once), so that every window gives its own sequence of records: ``(step, record, time,
+    agv, agv)`` each time it falls."""
+    from agv_des.config import load_scenario
+    from agv_des.sim import World
+    from agv_des.sumo.bridge import SumoBridge
+
+    monkeypatch.setattr(SumoBridge, "check_every_step", every_step)
+    records = []
+    check_events, check = SumoBridge._check_events, SumoBridge._check_separation
+
+    def events(self, tr):
+        if self._step % 300 == 0 and math.isfinite(self.min_separation_m):
+            self.min_separation_m = self.bucket_m
+            self._next_check = self._step
+            self._still = None   # the standing pairs are measured again too
+        check_events(self, tr)
+
+    def separation(self, tr):
+        before = self.min_separation_m
+        check(self, tr)
+        if self.min_separation_m < before:
+            records.append((self._step, self.min_separation_m, *self.min_separation_at))
+
+    monkeypatch.setattr(SumoBridge, "_check_events", events)
+    monkeypatch.setattr(SumoBridge, "_check_separation", separation)
+    scenario = load_scenario(ROOT / "scenarios" / f"{name}.toml")
+    if params:
+        scenario = scenario.with_overrides(params=params)
+    out = tmp_path / f"{name}-{every_step}"
+    world = World(scenario, seed=scenario.seed, hours=hours, out_dir=str(out))
+    try:
+        log = world.run()
+    finally:
+        world.close()
+    return log, records
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, hours, params", [
+    ("warehouse_100", 0.1, {}),
+    # delays, breakdowns between nodes and re-inserted vehicles
+    ("factory_20", 0.5, {"execution.delay_prob": "0.05", "execution.delay_mean_s": "10",
+                         "breakdowns.mtbf_h": "0.25", "breakdowns.mttr_min": "2"}),
+    ("paper_map1", 0.5, {}),   # four AGVs: the plain-Python pairs
+])
+def test_skipped_separation_checks_give_the_records_of_a_check_at_every_step(
+        tmp_path, monkeypatch, name, hours, params):
+    """The skipping measurement (full checks every few steps, near pairs in between) finds
+    every record of a full check at every step: at the same step, to the bit, between the
+    same AGVs. Two centres cannot beat the record in a skipped step, so the sequences of
+    records are equal, not only their last value."""
+    with monkeypatch.context() as mp:
+        log, got = _separation_run(tmp_path, name, hours, False, mp, **params)
+    with monkeypatch.context() as mp:
+        ref_log, ref = _separation_run(tmp_path, name, hours, True, mp, **params)
+    assert len(log.tasks) == len(ref_log.tasks) > 0
+    windows = {step // 300 for step, *_ in ref}
+    assert len(ref) > 20 and len(windows) > 0.5 * hours * 120   # records in most windows
+    assert got == ref
