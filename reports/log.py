@@ -1,6 +1,10 @@
 """The event log of one simulated shift: plain records, filled by the simulator.
 
 Times are simulated seconds from the start of the shift; energies in Wh; SoC in %.
+
+The records have slots, not instance dictionaries: a big floor logs some 16,000 of them an
+hour (state spans, SoC samples, station visits, conflicts, tasks), and the dictionaries had
+been a quarter of a kilobyte each, about 4 MB per simulated hour on warehouse_100.
 """
 
 from __future__ import annotations
@@ -31,7 +35,7 @@ STATES: tuple[str, ...] = (
 )
 
 
-@dataclass
+@dataclass(slots=True)
 class TaskRecord:
     id: int
     origin: str
@@ -47,7 +51,7 @@ class TaskRecord:
     arrived_drop_s: float | None = None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class StateSpan:
     agv: int
     state: str
@@ -55,7 +59,7 @@ class StateSpan:
     end_s: float
 
 
-@dataclass
+@dataclass(slots=True)
 class ChargeRecord:
     agv: int
     charger: str
@@ -68,7 +72,7 @@ class ChargeRecord:
     wh: float
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class ConflictRecord:
     t_s: float
     kind: str          # "wait" | "replan" | "plan_failed" | "deadlock" | "watchdog" ...
@@ -77,7 +81,7 @@ class ConflictRecord:
     detail: str = ""
 
 
-@dataclass
+@dataclass(slots=True)
 class VehicleRecord:
     agv: int
     depot: str
@@ -94,7 +98,7 @@ class VehicleRecord:
     held_s: float = 0.0       # held by the dependency graph, waiting for a late AGV ahead
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class StationVisit:
     """One AGV's visit to a station or charger: asked (``joined_s``), granted a slot
     (``slot_s``), arrived on it (``arrived_s``), route away committed (``left_s``); ``None``
@@ -109,7 +113,7 @@ class StationVisit:
     left_s: float | None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class SocSample:
     """One AGV's battery at ``t_s``; the energies are cumulative since the shift start."""
 
@@ -138,7 +142,8 @@ class RunLog:
     conflicts: list[ConflictRecord] = field(default_factory=list)
     vehicles: list[VehicleRecord] = field(default_factory=list)
     soc_samples: list[SocSample] = field(default_factory=list)
-    routes: dict[int, list[list[tuple[int, int]]]] = field(default_factory=dict)  # distinct, no waits
+    #: distinct routes per AGV, waits collapsed: sequences of cells or (n, 2) int arrays
+    routes: dict[int, list[Sequence[Sequence[int]]]] = field(default_factory=dict)
     cell_visits: dict[tuple[int, int], int] = field(default_factory=dict)
     cell_waits: dict[tuple[int, int], int] = field(default_factory=dict)  # planned wait steps
     station_visits: list[StationVisit] = field(default_factory=list)

@@ -96,13 +96,17 @@ def spline_pieces(routes: Sequence[Sequence[Sequence[int]]], *, samples: int = 3
     docstring) are pieces too: ``samples + 1`` points evenly along the move. Returns one
     ``(m, 2)`` array: each piece as ``samples + 1`` points followed by a NaN row (one
     polyline to draw). Deterministic: the pieces come sorted (the curved ones first).
+    ``routes``: sequences of cells, or ``(n, 2)`` integer arrays.
     """
     routes = [r for r in routes if len(r) >= 2]
     if not routes:
         return np.empty((0, 2))
     lens = np.fromiter((len(r) for r in routes), dtype=np.int64, count=len(routes))
-    flat = np.fromiter(chain.from_iterable(chain.from_iterable(routes)), dtype=float,
-                       count=2 * int(lens.sum())).reshape(-1, 2)
+    if all(isinstance(r, np.ndarray) for r in routes):   # as the simulator keeps them
+        flat = np.concatenate(routes).astype(float).reshape(-1, 2)
+    else:
+        flat = np.fromiter(chain.from_iterable(chain.from_iterable(routes)), dtype=float,
+                           count=2 * int(lens.sum())).reshape(-1, 2)
     rid = np.repeat(np.arange(len(routes)), lens)
     keep = np.ones(len(flat), dtype=bool)          # drop waits (a cell repeated in a route)
     keep[1:] = np.any(flat[1:] != flat[:-1], axis=1) | (rid[1:] != rid[:-1])

@@ -84,7 +84,7 @@ def wait_steps_per_cell(routes: Iterable[Sequence[Sequence[Sequence[int]]]]) -> 
     for agv_routes in routes:
         for cells in agv_routes:
             prev = None
-            for c in cells:
+            for c in map(tuple, cells):   # cell tuples or the rows of an (n, 2) array
                 if c == prev:
                     waits[(int(c[0]), int(c[1]))] += 1
                 prev = c

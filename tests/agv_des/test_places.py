@@ -400,3 +400,18 @@ def test_a_signal_during_a_long_idle_stretch_stops_the_run_within_seconds(tmp_pa
     assert proc.returncode == 130, err
     assert "Traceback" not in err
     assert "interrupted by SIGINT" in (out / "shift_summary.csv").read_text()
+
+
+def test_each_distinct_route_is_kept_once_as_a_small_int16_array():
+    import numpy as np
+
+    from agv_des.sim.agv import Agv
+
+    agv = Agv.__new__(Agv)   # record_route needs only its two containers
+    agv.routes, agv._route_keys = [], set()
+    agv.record_route([(1, 2), (2, 2), (2, 2), (3, 2)])
+    agv.record_route([(1, 2), (2, 2), (3, 2)])            # the same once waits collapse
+    agv.record_route([(3, 2), (2, 2)])
+    assert len(agv.routes) == 2
+    assert agv.routes[0].dtype == np.int16 and agv.routes[0].tolist() == [[1, 2], [2, 2], [3, 2]]
+    assert agv.routes[0].nbytes == 12

@@ -56,6 +56,14 @@ def test_pieces_draw_the_same_curves_once():
     assert len(spline_pieces(routes[:10], samples=3)) == len(pieces)  # nothing new to draw
 
 
+def test_routes_as_int16_arrays_draw_the_same_pieces():
+    # the simulator keeps its routes as (n, 2) int16 arrays (agv_des.sim.agv.record_route)
+    rng = np.random.default_rng(2)
+    routes = [[(int(x), int(y)) for x, y in dedupe_waits(_walk(rng, 25))] for _ in range(12)]
+    arrays = [np.asarray(r, dtype=np.int16).reshape(-1, 2) for r in routes]
+    assert np.array_equal(spline_pieces(arrays), spline_pieces(routes), equal_nan=True)
+
+
 def test_waits_only_and_empty():
     assert spline_pieces([[(3, 3), (3, 3)], [(1, 1)]]).shape == (0, 2)
     assert spline_pieces([]).shape == (0, 2)
