@@ -24,7 +24,12 @@ the west and east sides. The layout, mirrored on both sides (x -> 160 - x):
   west and east, nearest the floor first.
 
 Demand: every pick station sends one Poisson flow to a packing station of its nearer side
-(:func:`flows`); the total rate scales with the fleet (``--rate-per-agv``).
+(:func:`flows`); the total rate scales with the fleet (``--rate-per-agv``). The default, 8.5
+per AGV, is the shipped 100-AGV floor's (850/h, stable); the service columns hold at most 28
+packing stations, and they cap what bigger floors carry: the 500-AGV benchmark floor is
+stable at 3 per AGV (1500/h) and not at 4 (README, *Benchmarks*)::
+
+    .venv/bin/python benchmarks/make_warehouse.py --agvs 500 --rate-per-agv 3 --out /tmp/wh500
 """
 
 from __future__ import annotations
