@@ -359,8 +359,7 @@ class Traffic:
         agents += [Agent(id=r.agv, start=self.cells[r.agv], goal=r.goal, battery=r.battery,
                          start_time=k0, heading=self.headings.get(r.agv)) for r in stuck]
         self.table.release_many({a.id: k0 for a in agents})
-        t0 = time.perf_counter()
-        res = self._plan_plain(agents, RESOLVE_RESTARTS)
+        res = self._plan_plain(agents, RESOLVE_RESTARTS, now)
         waited = ""
         if not res.solved and kind == "deadlock" and len(stuck) > 1:
             # a higher-priority AGV plans its way at once and the others cannot get out of
@@ -373,14 +372,13 @@ class Traffic:
                     order = [replace(first, start_time=k0 + d)] + \
                         [a for a in agents if a.id != waiter]
                     self.table.park(waiter, first.start, from_time=k0)
-                    res = self._plan_plain(order, 0)
+                    res = self._plan_plain(order, 0, now)
                     if res.solved:
                         waited = f", AGV {waiter} waiting {d} steps"
                         break
                     self.table.release(waiter, from_time=k0)
                 if res.solved:
                     break
-        self.seconds += time.perf_counter() - t0
         who = ", ".join(map(str, ids)) + (f" (moving aside {', '.join(map(str, aside))})"
                                           if aside else "")
         rejected = self._rejected(res) if res.solved and self.accept else None
@@ -410,9 +408,11 @@ class Traffic:
                                                   f"{res.restarts} restarts{waited}")
         return out
 
-    def _plan_plain(self, agents: list[Agent], restarts: int):
+    def _plan_plain(self, agents: list[Agent], restarts: int, now: float):
         """Classic prioritized planning of a resolution (start cells not avoided), in the
-        order given, then ``restarts`` random orders."""
+        order given, then ``restarts`` random orders; timed and counted as every batch is
+        (``on_plan``: the run's planner_seconds include the resolutions)."""
+        t0 = time.perf_counter()
         res = prioritized_plan(self.grid, agents, reservations=self.table,
                                planner=self.planner, connectivity=self.connectivity,
                                priority="given", restarts=restarts,
@@ -420,8 +420,12 @@ class Traffic:
                                avoid_starts=False, should_stop=self._should_stop,
                                colony_cache=self.colony_cache, turn_steps=self.turn_steps,
                                **self._resolve_options())
+        elapsed = time.perf_counter() - t0
+        self.seconds += elapsed
         self.calls += 1
         self._batches += 1
+        if self._on_plan is not None:
+            self._on_plan(now, len(agents), elapsed)
         return res
 
     def _resolve_options(self) -> dict:

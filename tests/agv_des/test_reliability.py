@@ -166,6 +166,9 @@ def test_corridor_deadlock_in_a_simulated_shift_is_detected_and_resolved(tmp_pat
     assert all(t.delivered_s is not None for t in log.tasks)
     assert log.complete
     check_invariants(log, scenario)
+    # the resolution's planning counts in the run's planning time and calls
+    assert log.planner_calls == world.traffic.calls
+    assert log.planner_seconds == pytest.approx(world.traffic.seconds, rel=1e-9, abs=1e-12)
 
 
 def test_breakdowns_stop_agvs_requeue_tasks_and_keep_the_invariants(tmp_path):
