@@ -243,13 +243,18 @@ class Traffic:
 
     def _plan(self, agents: list[Agent], now: float, *, urgent: tuple[int, ...] = ()):
         """One batch of prioritized planning against the table, committed when solved."""
+        return self._batch(agents, now, priority="battery", urgent=urgent, **self.options)
+
+    def _batch(self, agents: list[Agent], now: float, **kwargs):
+        """Run one prioritized planning batch against the table (committed when solved),
+        timed and counted: every batch, resolutions included, reaches ``on_plan`` (the run's
+        planner_seconds and planner_calls)."""
         t0 = time.perf_counter()
         res = prioritized_plan(self.grid, agents, reservations=self.table,
                                planner=self.planner, connectivity=self.connectivity,
-                               priority="battery", urgent=urgent,
                                seed=self.seed + self._batches, commit=True,
                                should_stop=self._should_stop, colony_cache=self.colony_cache,
-                               turn_steps=self.turn_steps, **self.options)
+                               turn_steps=self.turn_steps, **kwargs)
         elapsed = time.perf_counter() - t0
         self.seconds += elapsed
         self.calls += 1
@@ -410,23 +415,9 @@ class Traffic:
 
     def _plan_plain(self, agents: list[Agent], restarts: int, now: float):
         """Classic prioritized planning of a resolution (start cells not avoided), in the
-        order given, then ``restarts`` random orders; timed and counted as every batch is
-        (``on_plan``: the run's planner_seconds include the resolutions)."""
-        t0 = time.perf_counter()
-        res = prioritized_plan(self.grid, agents, reservations=self.table,
-                               planner=self.planner, connectivity=self.connectivity,
-                               priority="given", restarts=restarts,
-                               seed=self.seed + self._batches, commit=True,
-                               avoid_starts=False, should_stop=self._should_stop,
-                               colony_cache=self.colony_cache, turn_steps=self.turn_steps,
-                               **self._resolve_options())
-        elapsed = time.perf_counter() - t0
-        self.seconds += elapsed
-        self.calls += 1
-        self._batches += 1
-        if self._on_plan is not None:
-            self._on_plan(now, len(agents), elapsed)
-        return res
+        order given, then ``restarts`` random orders."""
+        return self._batch(agents, now, priority="given", restarts=restarts,
+                           avoid_starts=False, **self._resolve_options())
 
     def _resolve_options(self) -> dict:
         opts = dict(self.options)

@@ -536,7 +536,7 @@ class SumoBridge(PlanExecutor):
             else:
                 unseen = True
         rate = self._closing_per_step
-        near: list[tuple[int, int, int, float]] = []   # (agv, agv, step seen, rate) below
+        near: list[tuple[float, int, int, float]] = []   # (distance, agv, agv, rate)
         mm, ms = math.inf, math.inf   # closest mover-mover and mover-standing pairs
         mm_pair = ms_pair = None
         if len(mpts) + len(self._still_ids) <= 8:  # small fleets: plain Python is faster
