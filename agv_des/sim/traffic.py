@@ -27,7 +27,12 @@ Deadlock: an AGV whose request failed :data:`DEADLOCK_AFTER` times in a row is d
 (two AGVs facing each other in a one-cell corridor, each with its goal behind the other, is
 the classic case: revised PP avoids the other's start cell, so neither can be planned). It
 is detected at its second failed request, one retry interval after the first. Resolution:
-the stuck AGVs are planned together with the movable AGVs on their shortest paths (sent to
+the AGVs found stuck at one batch are split into groups that stand in each other's way (one
+stands on another's shortest path to its goal, directly or through a third), and each group
+is resolved on its own, one after the other: on a big jammed floor a batch finds a dozen
+AGVs stuck in unrelated jams, and planned as one they fail whenever any of the jams does
+(measured on 1000 AGVs: 4 of 289 resolved, 251 s of a 459 s run). A group's AGVs are
+planned together with the movable AGVs on their shortest paths (sent to
 free parking places, or stepping aside and back when none is free), by plain prioritized
 planning (start cells not avoided: a lower AGV may move out of the way) with up to
 :data:`RESOLVE_RESTARTS` random priority orders. When none works, each stuck AGV in turn is
@@ -67,6 +72,8 @@ from typing import Callable
 
 import simpy
 
+from planner.astar import astar
+from planner.errors import PlannerError
 from planner.grid import Cell, Grid, end_heading, heading, turn_cost
 from planner.pp_iac import ColonyCache
 from planner.prioritized import Agent, prioritized_plan
@@ -350,7 +357,45 @@ class Traffic:
 
     def _resolve(self, stuck: list[_Request], k0: int, now: float, *,
                  kind: str) -> dict[int, Route]:
-        """Plan stuck AGVs with the movable AGVs in their way (module docstring)."""
+        """Plan stuck AGVs with the movable AGVs in their way (module docstring), each group
+        of AGVs that stand in each other's way on its own."""
+        if kind != "deadlock" or len(stuck) == 1:
+            return self._resolve_group(stuck, k0, now, kind=kind)
+        out: dict[int, Route] = {}
+        for group in self._groups(stuck):
+            out.update(self._resolve_group(group, k0, now, kind=kind))
+        return out
+
+    def _groups(self, stuck: list[_Request]) -> list[list[_Request]]:
+        """The stuck AGVs in groups: two are in one group when one stands on the other's
+        shortest path to its goal, or through a third (module docstring); groups in the
+        order of their first member."""
+        path: dict[int, set[Cell]] = {}
+        for r in stuck:
+            try:
+                path[r.agv] = set(astar(self.grid, self.cells[r.agv], r.goal,
+                                        connectivity=self.connectivity).cells)
+            except PlannerError:
+                path[r.agv] = {self.cells[r.agv]}
+        root = {r.agv: r.agv for r in stuck}
+
+        def find(a: int) -> int:
+            while root[a] != a:
+                root[a] = root[root[a]]
+                a = root[a]
+            return a
+
+        for r in stuck:
+            for s in stuck:
+                if r.agv != s.agv and self.cells[s.agv] in path[r.agv]:
+                    root[find(s.agv)] = find(r.agv)
+        groups: dict[int, list[_Request]] = {}
+        for r in stuck:
+            groups.setdefault(find(r.agv), []).append(r)
+        return list(groups.values())
+
+    def _resolve_group(self, stuck: list[_Request], k0: int, now: float, *,
+                       kind: str) -> dict[int, Route]:
         stuck = sorted(stuck, key=lambda r: (-self.fail_streak[r.agv], r.agv))
         ids = [r.agv for r in stuck]
         moves = [(b, p) for b, p in (self._blockers(ids, [r.goal for r in stuck])

@@ -51,6 +51,29 @@ def test_corridor_deadlock_is_detected_and_resolved():
     assert results[1].cells[-1] == (8, 0) and results[2].cells[-1] == (0, 2)
 
 
+def test_unrelated_deadlocks_found_at_one_batch_are_resolved_apart():
+    # corridor A (row 1): AGVs 1 and 2 face each other (resolvable); corridor B (row 5):
+    # AGV 3's goal is held for good by AGV 4, which never moves (never resolvable). Planned
+    # as one resolution, the hopeless one sinks the face-off with it.
+    grid = Grid.from_strings([".@@@@@@@.", ".........", ".@@@@@@@.", "@@@@@@@@@",
+                              ".@@@@@@@.", ".........", ".@@@@@@@."], pitch=1.6)
+    env = simpy.Environment()
+    conflicts: list = []
+    tr = _traffic(env, grid, conflicts)
+    for agv, cell in ((1, (3, 1)), (2, (5, 1)), (3, (0, 5)), (4, (8, 5))):
+        tr.place(agv, cell)
+    results: dict = {}
+    for agv, goal, battery in ((1, (8, 0), 30.0), (2, (0, 2), 40.0), (3, (8, 5), 50.0)):
+        env.process(_agv(env, tr, agv, goal, battery, results, {}))
+    env.run(until=12)
+    assert set(results) == {1, 2}
+    first = sorted(d for t, k, _, d in conflicts if k == "deadlock" and t == conflicts[0][0])
+    assert first[0].startswith("resolved: AGVs 1, 2,")
+    assert first[1].startswith("unresolved: AGVs 3: no path") and "parked agent 4" in first[1]
+    plans = {a: Plan(a, r.start_step, r.cells) for a, r in results.items()}
+    validate(grid, plans, connectivity=4, dt_steps=1)
+
+
 def test_idle_agv_in_the_way_steps_aside_and_comes_back():
     env = simpy.Environment()
     conflicts: list = []
