@@ -296,69 +296,76 @@ class Dependencies:
             return got
         return index
 
-    def _succ(self, node: tuple[int, int], index) -> list[tuple[int, int]]:
-        """Events that wait for event ``node`` = (agv, i): AGV ``agv``'s front reaches node
-        ``i`` (entry of its visit ``i``, end of its visit ``i - 1``)."""
-        agv, i = node
-        visits = self._mine.get(agv, [])
-        out = []
-        if i < len(visits) and visits[i] is not None and not visits[i].granted:
-            out.append((agv, i + 1))
-        if 0 < i <= len(visits) and visits[i - 1] is not None:
-            q = self._queues.get(visits[i - 1].cell, [])
-            k = next(k for k, w in enumerate(q) if w is visits[i - 1])
-            if k + 1 < len(q) and q[k + 1].agv != agv and not q[k + 1].granted:
-                out.append(index(q[k + 1]))
-        return out
-
-    def _preds(self, node: tuple[int, int], index) -> tuple[list[tuple[int, int]], int]:
-        """Events ``node`` waits for, and 1 when it also waits for a plan's end (never)."""
-        agv, j = node
-        visits = self._mine.get(agv, [])
-        out = []
-        if 0 < j <= len(visits) and visits[j - 1] is not None and not visits[j - 1].granted:
-            out.append((agv, j - 1))
-        if j < len(visits) and visits[j] is not None and not visits[j].granted:
-            q = self._queues.get(visits[j].cell, [])
-            k = next(k for k, w in enumerate(q) if w is visits[j])
-            if k > 0 and q[k - 1].agv != agv:
-                p_agv, p_i = index(q[k - 1])
-                out.append((p_agv, p_i + 1))
-        return out, int(j == len(visits))
-
-    def _is_end(self, node: tuple[int, int]) -> bool:
-        """Is ``node`` the end of an AGV's plan (its goal visit ends only with a next plan)?"""
-        return node[1] == len(self._mine.get(node[0], []))
-
     def _can_happen(self, starts: list[tuple[int, int]], index) -> bool:
         """Can every event that depends on one of ``starts`` still happen, given that every
         other pending event can (the state before a change was checked)? Kahn's algorithm
-        on the events reachable from ``starts``; an event they do not reach is unchanged."""
-        reach: set[tuple[int, int]] = set()
+        on the events reachable from ``starts``; an event they do not reach is unchanged.
+
+        Event ``(agv, i)``: AGV ``agv``'s front reaches node ``i`` (the entry of its visit
+        ``i``, the end of its visit ``i - 1``). It waits for the AGV's event ``i - 1`` and
+        for the end of the visit ordered before its visit ``i`` in that cell, if another
+        AGV's. A visit's place in its cell's order is looked up once per cell and call (on
+        a jammed floor of 1000 AGVs a check reaches some 1700 events, and scanning the
+        queues for each had been most of the run)."""
+        queues, mine = self._queues, self._mine
+        at: dict[int, int] = {}   # id(visit) -> its place in its cell's queue
+
+        def place(v: _Visit) -> int:
+            k = at.get(id(v))
+            if k is None:
+                for i, w in enumerate(queues[v.cell]):
+                    at[id(w)] = i
+                k = at[id(v)]
+            return k
+
+        succ: dict[tuple[int, int], list[tuple[int, int]]] = {}
         stack = list(starts)
         while stack:
             n = stack.pop()
-            if n in reach:
+            if n in succ:
                 continue
-            reach.add(n)
-            stack.extend(self._succ(n, index))
+            agv, i = n
+            visits = mine.get(agv, ())
+            out = []
+            if i < len(visits) and visits[i] is not None and not visits[i].granted:
+                out.append((agv, i + 1))
+            if 0 < i <= len(visits) and visits[i - 1] is not None:
+                v = visits[i - 1]
+                q = queues[v.cell]
+                k = place(v) + 1
+                if k < len(q) and q[k].agv != agv and not q[k].granted:
+                    out.append(index(q[k]))
+            succ[n] = out
+            stack.extend(out)
         indeg: dict[tuple[int, int], int] = {}
         ends = 0   # ends of plans: they wait for the next plan, never for these events
-        for n in reach:
-            preds, never = self._preds(n, index)
+        for n in succ:
+            agv, j = n
+            visits = mine.get(agv, ())
             # a predecessor the change does not reach can happen, unless it is a plan's end
-            indeg[n] = never + sum(1 for p in preds if p in reach or self._is_end(p))
+            d = never = int(j == len(visits))
+            if 0 < j <= len(visits) and visits[j - 1] is not None and not visits[j - 1].granted:
+                d += (agv, j - 1) in succ
+            if j < len(visits) and visits[j] is not None and not visits[j].granted:
+                v = visits[j]
+                k = place(v)
+                if k > 0:
+                    w = queues[v.cell][k - 1]
+                    if w.agv != agv:
+                        p_agv, p_i = index(w)
+                        p = (p_agv, p_i + 1)
+                        d += p in succ or p_i + 1 == len(mine.get(p_agv, ()))
+            indeg[n] = d
             ends += never
         ready = [n for n, d in indeg.items() if d == 0]
         seen = 0
         while ready:
             n = ready.pop()
             seen += 1
-            for m in self._succ(n, index):
-                if m in indeg:
-                    indeg[m] -= 1
-                    if indeg[m] == 0:
-                        ready.append(m)
+            for m in succ[n]:
+                indeg[m] -= 1
+                if indeg[m] == 0:
+                    ready.append(m)
         return seen == len(indeg) - ends
 
     def acyclic(self) -> bool:

@@ -277,8 +277,10 @@ def _full_check(g: Dependencies, plans) -> bool:
 
 @pytest.mark.parametrize("seed", range(6))
 def test_the_incremental_check_agrees_with_kahn_over_every_event(seed):
-    """would_accept and overtake look only at the events a change reaches; on random plans,
-    progress and overtakes of a small floor they must decide as the full check does."""
+    """would_accept, retime and overtake look only at the events a change reaches; on
+    random plans, progress, lateness and overtakes of a small floor they must decide as the
+    full check does."""
+    import copy
     import random
 
     rng = random.Random(seed)
@@ -288,6 +290,7 @@ def test_the_incremental_check_agrees_with_kahn_over_every_event(seed):
         g.place(agv, cells[agv * 2 - 1])
     t = 0.0
     decided = {True: 0, False: 0}
+    decided_retime = {True: 0, False: 0}
     for _ in range(120):
         t += 1.0
         agv = rng.randint(1, 4)
@@ -310,10 +313,24 @@ def test_the_incremental_check_agrees_with_kahn_over_every_event(seed):
             decided[fast] += 1
             if fast:
                 g.plan(*plan)
-        elif op < 0.8:   # progress: the AGV moves on when the graph lets it
+        elif op < 0.75:  # progress: the AGV moves on when the graph lets it
             if k is not None and k + 1 < len(visits) and g.may_enter(agv, k + 1):
                 g.grant(agv, k + 1)
                 g.left(agv, k)
+        elif op < 0.85:  # the AGV runs late: its pending visits re-timed, if that can run
+            if k is None:
+                continue
+            late_by = rng.random() * 6
+            t_in = {i: v.t_in + late_by for i, v in enumerate(visits)
+                    if v is not None and not v.granted}
+            trial = copy.deepcopy(g)
+            trial._retime(agv, t_in)
+            can = trial.acyclic()
+            passed = g.retime(agv, t_in)
+            assert g.acyclic()
+            if not can:
+                assert passed == 0
+            decided_retime[can] += 1
         else:            # an overtake, checked against the full check
             late = rng.randint(1, 4)
             before = _full_check(g, [])
@@ -324,6 +341,7 @@ def test_the_incremental_check_agrees_with_kahn_over_every_event(seed):
             assert g.acyclic()
         assert g.acyclic()
     assert decided[True] and decided[False]   # both answers were exercised
+    assert decided_retime[True]
 
 
 # -- re-planning late AGVs (ExecutionSpec.replan) ----------------------------------------------
