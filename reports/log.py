@@ -2,6 +2,10 @@
 
 Times are simulated seconds from the start of the shift; energies in Wh; SoC in %.
 
+The lists that grow with the shift and are final when appended (state spans, conflicts, SoC
+samples, station visits, node lateness) are :class:`~reports.spool.Spool` s: kept on disk
+but for their newest few thousand items, so a 24 h shift needs no more memory than an 8 h one.
+
 The records have slots, not instance dictionaries: a big floor logs some 16,000 of them an
 hour (state spans, SoC samples, station visits, conflicts, tasks), and the dictionaries had
 been a quarter of a kilobyte each, about 4 MB per simulated hour on warehouse_100.
@@ -11,6 +15,10 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import partial
+
+from reports.spline import RoutePieces
+from reports.spool import Spool
 
 __all__ = ["STATES", "TaskRecord", "StateSpan", "ChargeRecord", "ConflictRecord",
            "VehicleRecord", "SocSample", "StationVisit", "RunLog"]
@@ -137,18 +145,19 @@ class RunLog:
     version: str = ""
     planner: str = ""
     tasks: list[TaskRecord] = field(default_factory=list)
-    spans: list[StateSpan] = field(default_factory=list)
+    spans: Sequence[StateSpan] = field(default_factory=Spool)
     charges: list[ChargeRecord] = field(default_factory=list)
-    conflicts: list[ConflictRecord] = field(default_factory=list)
+    conflicts: Sequence[ConflictRecord] = field(default_factory=Spool)
     vehicles: list[VehicleRecord] = field(default_factory=list)
-    soc_samples: list[SocSample] = field(default_factory=list)
-    #: distinct routes per AGV, waits collapsed: sequences of cells or (n, 2) int arrays
-    routes: dict[int, list[Sequence[Sequence[int]]]] = field(default_factory=dict)
+    soc_samples: Sequence[SocSample] = field(default_factory=Spool)
+    #: routes per AGV for the route plot: sequences of cells or (n, 2) int arrays, or (from
+    #: the simulator) the :class:`~reports.spline.RoutePieces` they were gathered into
+    routes: dict[int, Sequence[Sequence[Sequence[int]]] | RoutePieces] = field(default_factory=dict)
     cell_visits: dict[tuple[int, int], int] = field(default_factory=dict)
     cell_waits: dict[tuple[int, int], int] = field(default_factory=dict)  # planned wait steps
-    station_visits: list[StationVisit] = field(default_factory=list)
+    station_visits: Sequence[StationVisit] = field(default_factory=Spool)
     #: lateness at every node an AGV reached, SUMO time minus planned time (s)
-    arrival_lags: Sequence[float] = field(default_factory=list)
+    arrival_lags: Sequence[float] = field(default_factory=partial(Spool, numbers=True))
     stations: tuple[str, ...] = ()      # station names, in file order (rows of stations.csv)
     soc_sample_s: float = 60.0          # interval of ``soc_samples``
     collisions: int = 0

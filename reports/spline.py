@@ -20,7 +20,7 @@ from typing import Sequence
 
 import numpy as np
 
-__all__ = ["smooth_route", "spline_pieces", "dedupe_waits", "LOOP_STEPS"]
+__all__ = ["smooth_route", "spline_pieces", "RoutePieces", "dedupe_waits", "LOOP_STEPS"]
 
 #: a route back on a cell within this many moves is drawn straight over that stretch
 LOOP_STEPS = 4
@@ -87,7 +87,8 @@ def smooth_route(cells: Sequence[Sequence[int]], *, samples: int = 4) -> np.ndar
     return np.concatenate(out)
 
 
-def spline_pieces(routes: Sequence[Sequence[Sequence[int]]], *, samples: int = 3) -> np.ndarray:
+def spline_pieces(routes: "Sequence[Sequence[Sequence[int]]] | RoutePieces", *,
+                  samples: int = 3) -> np.ndarray:
     """The smoothed curves of many routes as their *distinct* pieces, for drawing.
 
     A cubic B-spline piece depends on four consecutive control points only, so the curves of
@@ -96,16 +97,85 @@ def spline_pieces(routes: Sequence[Sequence[Sequence[int]]], *, samples: int = 3
     docstring) are pieces too: ``samples + 1`` points evenly along the move. Returns one
     ``(m, 2)`` array: each piece as ``samples + 1`` points followed by a NaN row (one
     polyline to draw). Deterministic: the pieces come sorted (the curved ones first).
-    ``routes``: sequences of cells, or ``(n, 2)`` integer arrays.
+    ``routes``: sequences of cells, ``(n, 2)`` integer arrays, or the :class:`RoutePieces`
+    they were gathered into.
     """
+    if not isinstance(routes, RoutePieces):
+        routes = RoutePieces().add(routes)
+    return routes.polyline(samples)
+
+
+class RoutePieces:
+    """The distinct 4-cell windows and straight moves of the routes added so far: all that
+    :func:`spline_pieces` draws, and bounded by the map instead of the shift (the simulator
+    folds each AGV's routes into one as it drives them; warehouse_100 drives some 3400
+    distinct routes an hour, which as arrays had kept growing by 0.75 MB an hour).
+
+    Adding routes in any grouping gives the same pieces as adding them all at once (a test).
+    """
+
+    def __init__(self) -> None:
+        self._win = np.empty((0, 8), dtype=np.int32)     # canonical windows (x0 y0 .. x3 y3)
+        self._moves = np.empty((0, 4), dtype=np.int32)   # canonical straight moves
+        self._ends = np.empty((0, 2), dtype=np.int32)    # first and last cells
+
+    def add(self, routes: Sequence[Sequence[Sequence[int]]]) -> "RoutePieces":
+        ends = [(r[0], r[-1]) for r in routes if len(r)]
+        if ends:
+            self._ends = np.unique(np.concatenate(
+                [self._ends, np.asarray(ends, dtype=np.int32).reshape(-1, 2)]), axis=0)
+        win, moves = _windows(routes)
+        if len(win):
+            self._win = np.unique(np.concatenate([self._win, win]), axis=0)
+        if len(moves):
+            self._moves = np.unique(np.concatenate([self._moves, moves]), axis=0)
+        return self
+
+    def __len__(self) -> int:
+        """Pieces to draw."""
+        return len(self._win) + len(self._moves)
+
+    def cells(self) -> set[tuple[int, int]]:
+        """Every cell of the routes added."""
+        pts = np.concatenate([self._win.reshape(-1, 2), self._moves.reshape(-1, 2)])
+        return set(map(tuple, np.unique(pts, axis=0).tolist()))
+
+    def ends(self) -> set[tuple[int, int]]:
+        """The cells where routes started or ended."""
+        return set(map(tuple, self._ends.tolist()))
+
+    def polyline(self, samples: int = 3) -> np.ndarray:
+        if not len(self):
+            return np.empty((0, 2))
+        win = self._win.reshape(-1, 4, 2).astype(float)
+        pts = np.einsum("sk,nkd->nsd", _basis(samples, closed=True), win)  # (pieces, s+1, 2)
+        moves = self._moves.reshape(-1, 2, 2).astype(float)
+        u = (np.arange(samples + 1, dtype=float) / samples)[None, :, None]
+        lines = moves[:, :1] + u * (moves[:, 1:] - moves[:, :1])
+        return _as_polyline(np.concatenate([pts, lines]))
+
+
+def _canonical(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Per row, the lexicographically smaller of ``a`` and ``b`` (a window or its reverse)."""
+    diff = a != b
+    j = np.argmax(diff, axis=1)
+    rows = np.arange(len(a))
+    take_b = diff[rows, j] & (b[rows, j] < a[rows, j])
+    return np.where(take_b[:, None], b, a)
+
+
+def _windows(routes: Sequence[Sequence[Sequence[int]]]) -> tuple[np.ndarray, np.ndarray]:
+    """The distinct canonical 4-cell windows ``(w, 8)`` and straight moves ``(m, 4)`` of
+    ``routes`` (int32 cells)."""
+    none = np.empty((0, 8), dtype=np.int32), np.empty((0, 4), dtype=np.int32)
     routes = [r for r in routes if len(r) >= 2]
     if not routes:
-        return np.empty((0, 2))
+        return none
     lens = np.fromiter((len(r) for r in routes), dtype=np.int64, count=len(routes))
     if all(isinstance(r, np.ndarray) for r in routes):   # as the simulator keeps them
-        flat = np.concatenate(routes).astype(float).reshape(-1, 2)
+        flat = np.concatenate(routes).astype(np.int64).reshape(-1, 2)
     else:
-        flat = np.fromiter(chain.from_iterable(chain.from_iterable(routes)), dtype=float,
+        flat = np.fromiter(chain.from_iterable(chain.from_iterable(routes)), dtype=np.int64,
                            count=2 * int(lens.sum())).reshape(-1, 2)
     rid = np.repeat(np.arange(len(routes)), lens)
     keep = np.ones(len(flat), dtype=bool)          # drop waits (a cell repeated in a route)
@@ -116,13 +186,13 @@ def spline_pieces(routes: Sequence[Sequence[Sequence[int]]], *, samples: int = 3
     flat, rid = flat[ok], rid[ok]
     n = n[n >= 2]
     if not len(n):
-        return np.empty((0, 2))
+        return none
+    moves = none[1]
     straight = _straight_moves(flat, rid)
-    lines = np.empty((0, samples + 1, 2))
     if straight.any():
-        flat, rid, n, lines = _split_straight(flat, rid, straight, samples)
+        flat, rid, n, moves = _split_straight(flat, rid, straight)
         if not len(n):
-            return _as_polyline(lines)
+            return none[0], moves
     first = np.r_[True, rid[1:] != rid[:-1]]
     last = np.r_[rid[1:] != rid[:-1], True]
     ctrl = np.repeat(flat, 1 + 2 * first + 2 * last, axis=0)   # end cells tripled
@@ -130,16 +200,9 @@ def spline_pieces(routes: Sequence[Sequence[Sequence[int]]], *, samples: int = 3
     pos = np.arange(int(plen.sum())) - np.repeat(np.cumsum(plen) - plen, plen)
     starts = np.flatnonzero(pos <= np.repeat(n, plen))         # n + 1 windows per route
     win = ctrl[starts[:, None] + np.arange(4)[None, :]]                 # (windows, 4, 2)
-    rev = win[:, ::-1]
-    key, key_rev = _window_key(win), _window_key(rev)
-    if key is None or key_rev is None:  # cells too far apart to pack: sort the rows (slower)
-        win = np.unique(win.reshape(-1, 8), axis=0).reshape(-1, 4, 2)
-    else:  # a window and its reverse make the same piece: keep the smaller key's
-        flip = key_rev < key
-        _, idx = np.unique(np.where(flip, key_rev, key), return_index=True)
-        win = np.where(flip[idx, None, None], rev[idx], win[idx])
-    pts = np.einsum("sk,nkd->nsd", _basis(samples, closed=True), win)   # (pieces, samples+1, 2)
-    return _as_polyline(np.concatenate([pts, lines]))
+    # a window and its reverse make the same piece
+    win = _canonical(win.reshape(-1, 8), win[:, ::-1].reshape(-1, 8))
+    return np.unique(win, axis=0).astype(np.int32), moves
 
 
 def _as_polyline(pieces: np.ndarray) -> np.ndarray:
@@ -148,41 +211,23 @@ def _as_polyline(pieces: np.ndarray) -> np.ndarray:
     return out.reshape(-1, 2)
 
 
-def _split_straight(flat: np.ndarray, rid: np.ndarray, straight: np.ndarray, samples: int):
+def _split_straight(flat: np.ndarray, rid: np.ndarray, straight: np.ndarray):
     """Cut the routes (points ``flat`` of route ``rid``) at the moves drawn straight.
 
     Returns the runs left for the spline as ``(points, run id, points per run)`` and the
-    straight moves as distinct ``(moves, samples + 1, 2)`` pieces (a move and its reverse
-    once)."""
+    straight moves as distinct canonical ``(moves, 4)`` rows (a move and its reverse once)."""
     inner = rid[1:] == rid[:-1]                 # moves within one route
     curved = inner & ~straight
     ends = flat[np.flatnonzero(inner & straight)[:, None] + np.arange(2)]    # (moves, 2, 2)
-    key = ends.reshape(-1, 4)
-    rev = ends[:, ::-1].reshape(-1, 4)
-    flip = (rev[:, 0] < key[:, 0]) | ((rev[:, 0] == key[:, 0]) & (rev[:, 1] < key[:, 1]))
-    moves = np.unique(np.where(flip[:, None], rev, key), axis=0).reshape(-1, 2, 2)
-    u = (np.arange(samples + 1, dtype=float) / samples)[None, :, None]
-    lines = moves[:, :1] + u * (moves[:, 1:] - moves[:, :1])
+    moves = np.unique(_canonical(ends.reshape(-1, 4), ends[:, ::-1].reshape(-1, 4)),
+                      axis=0).astype(np.int32)
     m = np.flatnonzero(curved)                  # each curved move: its first point ...
     if not len(m):
-        return flat[:0], rid[:0], np.zeros(0, dtype=np.int64), lines
+        return flat[:0], rid[:0], np.zeros(0, dtype=np.int64), moves
     start = np.r_[True, m[1:] != m[:-1] + 1]
     run = np.cumsum(start) - 1
     last = np.r_[start[1:], True]               # ... and the last point of each run
     idx = np.concatenate([m, m[last] + 1])
     run_of = np.concatenate([run, run[last]])
     order = np.argsort(idx, kind="stable")
-    return flat[idx[order]], run_of[order], np.bincount(run_of), lines
-
-
-def _window_key(win: np.ndarray) -> np.ndarray | None:
-    """One int64 per 4-cell window: the first cell (16 bits per coordinate) and the three
-    steps (4 bits per coordinate); ``None`` if a coordinate or step does not fit."""
-    c0 = win[:, 0].astype(np.int64)
-    steps = np.diff(win, axis=1).astype(np.int64).reshape(len(win), 6) + 8
-    if len(win) and (c0.min() < 0 or c0.max() >= 1 << 16 or steps.min() < 0 or steps.max() > 15):
-        return None
-    key = (c0[:, 0] << 16) | c0[:, 1]
-    for j in range(6):
-        key = (key << 4) | steps[:, j]
-    return key
+    return flat[idx[order]], run_of[order], np.bincount(run_of), moves

@@ -31,11 +31,14 @@ def station_rows(log: RunLog) -> list[dict[str, object]]:
     lo = log.warmup_hours * 3600.0
     hi = log.shift_hours * 3600.0
     span = max(hi - lo, 1e-9)
-    names = list(log.stations) or sorted({v.station for v in log.station_visits
-                                          if v.kind == "station"})
+    by_station: dict[str, list] = {}   # one pass over the visits (a spool on disk)
+    for v in log.station_visits:
+        if v.kind == "station":
+            by_station.setdefault(v.station, []).append(v)
+    names = list(log.stations) or sorted(by_station)
     rows = []
     for name in names:
-        visits = [v for v in log.station_visits if v.kind == "station" and v.station == name]
+        visits = by_station.get(name, [])
         busy = sum(_overlap(v.arrived_s, hi if v.left_s is None else v.left_s, lo, hi)
                    for v in visits if v.arrived_s is not None)
         queued = 0.0

@@ -18,6 +18,7 @@ from collections import Counter
 from typing import Iterable, Sequence
 
 from reports.log import RunLog
+from reports.spline import RoutePieces
 
 __all__ = ["CONFLICT_COLUMNS", "CONGESTION_COLUMNS", "KNOWN_KINDS", "conflict_rows",
            "conflict_counts", "congestion_rows", "wait_steps_per_cell"]
@@ -82,6 +83,8 @@ def wait_steps_per_cell(routes: Iterable[Sequence[Sequence[Sequence[int]]]]) -> 
     """Planned wait steps per cell: a route repeating a cell stands on it for one step."""
     waits: Counter = Counter()
     for agv_routes in routes:
+        if isinstance(agv_routes, RoutePieces):   # the simulator's: waits collapsed
+            continue
         for cells in agv_routes:
             prev = None
             for c in map(tuple, cells):   # cell tuples or the rows of an (n, 2) array

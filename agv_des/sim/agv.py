@@ -46,6 +46,7 @@ from agv_des.errors import SimulationError
 from agv_des.sim.battery import Battery
 from agv_des.sim.services import AgvServices
 from reports.log import ChargeRecord, ConflictRecord, StateSpan, TaskRecord
+from reports.spline import RoutePieces
 
 __all__ = ["Agv"]
 
@@ -81,6 +82,9 @@ RESCUE_MARGIN_PCT = 5.0
 #: Longest stretch of charging booked at once (s): the SoC trace sees charging progress.
 CHARGE_CHUNK_S = 60.0
 
+#: Routes recorded before they are folded into the AGV's route pieces (``record_route``).
+ROUTE_FOLD = 64
+
 
 class _TaskAbandoned(Exception):
     """Unwinds :meth:`Agv.do_task` after a breakdown before loading (the task is requeued)."""
@@ -108,8 +112,8 @@ class Agv:
         self.distance_m = 0.0
         self.distance_loaded_m = 0.0
         self.tasks_done = 0
-        self.routes: list[np.ndarray] = []   # distinct routes driven, waits collapsed
-        self._route_keys: set[bytes] = set()
+        self.routes = RoutePieces()          # the pieces of the routes driven (record_route)
+        self._new_routes: list[np.ndarray] = []
         self.held: list[_Hold] = []
         self.arrival: simpy.Event | None = None
         self.charging: _Charging | None = None
@@ -525,17 +529,24 @@ class Agv:
             yield from self.strand()
 
     def record_route(self, cells) -> None:
-        """Keep each distinct route once, as an ``(n, 2)`` array of int16 cells: the route
-        plot needs no more. About 0.5 kB a route instead of 4 kB as lists of cell tuples
-        (warehouse_100 drives some 3400 distinct routes an hour: the lists had been half of
-        the run's memory growth, 7 MB an hour)."""
+        """Keep what the route plot draws of a route: it goes, as an ``(n, 2)`` int16 array,
+        waits collapsed, into :attr:`routes` (:class:`reports.spline.RoutePieces`), a
+        :data:`ROUTE_FOLD` at a time. The pieces are bounded by the map, not the shift: kept
+        whole, the distinct routes had grown by 0.75 MB an hour on warehouse_100 (some 3400
+        an hour, 0.5 kB each) and before that, as lists of cell tuples, by 7 MB."""
         a = np.asarray(cells, dtype=np.int16).reshape(-1, 2)
         if len(a) > 1:
             a = a[np.r_[True, np.any(a[1:] != a[:-1], axis=1)]]
-        key = a.tobytes()
-        if key not in self._route_keys:
-            self._route_keys.add(key)
-            self.routes.append(a)
+        self._new_routes.append(a)
+        if len(self._new_routes) >= ROUTE_FOLD:
+            self.fold_routes()
+
+    def fold_routes(self) -> RoutePieces:
+        """The routes recorded so far gathered into :attr:`routes` (which is returned)."""
+        if self._new_routes:
+            self.routes.add(self._new_routes)
+            self._new_routes = []
+        return self.routes
 
     def _leave(self, cell: Cell) -> None:
         """A route away from ``cell`` is committed: free what was held for that cell."""

@@ -127,6 +127,7 @@ class World:
         self.dispatcher = Dispatcher(self, self.policy.dispatch)
         self.mover = start_sumo(scenario, out_dir, gui=gui, seed=self.seed)
         self.mover.should_stop = self._should_stop
+        self.mover.lags = self.log.arrival_lags   # kept on disk (reports.spool)
         self.mover.on_graph_wait = self._on_graph_wait
         self.mover.on_stall = self._on_stall
         self.mover.on_overtake = self._on_overtake
@@ -457,7 +458,7 @@ class World:
                 distance_m=a.distance_m, distance_loaded_m=a.distance_loaded_m,
                 tasks_done=a.tasks_done, depletions=a.battery.depleted,
                 **(self.mover.execution_times(a.idx) if sumo else {})))
-            self.log.routes[a.idx] = a.routes
+            self.log.routes[a.idx] = a.fold_routes()
         for server in list(self.station_servers.values()) + list(self.charger_servers.values()):
             self.log.station_visits.extend(server.unfinished())
         self.log.collisions = self.mover.collisions

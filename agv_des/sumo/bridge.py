@@ -31,7 +31,6 @@ import itertools
 import logging
 import math
 import os
-from array import array
 from typing import Callable, Protocol, Sequence
 
 import numpy as np
@@ -146,8 +145,9 @@ class SumoBridge(PlanExecutor):
         # steps at full speed and 5 cm
         self._decide_m = (self.max_speed ** 2 / (2.0 * float(decel_mps2))
                           + 2.0 * self.max_speed * self.step_s + 0.05)
-        #: lateness (s) of every node reached against its planned arrival
-        self.lags = array("d")
+        #: lateness (s) of every node reached against its planned arrival (the simulation
+        #: puts its run log's spool here: on disk but for its newest chunk)
+        self.lags: Sequence[float] = []
         #: called as (t_start, agv, seconds, detail) when the graph held an AGV
         self.on_graph_wait: Callable[[float, int, float, str], None] | None = None
         #: the graph allowed a move it had to take back (a vehicle too close to stop): 0

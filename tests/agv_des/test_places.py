@@ -248,7 +248,7 @@ def test_every_agv_for_one_station_with_a_full_queue_waits_nearby_and_all_delive
     assert [v.slot_s for v in order] == sorted(v.slot_s for v in order)
     # the waits beyond the queue cell were at the two waiting points next to P, not at the
     # AGVs' own depots in the far east corner
-    ends = {tuple(r[-1]) for routes in log.routes.values() for r in routes}
+    ends = set().union(*(routes.ends() for routes in log.routes.values()))
     assert {(4, 1), (5, 1)} <= ends
 
 
@@ -402,16 +402,28 @@ def test_a_signal_during_a_long_idle_stretch_stops_the_run_within_seconds(tmp_pa
     assert "interrupted by SIGINT" in (out / "shift_summary.csv").read_text()
 
 
-def test_each_distinct_route_is_kept_once_as_a_small_int16_array():
+def test_recorded_routes_are_kept_as_pieces_bounded_by_the_map():
     import numpy as np
 
-    from agv_des.sim.agv import Agv
+    from agv_des.sim.agv import ROUTE_FOLD, Agv
+    from reports.spline import RoutePieces, spline_pieces
 
     agv = Agv.__new__(Agv)   # record_route needs only its two containers
-    agv.routes, agv._route_keys = [], set()
-    agv.record_route([(1, 2), (2, 2), (2, 2), (3, 2)])
-    agv.record_route([(1, 2), (2, 2), (3, 2)])            # the same once waits collapse
-    agv.record_route([(3, 2), (2, 2)])
-    assert len(agv.routes) == 2
-    assert agv.routes[0].dtype == np.int16 and agv.routes[0].tolist() == [[1, 2], [2, 2], [3, 2]]
-    assert agv.routes[0].nbytes == 12
+    agv.routes, agv._new_routes = RoutePieces(), []
+    rng = np.random.default_rng(0)
+    routes = []
+    for _ in range(100):                      # routes between a few stations of a 6 x 6 area
+        a, b = (int(v) for v in rng.integers(0, 6, size=2))
+        routes.append([(a, 0), (a, 1), (a, 1)] + [(a, y) for y in range(2, 6)] +
+                      [(x, 5) for x in range(a + 1, 6)] + [(5, y) for y in range(4, b - 1, -1)])
+    sizes = []
+    for rounds in range(4):
+        for r in routes:
+            agv.record_route(r)
+        held = agv.fold_routes()
+        sizes.append(held._win.nbytes + held._moves.nbytes + held._ends.nbytes)
+    assert len(agv._new_routes) == 0 and ROUTE_FOLD < len(routes)
+    assert sizes[0] == sizes[-1]              # driving the same aisles again costs nothing
+    assert np.array_equal(spline_pieces(held), spline_pieces(routes), equal_nan=True)
+    assert held.ends() == {r[0] for r in routes} | {r[-1] for r in routes}
+

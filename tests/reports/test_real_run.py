@@ -123,7 +123,7 @@ def test_trace_conflicts_and_congestion_agree_with_the_log(run):
     assert len(_rows(out / "conflicts.csv")) == len(log.conflicts)
     cong = _rows(out / "congestion.csv")
     assert sum(int(c["visits"]) for c in cong) == sum(log.cell_visits.values())
-    routed = {tuple(c) for rs in log.routes.values() for r in rs for c in r}
+    routed = set().union(*(rs.cells() for rs in log.routes.values()))
     assert routed <= {(int(c["x_cell"]), int(c["y_cell"])) for c in cong}  # distinct routes
     summary = _rows(out / "shift_summary.csv")[0]
     assert int(summary["waits"]) == sum(1 for c in log.conflicts if c.kind == "wait")

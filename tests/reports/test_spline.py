@@ -110,3 +110,21 @@ def test_the_spline_resumes_clamped_after_a_straight_stretch():
     nearest = np.min(np.hypot(pts[:, 0] - 0, pts[:, 1] - 1))
     assert nearest == pytest.approx(np.sqrt(2) / 6, abs=1e-9)
     assert np.allclose(pts[0], (0, 5)) and np.allclose(pts[-1], (2, 1))
+
+
+def test_route_pieces_gathered_in_any_grouping_draw_the_same():
+    # the simulator folds each AGV's routes into RoutePieces a few at a time
+    from reports.spline import RoutePieces
+
+    rng = np.random.default_rng(3)
+    routes = [_walk(rng, 15) for _ in range(30)] + [[(0, 0), (1, 0), (0, 0), (0, 1)]]
+    once = spline_pieces(routes)
+    gathered = RoutePieces()
+    for k in range(0, len(routes), 7):
+        gathered.add([np.asarray(r, dtype=np.int16) for r in routes[k:k + 7]])
+    gathered.add(routes[:5])                       # routes seen again add nothing
+    assert np.array_equal(spline_pieces(gathered), once, equal_nan=True)
+    assert len(gathered) * 4 == (~np.isnan(once[:, 0])).sum()
+    assert gathered.cells() == {c for r in routes for c in r}
+    ends = {tuple(r[0]) for r in routes} | {tuple(r[-1]) for r in routes}
+    assert gathered.ends() == ends

@@ -1,0 +1,150 @@
+"""An append-only list that keeps its records on disk: the run log's memory stays flat.
+
+Why: a shift's log grows with the shift. On warehouse_100 the state spans, SoC samples,
+station visits and conflicts come to some 16,000 records an hour and the lateness of every
+node reached to 84,000 numbers an hour: about 3.5 MB of memory an hour, the whole growth of a
+run's peak RSS from 8 h to 24 h (679 -> 746 MB before this module). A :class:`Spool` holds
+only its newest :data:`CHUNK` items in memory; each full chunk is pickled (numbers: written as
+raw doubles) to an unnamed temporary file and read back, chunk by chunk, when the spool is
+iterated (the report reads each list once or twice, front to back).
+
+Choices:
+
+- **Unnamed temporary file** (:func:`tempfile.TemporaryFile`): it has no name from the
+  start, so a killed run leaves nothing behind, and it lives in ``$TMPDIR``. About 60 bytes
+  a record on disk (a 24 h warehouse_100 shift: some 25 MB).
+- **Only immutable items**: a chunk on disk cannot be changed, so the spool is for records
+  that are final when appended (the frozen records of :mod:`reports.log`, numbers, arrays
+  not changed afterwards). Records the simulator updates later (tasks, charges) stay lists.
+- **A list to everyone else**: ``len``, iteration, indexing, slices, ``==`` with a list,
+  and pickling as the list of its items (a plot worker or a test gets the plain list).
+  ``numpy.asarray`` of a number spool reads the chunks as arrays (no list of floats).
+"""
+
+from __future__ import annotations
+
+import pickle
+import tempfile
+from array import array
+from collections.abc import Iterable, Iterator, Sequence
+from typing import Any, BinaryIO, Generic, TypeVar, overload
+
+import numpy as np
+
+__all__ = ["CHUNK", "Spool"]
+
+T = TypeVar("T")
+
+#: items kept in memory; each full chunk goes to disk
+CHUNK = 4096
+
+
+class Spool(Sequence[T], Generic[T]):
+    """Append-only; ``numbers=True`` for floats (stored as doubles, read as ``float``)."""
+
+    def __init__(self, items: Iterable[T] = (), *, numbers: bool = False,
+                 chunk: int = CHUNK) -> None:
+        if chunk < 1:
+            raise ValueError(f"chunk: expected a positive size, got {chunk!r}")
+        self.numbers = bool(numbers)
+        self._chunk = int(chunk)
+        self._tail: list[Any] | array = array("d") if self.numbers else []
+        self._file: BinaryIO | None = None
+        self._at: list[tuple[int, int]] = []   # (offset, bytes) of each chunk on disk
+        self._end = 0
+        self.extend(items)
+
+    # -- writing --------------------------------------------------------------------------
+    def append(self, item: T) -> None:
+        self._tail.append(item)   # type: ignore[arg-type]
+        if len(self._tail) >= self._chunk:
+            self._flush()
+
+    def extend(self, items: Iterable[T]) -> None:
+        for item in items:
+            self.append(item)
+
+    def _flush(self) -> None:
+        tail = self._tail
+        data = tail.tobytes() if isinstance(tail, array) else \
+            pickle.dumps(tail, protocol=pickle.HIGHEST_PROTOCOL)
+        if self._file is None:
+            self._file = tempfile.TemporaryFile(prefix="agv-des-log-")
+        self._file.seek(self._end)
+        self._file.write(data)
+        self._at.append((self._end, len(data)))
+        self._end += len(data)
+        self._tail = array("d") if self.numbers else []
+
+    # -- reading --------------------------------------------------------------------------
+    def _load(self, k: int) -> list[Any] | array:
+        assert self._file is not None
+        off, n = self._at[k]
+        self._file.seek(off)
+        data = self._file.read(n)
+        if self.numbers:
+            out = array("d")
+            out.frombytes(data)
+            return out
+        return pickle.loads(data)
+
+    def chunks(self) -> Iterator[Sequence[T]]:
+        """The items chunk by chunk, oldest first (the last one is the in-memory tail)."""
+        for k in range(len(self._at)):
+            yield self._load(k)   # type: ignore[misc]
+        yield self._tail          # type: ignore[misc]
+
+    def __iter__(self) -> Iterator[T]:
+        for chunk in self.chunks():
+            yield from chunk
+
+    def __reversed__(self) -> Iterator[T]:
+        yield from reversed(self._tail)   # type: ignore[misc]
+        for k in reversed(range(len(self._at))):
+            yield from reversed(self._load(k))   # type: ignore[misc]
+
+    def __len__(self) -> int:
+        return len(self._at) * self._chunk + len(self._tail)
+
+    @overload
+    def __getitem__(self, i: int) -> T: ...
+    @overload
+    def __getitem__(self, i: slice) -> list[T]: ...
+
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            return list(self)[i]
+        n = len(self)
+        j = i + n if i < 0 else i
+        if not 0 <= j < n:
+            raise IndexError(f"spool index {i} out of range ({n} items)")
+        k, r = divmod(j, self._chunk)
+        return (self._load(k) if k < len(self._at) else self._tail)[r]
+
+    def __array__(self, dtype: Any = None, copy: Any = None) -> np.ndarray:
+        if self.numbers:
+            parts = [np.frombuffer(c, dtype=float) if len(c) else np.empty(0)
+                     for c in self.chunks()]
+            out = np.concatenate(parts)
+            return out if dtype is None else out.astype(dtype)
+        return np.asarray(list(self), dtype=dtype)
+
+    def __eq__(self, other: object) -> bool:
+        if isinstance(other, (Spool, list, tuple)):
+            return len(self) == len(other) and all(a == b for a, b in zip(self, other))
+        return NotImplemented
+
+    __hash__ = None  # type: ignore[assignment]   # mutable, like a list
+
+    def __repr__(self) -> str:
+        where = f", {len(self._at)} chunk(s) on disk" if self._at else ""
+        return f"Spool({len(self)} items{where})"
+
+    def __reduce__(self) -> tuple:
+        return (list, (list(self),))
+
+    def close(self) -> None:
+        """Drop the items on disk (the spool is empty of them afterwards)."""
+        if self._file is not None:
+            self._file.close()
+        self._file, self._at, self._end = None, [], 0

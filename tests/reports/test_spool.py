@@ -1,0 +1,63 @@
+"""The run log's spool: a list to its readers, on disk but for its newest chunk."""
+
+from __future__ import annotations
+
+import os
+import pickle
+import tempfile
+import tracemalloc
+
+import numpy as np
+import pytest
+
+from reports.log import RunLog, SocSample, StateSpan
+from reports.spool import Spool
+
+
+def test_a_spool_reads_back_what_was_appended_in_order():
+    items = [StateSpan(i % 7, "idle", float(i), float(i) + 0.5) for i in range(1000)]
+    sp = Spool(chunk=64)
+    sp.extend(items)
+    assert len(sp) == 1000 and list(sp) == items and sp == items
+    assert [sp[i] for i in (0, 63, 64, 999, -1, -1000)] == \
+        [items[i] for i in (0, 63, 64, 999, -1, -1000)]
+    assert sp[10:200:7] == items[10:200:7]
+    assert list(reversed(sp)) == items[::-1]
+    with pytest.raises(IndexError):
+        sp[1000]
+    assert pickle.loads(pickle.dumps(sp)) == items            # a list to a plot worker
+    assert type(pickle.loads(pickle.dumps(sp))) is list
+
+
+def test_numbers_come_back_as_the_same_doubles():
+    values = [((i * 7919) % 1000) / 7.0 - 30.0 for i in range(10_000)]
+    sp = Spool(values, numbers=True, chunk=1000)
+    assert list(sp) == values and min(sp) == min(values)
+    assert np.array_equal(np.asarray(sp), np.asarray(values))
+    assert np.percentile(np.asarray(sp, dtype=float), 95) == np.percentile(values, 95)
+    assert np.asarray(Spool(numbers=True)).shape == (0,)
+
+
+def test_memory_stays_at_one_chunk_and_the_file_has_no_name(monkeypatch):
+    with tempfile.TemporaryDirectory() as tmp:
+        monkeypatch.setattr(tempfile, "tempdir", tmp)
+        tracemalloc.start()
+        try:
+            sp = Spool(chunk=1000)
+            before = tracemalloc.get_traced_memory()[0]
+            for i in range(100_000):
+                sp.append(SocSample(float(i), i % 100, 50.0 + i % 50, float(i), 0.5 * i))
+            grown = tracemalloc.get_traced_memory()[0] - before
+        finally:
+            tracemalloc.stop()
+        # a list of these 100,000 samples holds about 20 MB; the spool one chunk of them
+        assert grown < 1_000_000, grown
+        assert os.listdir(tmp) == []          # nothing named: a killed run leaves nothing
+        assert sum(1 for _ in sp) == 100_000 and sp[54_321].t_s == 54_321.0
+
+
+def test_the_run_log_spools_what_grows_with_the_shift():
+    log = RunLog(scenario="s", seed=1, fleet_size=1, shift_hours=1.0)
+    for name in ("spans", "conflicts", "soc_samples", "station_visits", "arrival_lags"):
+        assert isinstance(getattr(log, name), Spool), name
+    assert log.arrival_lags.numbers and not log.spans.numbers
