@@ -68,10 +68,14 @@ class Spool(Sequence[T], Generic[T]):
         tail = self._tail
         data = tail.tobytes() if isinstance(tail, array) else \
             pickle.dumps(tail, protocol=pickle.HIGHEST_PROTOCOL)
-        if self._file is None:
-            self._file = tempfile.TemporaryFile(prefix="agv-des-log-")
-        self._file.seek(self._end)
-        self._file.write(data)
+        try:
+            if self._file is None:
+                self._file = tempfile.TemporaryFile(prefix="agv-des-log-")
+            self._file.seek(self._end)
+            self._file.write(data)
+        except OSError as exc:    # a full disk, a temporary directory gone
+            raise OSError(exc.errno, f"cannot keep the run log in a temporary file in "
+                                     f"{tempfile.gettempdir()}: {exc.strerror or exc}") from None
         self._at.append((self._end, len(data)))
         self._end += len(data)
         self._tail = array("d") if self.numbers else []

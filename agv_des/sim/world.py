@@ -416,6 +416,8 @@ class World:
             signum = self.stop.signum if self.stop is not None else None
             self.abort(f"interrupted by {signal.Signals(signum).name}" if signum else
                        "planning interrupted", signum=signum)
+        except OSError as exc:    # the run log's spool could not be written (reports.spool)
+            self.abort(str(exc))
         except Exception as exc:  # a defect: the run ends with its partial report and why
             log.exception("t=%.1f s: the simulation raised", self.env.now)
             text = str(exc).strip().splitlines()[0] if str(exc).strip() else ""

@@ -375,6 +375,8 @@ class SumoBridge(PlanExecutor):
             return self._advance(t, until_arrival)
         except SimulationError:
             raise
+        except OSError as exc:    # ours, not SUMO's: the run log's spool (reports.spool)
+            raise SimulationError(str(exc)) from None
         except Exception as exc:  # libsumo.TraCIException and friends: text only
             raise SimulationError(f"SUMO: {exc}") from None
 

@@ -61,3 +61,21 @@ def test_the_run_log_spools_what_grows_with_the_shift():
     for name in ("spans", "conflicts", "soc_samples", "station_visits", "arrival_lags"):
         assert isinstance(getattr(log, name), Spool), name
     assert log.arrival_lags.numbers and not log.spans.numbers
+
+
+def test_a_full_disk_is_one_clear_error(monkeypatch):
+    import errno
+    import types
+
+    import reports.spool as spool
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(spool, "tempfile", types.SimpleNamespace(
+        TemporaryFile=full, gettempdir=lambda: "/some/tmp"))
+    sp = Spool(chunk=2)
+    sp.append(1)
+    with pytest.raises(OSError, match=r"cannot keep the run log in a temporary file in "
+                                      r"/some/tmp: No space left on device"):
+        sp.append(2)
