@@ -1,9 +1,9 @@
-"""An append-only list that keeps its records on disk: the run log's memory stays flat.
+"""An append-only list that keeps its records on disk, so the run log does not grow in memory.
 
 Why: a shift's log grows with the shift. On warehouse_100 the state spans, SoC samples,
 station visits and conflicts come to some 16,000 records an hour and the lateness of every
-node reached to 84,000 numbers an hour: about 3.5 MB of memory an hour, the whole growth of a
-run's peak RSS from 8 h to 24 h (679 -> 746 MB before this module). A :class:`Spool` holds
+node reached to 84,000 numbers an hour: about 3.5 MB of memory an hour, most of the growth of
+a run's peak RSS from 8 h to 24 h (679 -> 746 MB before this module, 657 -> 689 MB with it). A :class:`Spool` holds
 only its newest :data:`CHUNK` items in memory; each full chunk is pickled (numbers: written as
 raw doubles) to an unnamed temporary file and read back, chunk by chunk, when the spool is
 iterated (the report reads each list once or twice, front to back).
@@ -146,9 +146,3 @@ class Spool(Sequence[T], Generic[T]):
 
     def __reduce__(self) -> tuple:
         return (list, (list(self),))
-
-    def close(self) -> None:
-        """Drop the items on disk (the spool is empty of them afterwards)."""
-        if self._file is not None:
-            self._file.close()
-        self._file, self._at, self._end = None, [], 0

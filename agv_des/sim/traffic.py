@@ -125,7 +125,7 @@ class Traffic:
                  step_s: float, planner: str, planner_options: dict, seed: int,
                  on_plan: Callable[[float, int, float], None] | None = None,
                  on_conflict: Callable[[str, int, str], None] | None = None,
-                 blockers: Callable[[list[int], list[Cell]], list[tuple[int, Cell]]] | None = None,
+                 blockers: Callable[[list[int], set[Cell]], list[tuple[int, Cell]]] | None = None,
                  on_aside: Callable[[int, "Route"], None] | None = None,
                  should_stop: Callable[[], bool] | None = None, turn_steps: int = 0) -> None:
         self.env = env
@@ -359,24 +359,31 @@ class Traffic:
                  kind: str) -> dict[int, Route]:
         """Plan stuck AGVs with the movable AGVs in their way (module docstring), each group
         of AGVs that stand in each other's way on its own."""
+        path = self._shortest_paths(stuck)
         if kind != "deadlock" or len(stuck) == 1:
-            return self._resolve_group(stuck, k0, now, kind=kind)
+            return self._resolve_group(stuck, path, k0, now, kind=kind)
         out: dict[int, Route] = {}
-        for group in self._groups(stuck):
-            out.update(self._resolve_group(group, k0, now, kind=kind))
+        for group in self._groups(stuck, path):
+            out.update(self._resolve_group(group, path, k0, now, kind=kind))
         return out
 
-    def _groups(self, stuck: list[_Request]) -> list[list[_Request]]:
-        """The stuck AGVs in groups: two are in one group when one stands on the other's
-        shortest path to its goal, or through a third (module docstring); groups in the
-        order of their first member."""
+    def _shortest_paths(self, stuck: list[_Request]) -> dict[int, set[Cell]]:
+        """The cells of each stuck AGV's shortest path to its goal, ignoring traffic (empty
+        when the goal cannot be reached)."""
         path: dict[int, set[Cell]] = {}
         for r in stuck:
             try:
                 path[r.agv] = set(astar(self.grid, self.cells[r.agv], r.goal,
                                         connectivity=self.connectivity).cells)
             except PlannerError:
-                path[r.agv] = {self.cells[r.agv]}
+                path[r.agv] = set()
+        return path
+
+    def _groups(self, stuck: list[_Request],
+                path: dict[int, set[Cell]]) -> list[list[_Request]]:
+        """The stuck AGVs in groups: two are in one group when one stands on the other's
+        shortest path to its goal, or through a third (module docstring); groups in the
+        order of their first member."""
         root = {r.agv: r.agv for r in stuck}
 
         def find(a: int) -> int:
@@ -394,11 +401,12 @@ class Traffic:
             groups.setdefault(find(r.agv), []).append(r)
         return list(groups.values())
 
-    def _resolve_group(self, stuck: list[_Request], k0: int, now: float, *,
-                       kind: str) -> dict[int, Route]:
+    def _resolve_group(self, stuck: list[_Request], path: dict[int, set[Cell]], k0: int,
+                       now: float, *, kind: str) -> dict[int, Route]:
         stuck = sorted(stuck, key=lambda r: (-self.fail_streak[r.agv], r.agv))
         ids = [r.agv for r in stuck]
-        moves = [(b, p) for b, p in (self._blockers(ids, [r.goal for r in stuck])
+        on_paths = set().union(*(path[a] for a in ids))
+        moves = [(b, p) for b, p in (self._blockers(ids, on_paths)
                                      if self._blockers else []) if b not in ids]
         aside = [b for b, _ in moves]
         if kind == "move_aside" and not moves:

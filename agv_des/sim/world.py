@@ -34,9 +34,8 @@ from agv_des.sim.traffic import Route, Traffic
 from agv_des.sumo.start import start_sumo
 from agv_des.version import package_version
 from planner.registry import single_agent
-from planner.astar import astar
 from planner.distance import distance_field
-from planner.errors import PlannerError, PlanningInterrupted
+from planner.errors import PlanningInterrupted
 from planner.grid import Cell
 from reports.log import ConflictRecord, RunLog, SocSample, TaskRecord, VehicleRecord
 
@@ -258,17 +257,11 @@ class World:
     def _on_conflict(self, kind: str, agv: int, detail: str) -> None:
         self.log.conflicts.append(ConflictRecord(self.env.now, kind, agv, 0.0, detail))
 
-    def _blockers(self, stuck: list[int], goals: list[Cell]) -> list[tuple[int, Cell]]:
+    def _blockers(self, stuck: list[int], on_paths: set[Cell]) -> list[tuple[int, Cell]]:
         """Movable AGVs (standing waiting: idle, parked, in a line) on the stuck AGVs'
-        shortest paths, each with the free parking place it is sent to (the nearest one off
-        those paths; its own cell when there is none: it steps aside and comes back)."""
-        on_paths: set[Cell] = set()
-        for agv, goal in zip(stuck, goals):
-            try:
-                on_paths.update(astar(self.grid, self.traffic.cells[agv], goal,
-                                      connectivity=self.scenario.connectivity).cells)
-            except PlannerError:
-                continue
+        shortest paths (the cells ``on_paths``), each with the free parking place it is sent
+        to (the nearest one off those paths; its own cell when there is none: it steps aside
+        and comes back)."""
         out = []
         taken: set[Cell] = set()
         for a in self.agvs:

@@ -81,7 +81,7 @@ def test_idle_agv_in_the_way_steps_aside_and_comes_back():
     # AGV 2 idles in the corridor; AGV 1 must pass through its cell to (8, 0), so AGV 2
     # leaves the corridor ahead of it, waits at the far end and returns (no free place to
     # send it to): planned at AGV 1's first failed request, no deadlock needed
-    tr = _traffic(env, CORRIDOR, conflicts, blockers=lambda ids, goals: [(2, (4, 1))],
+    tr = _traffic(env, CORRIDOR, conflicts, blockers=lambda ids, cells: [(2, (4, 1))],
                   on_aside=lambda agv, route: aside.setdefault(agv, route))
     tr.place(1, (0, 1))
     tr.place(2, (4, 1))
@@ -100,7 +100,7 @@ def test_idle_agv_in_the_way_steps_aside_and_comes_back():
 def test_an_agv_in_the_way_is_sent_to_a_free_place_off_the_path():
     env = simpy.Environment()
     aside: dict = {}
-    tr = _traffic(env, CORRIDOR, [], blockers=lambda ids, goals: [(2, (8, 2))],
+    tr = _traffic(env, CORRIDOR, [], blockers=lambda ids, cells: [(2, (8, 2))],
                   on_aside=lambda agv, route: aside.setdefault(agv, route))
     tr.place(1, (0, 1))
     tr.place(2, (4, 1))
