@@ -40,24 +40,21 @@ planned first with a later start (:data:`RESOLVE_WAITS`), standing where it is w
 others move aside: the first-planned AGV would otherwise drive at once, and an AGV that has
 to turn in place to get out of its way cannot escape in time (two AGVs facing each other in
 a corridor with 2 s turns). Each attempt is reported through
-``on_conflict`` as a ``deadlock`` record saying whether it was resolved; an unresolved one is
-tried again at the next retry, and the simulation's watchdog ends a run that stays stuck.
+``on_conflict`` as a ``deadlock`` record saying whether it was resolved; the simulation's
+watchdog ends a run that stays stuck.
 
-Late AGVs (``[execution] replan``): the executor knows which AGVs run more than
-``replan_after_s`` behind their plans; their reservations are stale (in the past), and a
-plan made against them would route AGVs into cells a late AGV still stands in. ``late``
-gives their remaining routes re-timed to where they really are (from the next step on, at
-the cell they stand at or are committed to, until they can move, then their planned route
-shifted by their lateness; a body halted between two nodes covers both cells), and every
-batch puts those into the table before it plans. Such plans are checked against the
-dependency graph in full (``accept`` with ``trust_order=False``): they are not ordered by
-the graph's planned times. :meth:`Traffic.replan` plans AGVs standing late at a node of
-their plans anew, from there to the same goal (the world's re-planning of late AGVs and
-their dependants).
-
-Stop requests: ``should_stop`` is passed to the planner, which raises
-:class:`planner.errors.PlanningInterrupted` within about 0.1 s of wall time; the world ends the
-run with its partial report.
+Back-off: an unresolved group is not tried again at every retry while nothing around it
+changed. A group's surroundings are the AGVs standing or bound for a cell of its shortest
+paths (each with that cell) and the movable ones among them; a stuck AGV whose surroundings
+are the same as at its last unresolved try waits: after its ``n``-th unresolved resolution in
+a row, ``min(2 ** (n - 1),`` :data:`RESOLVE_BACKOFF_MAX` ``)`` more failed requests (with a
+5 s retry: the 2nd, 3rd, 5th, 9th, 17th, 25th, ... failed request, at most every 40 s). Its
+plain requests go on at every retry and are planned as usual, and a group is tried when one
+of its AGVs is due or its surroundings changed. Measured on the 1000-AGV benchmark floor (10
+simulated minutes, jammed by a demand over its packing stations' capacity): 2908 of 3040
+resolutions failed, 270 AGVs tried up to 65 times each, 292 s of a 725 s run; a third of the
+132 that succeeded did so after ten or more failures, so a plain back-off (526 s) resolved
+fewer (83) and delivered fewer tasks (125 against 140).
 """
 
 from __future__ import annotations
@@ -79,7 +76,7 @@ from planner.pp_iac import ColonyCache
 from planner.prioritized import Agent, prioritized_plan
 from planner.reservations import Plan, ReservationTable
 
-__all__ = ["DEADLOCK_AFTER", "RESOLVE_RESTARTS", "Route", "Traffic", "planned_waits"]
+__all__ = ["DEADLOCK_AFTER", "RESOLVE_BACKOFF_MAX", "RESOLVE_RESTARTS", "Route", "Traffic", "planned_waits"]
 
 log = logging.getLogger(__name__)
 
@@ -90,6 +87,8 @@ RESOLVE_RESTARTS = 20
 #: Then, per stuck AGV, start delays tried for it (in quarter turns, or steps when AGVs turn
 #: in no time) while the others get out of its way.
 RESOLVE_WAITS = (2, 4, 8, 16)
+#: The most failed requests an AGV waits between two unresolved resolutions (module docstring).
+RESOLVE_BACKOFF_MAX = 8
 
 
 @dataclass(frozen=True)
@@ -162,6 +161,11 @@ class Traffic:
         # pp-iac: move tables, heuristics, pheromone and routes kept across the shift's batches
         self.colony_cache = ColonyCache(grid) if planner == "iac" else None
         self.fail_streak: dict[int, int] = {}
+        #: per AGV: unresolved resolutions in a row, and the failed-request count at which
+        #: the next may be tried (back-off, module docstring)
+        self._misses: dict[int, int] = {}
+        self._due: dict[int, int] = {}
+        self._seen: dict[int, tuple] = {}   # surroundings at the last unresolved try
         self.batteries: dict[int, float] = {}
         self.calls = 0
         self.seconds = 0.0
@@ -236,8 +240,10 @@ class Traffic:
             todo = [r for r in todo if r.agv != failed]
         failed = [r for r in batch if results.get(r.agv) is None]
         for r in batch:
-            self.fail_streak[r.agv] = 0 if results.get(r.agv) is not None else \
-                self.fail_streak.get(r.agv, 0) + 1
+            if results.get(r.agv) is not None:
+                self._unstuck(r.agv)
+            else:
+                self.fail_streak[r.agv] = self.fail_streak.get(r.agv, 0) + 1
         stuck = [r for r in failed if self.fail_streak[r.agv] >= DEADLOCK_AFTER]
         if stuck:
             results.update(self._resolve(stuck, k0, now, kind="deadlock"))
@@ -360,12 +366,43 @@ class Traffic:
         """Plan stuck AGVs with the movable AGVs in their way (module docstring), each group
         of AGVs that stand in each other's way on its own."""
         path = self._shortest_paths(stuck)
-        if kind != "deadlock" or len(stuck) == 1:
-            return self._resolve_group(stuck, path, k0, now, kind=kind)
+        if kind != "deadlock":
+            ids = [r.agv for r in stuck]
+            moves = self._moves(ids, set().union(*(path[a] for a in ids)))
+            return self._resolve_group(stuck, moves, k0, now, kind=kind)
         out: dict[int, Route] = {}
+        bound: dict[Cell, list[int]] = {}
+        for agv, cell in self.cells.items():
+            bound.setdefault(cell, []).append(agv)
         for group in self._groups(stuck, path):
-            out.update(self._resolve_group(group, path, k0, now, kind=kind))
+            ids = [r.agv for r in group]
+            on_paths = set().union(*(path[a] for a in ids))
+            moves = self._moves(ids, on_paths)
+            seen = (frozenset(b for b, _ in moves),
+                    frozenset((b, c) for c in on_paths for b in bound.get(c, ()) if b not in ids))
+            if all(self.fail_streak[a] < self._due.get(a, 0) and self._seen.get(a) == seen
+                   for a in ids):
+                continue   # backing off (module docstring)
+            routes = self._resolve_group(group, moves, k0, now, kind=kind)
+            if not routes:
+                for a in ids:
+                    n = self._misses[a] = self._misses.get(a, 0) + 1
+                    self._due[a] = self.fail_streak[a] + min(2 ** (n - 1), RESOLVE_BACKOFF_MAX)
+                    self._seen[a] = seen
+            out.update(routes)
         return out
+
+    def _moves(self, ids: list[int], on_paths: set[Cell]) -> list[tuple[int, Cell]]:
+        """The movable AGVs on ``on_paths`` (not in ``ids``), each with where it is sent."""
+        return [(b, p) for b, p in (self._blockers(ids, on_paths) if self._blockers else [])
+                if b not in ids]
+
+    def _unstuck(self, agv: int) -> None:
+        """An AGV got a route: its failure streak and back-off start again."""
+        self.fail_streak[agv] = 0
+        self._misses.pop(agv, None)
+        self._due.pop(agv, None)
+        self._seen.pop(agv, None)
 
     def _shortest_paths(self, stuck: list[_Request]) -> dict[int, set[Cell]]:
         """The cells of each stuck AGV's shortest path to its goal, ignoring traffic (empty
@@ -401,13 +438,10 @@ class Traffic:
             groups.setdefault(find(r.agv), []).append(r)
         return list(groups.values())
 
-    def _resolve_group(self, stuck: list[_Request], path: dict[int, set[Cell]], k0: int,
+    def _resolve_group(self, stuck: list[_Request], moves: list[tuple[int, Cell]], k0: int,
                        now: float, *, kind: str) -> dict[int, Route]:
         stuck = sorted(stuck, key=lambda r: (-self.fail_streak[r.agv], r.agv))
         ids = [r.agv for r in stuck]
-        on_paths = set().union(*(path[a] for a in ids))
-        moves = [(b, p) for b, p in (self._blockers(ids, on_paths)
-                                     if self._blockers else []) if b not in ids]
         aside = [b for b, _ in moves]
         if kind == "move_aside" and not moves:
             return {}
@@ -458,7 +492,7 @@ class Traffic:
             self.cells[a.id] = route.cells[-1]
             if a.id in ids:
                 out[a.id] = route
-                self.fail_streak[a.id] = 0
+                self._unstuck(a.id)
             elif len(set(route.cells)) > 1 and self._on_aside is not None:
                 self._on_aside(a.id, route)
         if self._on_conflict is not None and kind == "deadlock":

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import simpy
 
-from agv_des.sim.traffic import DEADLOCK_AFTER, Traffic
+from agv_des.sim.traffic import DEADLOCK_AFTER, RESOLVE_BACKOFF_MAX, Traffic
 from planner.grid import Grid
 from planner.reservations import Plan
 from planner.validate import validate
@@ -72,6 +72,85 @@ def test_unrelated_deadlocks_found_at_one_batch_are_resolved_apart():
     assert first[1].startswith("unresolved: AGVs 3: no path") and "parked agent 4" in first[1]
     plans = {a: Plan(a, r.start_step, r.cells) for a, r in results.items()}
     validate(grid, plans, connectivity=4, dt_steps=1)
+
+
+def test_a_hopeless_deadlock_is_tried_again_less_and_less_often():
+    # AGV 1's goal is held for good by AGV 2, which never moves: every resolution fails.
+    # Its plain request goes on at every retry; resolutions back off to every RESOLVE_BACKOFF_MAX
+    # failed requests. A jammed floor spent 40 % of its run retrying such groups.
+    env = simpy.Environment()
+    conflicts: list = []
+    tr = _traffic(env, CORRIDOR, conflicts)
+    tr.place(1, (0, 1))
+    tr.place(2, (8, 1))
+    attempts: dict = {}
+    env.process(_agv(env, tr, 1, (8, 1), 50.0, {}, attempts))
+    period = 6.4               # a 5 s retry waits for the next 1.6 s planner step
+    env.run(until=60 * period + 1)
+    assert attempts[1] == 61
+    tried = [round(t / period) + 1 for t, k, _, d in conflicts if k == "deadlock"]
+    assert all(d.startswith("unresolved") for _, k, _, d in conflicts if k == "deadlock")
+    # failed request numbers at which a resolution ran: gaps 1, 2, 4, then 8 at most
+    assert tried == [2, 3, 5, 9, 17, 25, 33, 41, 49, 57]
+    assert RESOLVE_BACKOFF_MAX == 8
+
+
+def test_a_backing_off_deadlock_is_tried_at_once_when_its_surroundings_change():
+    # as above, and at 60 s AGV 3 leaves its pocket for a corridor cell on AGV 1's path:
+    # AGV 1's next failed request (its 11th) tries a resolution although not due until 17th
+    grid = Grid.from_strings([".@@@.@@@.", ".........", ".@@@@@@@."], pitch=1.6)
+    env = simpy.Environment()
+    conflicts: list = []
+    tr = _traffic(env, grid, conflicts)
+    tr.place(1, (0, 1))
+    tr.place(2, (8, 1))
+    tr.place(3, (4, 0))
+
+    def agv3():
+        yield env.timeout(60.0)
+        assert (yield tr.request(3, (4, 1), battery=90.0)) is not None
+
+    env.process(agv3())
+    env.process(_agv(env, tr, 1, (8, 1), 50.0, {}, {}))
+    env.run(until=30 * 6.4 + 1)
+    tried = [round(t / 6.4) + 1 for t, k, a, d in conflicts if k == "deadlock" and a == 1]
+    assert tried == [2, 3, 5, 9, 11, 19, 27]
+
+
+def test_an_agv_that_gets_a_route_starts_its_back_off_again():
+    # AGV 2 holds AGV 1's goal and moves on to (8, 0) at 100 s, where it stays for good;
+    # AGV 1 drives to its goal and then asks for (8, 0): a new hopeless deadlock, tried at
+    # the 2nd, 3rd and 5th failed request of its new streak, not where the old one stopped
+    env = simpy.Environment()
+    conflicts: list = []
+    tr = _traffic(env, CORRIDOR, conflicts)
+    tr.place(1, (0, 1))
+    tr.place(2, (8, 1))
+    attempts: dict = {}
+    first: dict = {}
+    second: dict = {}
+    starts: list = []
+
+    def agv2():
+        yield env.timeout(100.0)
+        assert (yield tr.request(2, (8, 0), battery=90.0)) is not None
+
+    def agv1():
+        yield env.process(_agv(env, tr, 1, (8, 1), 50.0, first, attempts))
+        yield env.timeout(first[1].arrival_s - env.now)
+        starts.append(env.now)
+        yield env.process(_agv(env, tr, 1, (8, 0), 50.0, second, attempts))
+
+    env.process(agv2())
+    env.process(agv1())
+    env.run(until=300)
+    assert first[1].cells[-1] == (8, 1) and 1 not in second
+    t1 = starts[0]
+    before = [t for t, k, _, _ in conflicts if k == "deadlock" and t < t1]
+    after = [t for t, k, _, d in conflicts if k == "deadlock" and t >= t1]
+    assert len(before) == 4        # failed requests 2, 3, 5 and 9 (every 6.4 s) before 100 s
+    t0 = min(t for t in after)
+    assert [round((t - t0) / 6.4) for t in after[:4]] == [0, 1, 3, 7]
 
 
 def test_idle_agv_in_the_way_steps_aside_and_comes_back():
