@@ -25,6 +25,15 @@ before any search), those agents move just ahead of it; when the traffic of high
 agents stops it, it moves to the top; an order already tried is replaced by a random one
 (the random restarts of the PP baselines of MAPF-LNS2). Urgent agents always keep the lead.
 Restarts are off by default because they break the battery order the paper requires.
+In classic PP (``avoid_starts=False``) the restarts stop when the agent that failed was the
+first of its order: agents not yet planned are no obstacles there, so it saw the least
+traffic any order can give it, and every other order only adds plans in its way. A complete
+planner (SIPP, A*) then fails in every order, and the restarts stop at once; the colony is
+not complete (its route may not fit between the traffic where another would), so it gets
+:data:`HOPELESS_COLONY` such failures. Measured on a jammed 1000-AGV floor (10 simulated
+minutes, pp-iac, deadlock resolutions with 20 restarts): the failed resolutions planned for
+165 s; stopping at the first such failure, 53 s, but 84 deadlocks were resolved instead of
+107 (the colony had found a route in later restarts); with three, 75 s and 119 resolved.
 """
 
 from __future__ import annotations
@@ -42,6 +51,10 @@ from numba import njit
 from planner.errors import NoPathError, ParameterError, PlanningFailed, PlanningInterrupted
 from planner.grid import Cell, Grid, _check_heading, _check_turn_steps, moves
 from planner.priority import PRIORITIES, priority_order
+
+#: classic PP with the colony: how often the first-planned agent may fail before the
+#: restarts stop (module docstring)
+HOPELESS_COLONY = 3
 from planner.reservations import Plan, ReservationTable
 from planner.sipp import sipp
 from planner.spacetime_astar import spacetime_astar
@@ -291,6 +304,7 @@ def prioritized_plan(grid: Grid, agents: Sequence[Agent], *,
     owner = {grid.index(a.start): a.id for a in agents}
     tried = {tuple(order)}
     used = 0
+    first_failed = 0
     while True:
         failed: int | None = None
         reason = ""
@@ -350,7 +364,10 @@ def prioritized_plan(grid: Grid, agents: Sequence[Agent], *,
                             seconds=time.perf_counter() - t_begin)
         table.restore(snapshot)
         out_of_time = deadline is not None and time.perf_counter() > deadline
-        if used >= restarts or out_of_time or len(agents) < 2:
+        if not avoid_starts and failed == order[0]:   # module docstring
+            first_failed += 1
+        hopeless = first_failed >= (HOPELESS_COLONY if planner == "iac" else 1)
+        if used >= restarts or out_of_time or len(agents) < 2 or hopeless:
             if used:
                 reason += f" (after {used} restart{'s' if used > 1 else ''})"
             return PPResult(False, tuple(order), {}, failed_agent=failed, reason=reason,

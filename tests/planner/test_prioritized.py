@@ -7,7 +7,7 @@ from hypothesis import given, settings, strategies as st
 
 from planner.errors import NoPathError, ParameterError, PlanningFailed, PlanningInterrupted
 from planner.grid import Grid, read_map
-from planner.prioritized import Agent, Plan, prioritized_plan
+from planner.prioritized import HOPELESS_COLONY, Agent, Plan, prioritized_plan
 from planner.reservations import ReservationTable
 from planner.validate import validate
 
@@ -75,6 +75,27 @@ def test_failure_names_the_agent_and_leaves_the_table_alone():
     res = prioritized_plan(g, [Agent(5, (1, 0), (5, 0), battery=0)], reservations=table,
                            commit=False)
     assert not res.solved and "occupied for good by parked agent 9" in res.reason
+
+
+@pytest.mark.parametrize("planner", ["sipp", "iac"])
+def test_classic_pp_stops_restarting_when_the_first_planned_agent_fails(planner):
+    # agent 5's goal is held for good by parked agent 9: planned second it fails, moved to
+    # the top it fails again with nothing of the batch in its way, so no order can help
+    # (a jammed 1000-AGV floor spent most of its resolution time in such restarts)
+    g = Grid.from_strings(["......", "......"])
+    table = ReservationTable(g)
+    table.park(9, (5, 0), from_time=0)
+    agents = [Agent(4, (0, 1), (3, 1), battery=1), Agent(5, (1, 0), (5, 0), battery=2)]
+    res = prioritized_plan(g, agents, reservations=table, restarts=20, avoid_starts=False,
+                           planner=planner, seed=0)
+    assert not res.solved and res.failed_agent == 5 and res.order[0] == 5
+    if planner == "sipp":
+        assert res.restarts == 1 and "after 1 restart" in res.reason
+    else:   # the colony may fail by chance: it gets HOPELESS_COLONY tries at the top
+        assert HOPELESS_COLONY <= res.restarts < 20
+    # revised PP goes on: there an agent planned first avoids the others' start cells
+    res = prioritized_plan(g, agents, reservations=table, restarts=20, planner=planner, seed=0)
+    assert not res.solved and res.restarts == 20
 
 
 def test_commit_false_and_time_limit():
