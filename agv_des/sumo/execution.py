@@ -35,7 +35,9 @@ of every AGV at once). Reservations are re-timed the same way before plans are m
 them (:mod:`agv_des.sim.traffic`), so a plan that passes a cell before a late AGV's new time
 is ordered before it there. Kept only if every pending event can still happen; a trial
 (:meth:`Dependencies.would_accept` with ``retimes``) checks new plans and re-timings together
-when the old plans of the re-planned AGVs would stand in the way of the re-timing.
+when the old plans of the re-planned AGVs would stand in the way of the re-timing. Every
+planning batch re-times all late AGVs at once with one check (:meth:`retime_many`), and
+re-times them one by one, each checked, only when they cannot all be kept.
 
 Plans are added while others execute: prioritized planning plans a new route against the
 reservations of AGVs under way, so its visits slot in by planned time between theirs. A
@@ -219,6 +221,33 @@ class Dependencies:
                 self._unordered.discard(id(v))
             return 0
         return passed
+
+    def retime_many(self, items: list[tuple[int, dict[int, float]]]) -> int:
+        """:meth:`retime` for several AGVs, in order, with one check of them all (every
+        batch re-times every late AGV, and on a jammed floor of 1000 AGVs one check per AGV
+        had been half the run). When the whole fails the check, each is re-timed and checked
+        on its own as :meth:`retime` does. Returns the number of AGVs whose visits moved
+        behind others."""
+        unordered = set(self._unordered)
+        undo: list = []
+        moved: list = []
+        starts: list[tuple[int, int]] = []
+        passed = 0
+        for agv, t_in in items:
+            u, m, p = self._retime(agv, t_in)
+            undo += u
+            moved += m
+            starts += [(agv, k) for k, _, _ in m]
+            passed += p > 0
+        if not passed or self._can_happen(starts, self._indexer()):
+            return passed
+        for cell, q, keys in reversed(undo):
+            self._queues[cell] = q
+            self._keys[cell] = keys
+        for _, v, t in moved:
+            v.t_in = t
+        self._unordered = unordered
+        return sum(self.retime(agv, t_in) > 0 for agv, t_in in items)
 
     def _retime(self, agv: int, t_in: dict[int, float]):
         """:meth:`retime` without the check: (undo, [(k, visit, old t_in)], visits passed)."""

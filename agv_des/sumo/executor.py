@@ -437,6 +437,7 @@ class PlanExecutor:
         now = self.time
         step = self.plan_step_s
         out = []
+        retimes: list[tuple[int, dict[int, float]]] = []
         for v in self._moving.values():
             if v.agv in leave_out or self._lateness(v, now) <= self.replan_after_s:
                 continue
@@ -461,16 +462,17 @@ class PlanExecutor:
                 times = {k: nodes[k].t_in + shift for k in range(j + 1, len(nodes))}
                 if not graph:
                     self._retime_after[v.agv] = times
-                elif self.graph.retime(v.agv, times):
-                    self.retimes += 1
+                else:
+                    retimes.append((v.agv, times))
+        if retimes:
+            self.retimes += self.graph.retime_many(retimes)
         return out
 
     def end_replan(self) -> None:
         """The re-planned routes are executed: re-time the late AGVs' graph visits that
         :meth:`late` held back (``graph=False``) now that the old plans are gone."""
-        for agv, times in self._retime_after.items():
-            if self.graph.retime(agv, times):
-                self.retimes += 1
+        if self._retime_after:
+            self.retimes += self.graph.retime_many(list(self._retime_after.items()))
         self._retime_after = {}
 
     # -- stalls ---------------------------------------------------------------------------

@@ -275,9 +275,14 @@ def _full_check(g: Dependencies, plans) -> bool:
     return trial.acyclic()
 
 
+def _orders(g: Dependencies):
+    """Every cell's pending visits (AGV, planned time), in order."""
+    return {c: [(v.agv, round(v.t_in, 9)) for v in q] for c, q in g._queues.items() if q}
+
+
 @pytest.mark.parametrize("seed", range(6))
 def test_the_incremental_check_agrees_with_kahn_over_every_event(seed):
-    """would_accept, retime and overtake look only at the events a change reaches; on
+    """would_accept, retime(_many) and overtake look only at the events a change reaches; on
     random plans, progress, lateness and overtakes of a small floor they must decide as the
     full check does."""
     import copy
@@ -291,6 +296,7 @@ def test_the_incremental_check_agrees_with_kahn_over_every_event(seed):
     t = 0.0
     decided = {True: 0, False: 0}
     decided_retime = {True: 0, False: 0}
+    decided_many = {True: 0, False: 0}
     for _ in range(120):
         t += 1.0
         agv = rng.randint(1, 4)
@@ -331,6 +337,21 @@ def test_the_incremental_check_agrees_with_kahn_over_every_event(seed):
             if not can:
                 assert passed == 0
             decided_retime[can] += 1
+        elif op < 0.92:  # several AGVs late at once: one check of them all
+            items = []
+            for a in rng.sample(range(1, 5), rng.randint(2, 4)):
+                vs = g._mine.get(a, [])
+                late_by = rng.random() * 6
+                items.append((a, {i: v.t_in + late_by for i, v in enumerate(vs)
+                                  if v is not None and not v.granted}))
+            together, apart = copy.deepcopy(g), copy.deepcopy(g)
+            for a, t_in in items:
+                together._retime(a, t_in)
+                apart.retime(a, t_in)
+            g.retime_many(items)
+            # all kept when they can run together, else each decided on its own
+            assert _orders(g) == _orders(together if together.acyclic() else apart)
+            decided_many[together.acyclic()] += 1
         else:            # an overtake, checked against the full check
             late = rng.randint(1, 4)
             before = _full_check(g, [])
@@ -341,7 +362,7 @@ def test_the_incremental_check_agrees_with_kahn_over_every_event(seed):
             assert g.acyclic()
         assert g.acyclic()
     assert decided[True] and decided[False]   # both answers were exercised
-    assert decided_retime[True]
+    assert decided_retime[True] and decided_many[True]
 
 
 # -- re-planning late AGVs (ExecutionSpec.replan) ----------------------------------------------
