@@ -57,7 +57,10 @@ from __future__ import annotations
 from bisect import bisect_right
 from dataclasses import dataclass, replace
 
-__all__ = ["Dependencies"]
+__all__ = ["Dependencies", "RETIME_ROUNDS"]
+
+#: rounds of :meth:`Dependencies.retime_many` that leave out the AGVs that cannot be re-timed
+RETIME_ROUNDS = 3
 
 Cell = tuple[int, int]
 
@@ -225,29 +228,39 @@ class Dependencies:
     def retime_many(self, items: list[tuple[int, dict[int, float]]]) -> int:
         """:meth:`retime` for several AGVs, in order, with one check of them all (every
         batch re-times every late AGV, and on a jammed floor of 1000 AGVs one check per AGV
-        had been half the run). When the whole fails the check, each is re-timed and checked
-        on its own as :meth:`retime` does. Returns the number of AGVs whose visits moved
-        behind others."""
+        had been half the run). When the whole fails the check, the AGVs of the events that
+        cannot happen are left out and the rest tried again, at most :data:`RETIME_ROUNDS`
+        times; those left out (or all, when the rounds run out) are then re-timed and
+        checked one by one, as :meth:`retime` does. Returns the number of AGVs whose visits
+        moved behind others."""
         unordered = set(self._unordered)
-        undo: list = []
-        moved: list = []
-        starts: list[tuple[int, int]] = []
-        passed = 0
-        for agv, t_in in items:
-            u, m, p = self._retime(agv, t_in)
-            undo += u
-            moved += m
-            starts += [(agv, k) for k, _, _ in m]
-            passed += p > 0
-        if not passed or self._can_happen(starts, self._indexer()):
-            return passed
-        for cell, q, keys in reversed(undo):
-            self._queues[cell] = q
-            self._keys[cell] = keys
-        for _, v, t in moved:
-            v.t_in = t
-        self._unordered = unordered
-        return sum(self.retime(agv, t_in) > 0 for agv, t_in in items)
+        apart: list[tuple[int, dict[int, float]]] = []   # left out: each checked alone
+        for _ in range(RETIME_ROUNDS):
+            undo: list = []
+            moved: list = []
+            starts: list[tuple[int, int]] = []
+            passed = 0
+            for agv, t_in in items:
+                u, m, p = self._retime(agv, t_in)
+                undo += u
+                moved += m
+                starts += [(agv, k) for k, _, _ in m]
+                passed += p > 0
+            stuck: set[int] = set()
+            if not passed or self._can_happen(starts, self._indexer(), stuck=stuck):
+                return passed + sum(self.retime(agv, t_in) > 0 for agv, t_in in apart)
+            for cell, q, keys in reversed(undo):
+                self._queues[cell] = q
+                self._keys[cell] = keys
+            for _, v, t in moved:
+                v.t_in = t
+            self._unordered = set(unordered)
+            left = [(agv, t_in) for agv, t_in in items if agv not in stuck]
+            if len(left) == len(items):
+                break
+            apart += [(agv, t_in) for agv, t_in in items if agv in stuck]
+            items = left
+        return sum(self.retime(agv, t_in) > 0 for agv, t_in in items + apart)
 
     def _retime(self, agv: int, t_in: dict[int, float]):
         """:meth:`retime` without the check: (undo, [(k, visit, old t_in)], visits passed)."""
@@ -325,7 +338,8 @@ class Dependencies:
             return got
         return index
 
-    def _can_happen(self, starts: list[tuple[int, int]], index) -> bool:
+    def _can_happen(self, starts: list[tuple[int, int]], index, *,
+                    stuck: set[int] | None = None) -> bool:
         """Can every event that depends on one of ``starts`` still happen, given that every
         other pending event can (the state before a change was checked)? Kahn's algorithm
         on the events reachable from ``starts``; an event they do not reach is unchanged.
@@ -335,7 +349,8 @@ class Dependencies:
         for the end of the visit ordered before its visit ``i`` in that cell, if another
         AGV's. A visit's place in its cell's order is looked up once per cell and call (on
         a jammed floor of 1000 AGVs a check reaches some 1700 events, and scanning the
-        queues for each had been most of the run)."""
+        queues for each had been most of the run). ``stuck``, when given, receives the AGVs
+        of the events that cannot happen."""
         queues, mine = self._queues, self._mine
         at: dict[int, int] = {}   # id(visit) -> its place in its cell's queue
 
@@ -395,6 +410,9 @@ class Dependencies:
                 indeg[m] -= 1
                 if indeg[m] == 0:
                     ready.append(m)
+        if stuck is not None and seen != len(indeg) - ends:
+            stuck.update(agv for (agv, j), d in indeg.items()
+                         if d > (j == len(mine.get(agv, ()))))
         return seen == len(indeg) - ends
 
     def acyclic(self) -> bool:

@@ -139,6 +139,23 @@ def test_a_retime_that_would_close_a_cycle_is_refused_and_a_trial_changes_nothin
     assert g.pending((1, 0)) == [1, 2]
 
 
+def test_late_agvs_retimed_together_leave_out_the_one_that_cannot_run():
+    g = Dependencies()
+    # AGV 1 behind 2's goal in (1, 0) would wait for good (as above): refused
+    g.place(1, (0, 0))
+    g.place(2, (3, 0))
+    g.plan(1, [(0, 0), (1, 0), (2, 0), (2, 1)], [0.0, 1.0, 2.0, 3.0])
+    g.plan(2, [(3, 0), (2, 0), (1, 0)], [0.0, 4.0, 5.0])
+    # AGV 3 late in a cell that AGV 4 passes later: it lets 4 go first
+    g.place(3, (0, 5))
+    g.place(4, (1, 6))
+    g.plan(3, [(0, 5), (1, 5), (2, 5)], [0.0, 1.0, 2.0])
+    g.plan(4, [(1, 6), (1, 5), (1, 4)], [0.0, 6.0, 7.0])
+    assert g.retime_many([(1, {1: 9.0, 2: 10.0, 3: 11.0}), (3, {1: 11.0, 2: 12.0})]) == 1
+    assert g.pending((1, 0)) == [1, 2] and g.pending((1, 5)) == [4, 3] and g.acyclic()
+    assert [v.t_in for v in g._mine[1][1:]] == [1.0, 2.0, 3.0]   # unchanged
+
+
 # -- in SUMO ----------------------------------------------------------------------------------
 def _scenario(tmp_path, **params):
     from agv_des.config import load_scenario
@@ -344,13 +361,14 @@ def test_the_incremental_check_agrees_with_kahn_over_every_event(seed):
                 late_by = rng.random() * 6
                 items.append((a, {i: v.t_in + late_by for i, v in enumerate(vs)
                                   if v is not None and not v.granted}))
-            together, apart = copy.deepcopy(g), copy.deepcopy(g)
+            together = copy.deepcopy(g)
             for a, t_in in items:
                 together._retime(a, t_in)
-                apart.retime(a, t_in)
             g.retime_many(items)
-            # all kept when they can run together, else each decided on its own
-            assert _orders(g) == _orders(together if together.acyclic() else apart)
+            # all kept when they can run together; else those that cannot are left out
+            if together.acyclic():
+                assert _orders(g) == _orders(together)
+            assert g.acyclic()
             decided_many[together.acyclic()] += 1
         else:            # an overtake, checked against the full check
             late = rng.randint(1, 4)
