@@ -20,6 +20,16 @@ def _traffic(env, grid, conflicts, **kw):
                    on_conflict=lambda k, a, d: conflicts.append((env.now, k, a, d)), **kw)
 
 
+def _floor(grid, cells):
+    """A Traffic on ``grid`` with AGVs placed at ``cells`` (agv -> cell), its conflicts."""
+    env = simpy.Environment()
+    conflicts: list = []
+    tr = _traffic(env, grid, conflicts)
+    for agv, cell in cells.items():
+        tr.place(agv, cell)
+    return env, conflicts, tr
+
+
 def _agv(env, tr, agv, goal, battery, results, attempts):
     while True:
         attempts[agv] = attempts.get(agv, 0) + 1
@@ -31,11 +41,7 @@ def _agv(env, tr, agv, goal, battery, results, attempts):
 
 
 def test_corridor_deadlock_is_detected_and_resolved():
-    env = simpy.Environment()
-    conflicts: list = []
-    tr = _traffic(env, CORRIDOR, conflicts)
-    tr.place(1, (3, 1))
-    tr.place(2, (5, 1))
+    env, conflicts, tr = _floor(CORRIDOR, {1: (3, 1), 2: (5, 1)})
     results: dict = {}
     attempts: dict = {}
     # facing each other, each goal behind the other: revised PP cannot plan either
@@ -78,11 +84,7 @@ def test_a_hopeless_deadlock_is_tried_again_less_and_less_often():
     # AGV 1's goal is held for good by AGV 2, which never moves: every resolution fails.
     # Its plain request goes on at every retry; resolutions back off to every RESOLVE_BACKOFF_MAX
     # failed requests. A jammed floor spent 40 % of its run retrying such groups.
-    env = simpy.Environment()
-    conflicts: list = []
-    tr = _traffic(env, CORRIDOR, conflicts)
-    tr.place(1, (0, 1))
-    tr.place(2, (8, 1))
+    env, conflicts, tr = _floor(CORRIDOR, {1: (0, 1), 2: (8, 1)})
     attempts: dict = {}
     env.process(_agv(env, tr, 1, (8, 1), 50.0, {}, attempts))
     period = 6.4               # a 5 s retry waits for the next 1.6 s planner step
@@ -99,12 +101,7 @@ def test_a_backing_off_deadlock_is_tried_at_once_when_its_surroundings_change():
     # as above, and at 60 s AGV 3 leaves its pocket for a corridor cell on AGV 1's path:
     # AGV 1's next failed request (its 11th) tries a resolution although not due until 17th
     grid = Grid.from_strings([".@@@.@@@.", ".........", ".@@@@@@@."], pitch=1.6)
-    env = simpy.Environment()
-    conflicts: list = []
-    tr = _traffic(env, grid, conflicts)
-    tr.place(1, (0, 1))
-    tr.place(2, (8, 1))
-    tr.place(3, (4, 0))
+    env, conflicts, tr = _floor(grid, {1: (0, 1), 2: (8, 1), 3: (4, 0)})
 
     def agv3():
         yield env.timeout(60.0)
@@ -121,11 +118,7 @@ def test_an_agv_that_gets_a_route_starts_its_back_off_again():
     # AGV 2 holds AGV 1's goal and moves on to (8, 0) at 100 s, where it stays for good;
     # AGV 1 drives to its goal and then asks for (8, 0): a new hopeless deadlock, tried at
     # the 2nd, 3rd and 5th failed request of its new streak, not where the old one stopped
-    env = simpy.Environment()
-    conflicts: list = []
-    tr = _traffic(env, CORRIDOR, conflicts)
-    tr.place(1, (0, 1))
-    tr.place(2, (8, 1))
+    env, conflicts, tr = _floor(CORRIDOR, {1: (0, 1), 2: (8, 1)})
     attempts: dict = {}
     first: dict = {}
     second: dict = {}
