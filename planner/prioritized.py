@@ -51,10 +51,6 @@ from numba import njit
 from planner.errors import NoPathError, ParameterError, PlanningFailed, PlanningInterrupted
 from planner.grid import Cell, Grid, _check_heading, _check_turn_steps, moves
 from planner.priority import PRIORITIES, priority_order
-
-#: classic PP with the colony: how often the first-planned agent may fail before the
-#: restarts stop (module docstring)
-HOPELESS_COLONY = 3
 from planner.reservations import Plan, ReservationTable
 from planner.sipp import sipp
 from planner.spacetime_astar import spacetime_astar
@@ -62,9 +58,13 @@ from planner.spacetime_astar import spacetime_astar
 if TYPE_CHECKING:
     from planner.pp_iac import ColonyCache
 
-__all__ = ["Agent", "PLANNERS", "PPResult", "Plan", "prioritized_plan"]
+__all__ = ["Agent", "HOPELESS_COLONY", "PLANNERS", "PPResult", "Plan", "prioritized_plan"]
 
 log = logging.getLogger(__name__)
+
+#: classic PP with the colony: how often the first-planned agent may fail before the
+#: restarts stop (module docstring)
+HOPELESS_COLONY = 3
 
 #: Single-agent planners usable as Best-traj, by name.
 PLANNERS: tuple[str, ...] = ("sipp", "astar", "iac")

@@ -55,6 +55,22 @@ simulated minutes, jammed by a demand over its packing stations' capacity): 2908
 resolutions failed, 270 AGVs tried up to 65 times each, 292 s of a 725 s run; a third of the
 132 that succeeded did so after ten or more failures, so a plain back-off (526 s) resolved
 fewer (83) and delivered fewer tasks (125 against 140).
+
+Late AGVs (``[execution] replan``): the executor knows which AGVs run more than
+``replan_after_s`` behind their plans; their reservations are stale (in the past), and a
+plan made against them would route AGVs into cells a late AGV still stands in. ``late``
+gives their remaining routes re-timed to where they really are (from the next step on, at
+the cell they stand at or are committed to, until they can move, then their planned route
+shifted by their lateness; a body halted between two nodes covers both cells), and every
+batch puts those into the table before it plans. Such plans are checked against the
+dependency graph in full (``accept`` with ``trust_order=False``): they are not ordered by
+the graph's planned times. :meth:`Traffic.replan` plans AGVs standing late at a node of
+their plans anew, from there to the same goal (the world's re-planning of late AGVs and
+their dependants).
+
+Stop requests: ``should_stop`` is passed to the planner, which raises
+:class:`planner.errors.PlanningInterrupted` within about 0.1 s of wall time; the world ends the
+run with its partial report.
 """
 
 from __future__ import annotations
@@ -76,7 +92,8 @@ from planner.pp_iac import ColonyCache
 from planner.prioritized import Agent, prioritized_plan
 from planner.reservations import Plan, ReservationTable
 
-__all__ = ["DEADLOCK_AFTER", "RESOLVE_BACKOFF_MAX", "RESOLVE_RESTARTS", "Route", "Traffic", "planned_waits"]
+__all__ = ["DEADLOCK_AFTER", "RESOLVE_BACKOFF_MAX", "RESOLVE_RESTARTS", "Route", "Traffic",
+           "planned_waits"]
 
 log = logging.getLogger(__name__)
 

@@ -36,8 +36,9 @@ them (:mod:`agv_des.sim.traffic`), so a plan that passes a cell before a late AG
 is ordered before it there. Kept only if every pending event can still happen; a trial
 (:meth:`Dependencies.would_accept` with ``retimes``) checks new plans and re-timings together
 when the old plans of the re-planned AGVs would stand in the way of the re-timing. Every
-planning batch re-times all late AGVs at once with one check (:meth:`retime_many`), and
-re-times them one by one, each checked, only when they cannot all be kept.
+planning batch re-times all late AGVs at once with one check (:meth:`retime_many`); when
+they cannot all be kept, the ones whose events cannot happen are left out and re-timed one
+by one, each checked.
 
 Plans are added while others execute: prioritized planning plans a new route against the
 reservations of AGVs under way, so its visits slot in by planned time between theirs. A
