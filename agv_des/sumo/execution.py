@@ -351,35 +351,23 @@ class Dependencies:
         AGV's. A visit's place in its cell's order is looked up once per cell and call (on
         a jammed floor of 1000 AGVs a check reaches some 1700 events, and scanning the
         queues for each had been most of the run). ``stuck``, when given, receives the AGVs
-        of the events that cannot happen."""
+        of the events that cannot happen.
+
+        Without ``stuck`` the same answer comes from a depth-first search that stops at the
+        first event found waiting for a plan's end or on a cycle (:meth:`_first_stuck`): on a
+        jammed floor nearly every re-timing is refused, and the search finds why long before
+        Kahn's algorithm would have visited every event the change reaches."""
+        place = self._placer()
+        if stuck is None:
+            return not self._first_stuck(starts, index, place)
         queues, mine = self._queues, self._mine
-        at: dict[int, int] = {}   # id(visit) -> its place in its cell's queue
-
-        def place(v: _Visit) -> int:
-            k = at.get(id(v))
-            if k is None:
-                for i, w in enumerate(queues[v.cell]):
-                    at[id(w)] = i
-                k = at[id(v)]
-            return k
-
         succ: dict[tuple[int, int], list[tuple[int, int]]] = {}
         stack = list(starts)
         while stack:
             n = stack.pop()
             if n in succ:
                 continue
-            agv, i = n
-            visits = mine.get(agv, ())
-            out = []
-            if i < len(visits) and visits[i] is not None and not visits[i].granted:
-                out.append((agv, i + 1))
-            if 0 < i <= len(visits) and visits[i - 1] is not None:
-                v = visits[i - 1]
-                q = queues[v.cell]
-                k = place(v) + 1
-                if k < len(q) and q[k].agv != agv and not q[k].granted:
-                    out.append(index(q[k]))
+            out = self._after(n, index, place)
             succ[n] = out
             stack.extend(out)
         indeg: dict[tuple[int, int], int] = {}
@@ -411,10 +399,88 @@ class Dependencies:
                 indeg[m] -= 1
                 if indeg[m] == 0:
                     ready.append(m)
-        if stuck is not None and seen != len(indeg) - ends:
+        if seen != len(indeg) - ends:
             stuck.update(agv for (agv, j), d in indeg.items()
                          if d > (j == len(mine.get(agv, ()))))
         return seen == len(indeg) - ends
+
+    def _placer(self):
+        """visit -> its place in its cell's queue, each queue scanned once per call."""
+        queues = self._queues
+        at: dict[int, int] = {}
+
+        def place(v: _Visit) -> int:
+            k = at.get(id(v))
+            if k is None:
+                for i, w in enumerate(queues[v.cell]):
+                    at[id(w)] = i
+                k = at[id(v)]
+            return k
+        return place
+
+    def _after(self, n: tuple[int, int], index, place) -> list[tuple[int, int]]:
+        """The events that wait for event ``n`` (see :meth:`_can_happen`): the AGV's next
+        event, and the entry of the visit ordered after ``n``'s ending visit in its cell."""
+        agv, i = n
+        visits = self._mine.get(agv, ())
+        out = []
+        if i < len(visits) and visits[i] is not None and not visits[i].granted:
+            out.append((agv, i + 1))
+        if 0 < i <= len(visits) and visits[i - 1] is not None:
+            v = visits[i - 1]
+            q = self._queues[v.cell]
+            k = place(v) + 1
+            if k < len(q) and q[k].agv != agv and not q[k].granted:
+                out.append(index(q[k]))
+        return out
+
+    def _first_stuck(self, starts: list[tuple[int, int]], index, place) -> bool:
+        """Is some event reachable from ``starts`` unable to happen? Exactly when one waits
+        for the end of another AGV's plan (its visit is queued right behind a goal) or the
+        events form a cycle: the two ways an event of :meth:`_can_happen` keeps a positive
+        in-degree. Depth first, with the three colours of cycle detection, stopping at the
+        first such event."""
+        queues, mine = self._queues, self._mine
+
+        def behind_goal(n: tuple[int, int]) -> bool:
+            agv, j = n
+            visits = mine.get(agv, ())
+            if j >= len(visits) or visits[j] is None or visits[j].granted:
+                return False
+            v = visits[j]
+            k = place(v)
+            if k == 0:
+                return False
+            w = queues[v.cell][k - 1]
+            if w.agv == agv:
+                return False
+            p_agv, p_i = index(w)
+            return p_i + 1 == len(mine.get(p_agv, ()))
+
+        colour: dict[tuple[int, int], int] = {}   # 1: on the search path, 2: done
+        for s in starts:
+            if s in colour:
+                continue
+            if behind_goal(s):
+                return True
+            colour[s] = 1
+            path = [(s, iter(self._after(s, index, place)))]
+            while path:
+                n, todo = path[-1]
+                m = next(todo, None)
+                if m is None:
+                    colour[n] = 2
+                    path.pop()
+                    continue
+                c = colour.get(m)
+                if c == 1:
+                    return True
+                if c is None:
+                    if behind_goal(m):
+                        return True
+                    colour[m] = 1
+                    path.append((m, iter(self._after(m, index, place))))
+        return False
 
     def acyclic(self) -> bool:
         """Can every pending event happen? (Kahn's algorithm over entries into cells: an

@@ -347,12 +347,11 @@ def test_the_incremental_check_agrees_with_kahn_over_every_event(seed):
             t_in = {i: v.t_in + late_by for i, v in enumerate(visits)
                     if v is not None and not v.granted}
             trial = copy.deepcopy(g)
-            trial._retime(agv, t_in)
+            would_pass = trial._retime(agv, t_in)[2]
             can = trial.acyclic()
             passed = g.retime(agv, t_in)
             assert g.acyclic()
-            if not can:
-                assert passed == 0
+            assert passed == (would_pass if can else 0)   # kept exactly when it can run
             decided_retime[can] += 1
         elif op < 0.92:  # several AGVs late at once: one check of them all
             items = []
@@ -381,6 +380,40 @@ def test_the_incremental_check_agrees_with_kahn_over_every_event(seed):
         assert g.acyclic()
     assert decided[True] and decided[False]   # both answers were exercised
     assert decided_retime[True] and decided_many[True]
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_depth_first_check_answers_as_kahn_does(seed):
+    """_can_happen without a stuck set searches depth first and stops at the first event
+    that cannot happen; with one it runs Kahn's algorithm. On random graphs (plans put in
+    unchecked, so cycles and visits behind goals are common) both give the same answer for
+    random starting events, and both answers occur."""
+    import random
+
+    rng = random.Random(seed)
+    cells = [(x, y) for x in range(4) for y in range(3)]
+    answers = {True: 0, False: 0}
+    for _ in range(60):
+        g = Dependencies()
+        for agv in range(1, 7):
+            g.place(agv, rng.choice(cells))
+        for agv in rng.sample(range(1, 7), rng.randint(2, 6)):
+            here = g._mine[agv][-1].cell
+            path = [here]
+            for _ in range(rng.randint(1, 5)):
+                x, y = path[-1]
+                path.append(rng.choice([c for c in cells if abs(c[0] - x) + abs(c[1] - y) == 1]))
+            times = [rng.random() * 10 for _ in path]
+            g.plan(agv, path, sorted(times))
+            if rng.random() < 0.3:   # some progress: the first move granted
+                g.grant(agv, 1)
+        events = [(agv, i) for agv, vs in g._mine.items() for i in range(1, len(vs) + 1)]
+        for _ in range(5):
+            starts = rng.sample(events, rng.randint(1, min(4, len(events))))
+            fast = g._can_happen(starts, g._indexer())
+            assert fast == g._can_happen(starts, g._indexer(), stuck=set())
+            answers[fast] += 1
+    assert answers[True] and answers[False]
 
 
 # -- re-planning late AGVs (ExecutionSpec.replan) ----------------------------------------------
