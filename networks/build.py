@@ -28,6 +28,20 @@ The cache
     additional file (that hash plus sites and vehicle type), with the sha256 of each output.
     An unchanged input set with intact outputs is returned without running netconvert; a
     changed vehicle type or site rewrites only the additional file.
+
+The store (``store=``)
+    A folder shared by every run on the machine (``agv_des.sumo.start`` passes
+    ``~/.cache/agv-des/networks``): one entry per network input hash, the ``.net.xml`` and
+    its stats with the file's sha256. A build whose ``out_dir`` has no valid network copies
+    the store's file instead of running netconvert (on the 100-AGV warehouse map that is
+    3.5 s of a 4.2 s start: the plain XML, netconvert and the read-back check), and a build
+    that did run netconvert puts its file there. The network is the same either way (same
+    inputs, same SUMO version; only netconvert's header comment, with its time and input
+    file names, is the first build's), so no answer changes; the copy is checked against
+    the entry's sha256. Entries
+    are written to a temporary name and renamed, so parallel runs (a sweep's workers) never
+    read half a file; a damaged entry is rebuilt; a store that cannot be written (read-only,
+    full) is skipped with a warning: it only saves time.
 """
 
 from __future__ import annotations
@@ -328,12 +342,15 @@ def _atomic_write_json(path: Path, data: dict) -> None:
 
 def build_network(grid: Grid, *, out_dir: str | os.PathLike[str], connectivity: int = 4,
                   sites: Sites | None = None, vtype: AgvType | None = None,
-                  cache: bool = True) -> BuiltNetwork:
+                  cache: bool = True,
+                  store: str | os.PathLike[str] | None = None) -> BuiltNetwork:
     """Build ``out_dir/<grid.name>.net.xml`` and ``.add.xml`` for ``grid`` at ``grid.pitch``.
 
     ``connectivity`` is 4 or 8 (diagonals never cut a blocked corner). ``sites`` default to
     none and ``vtype`` to :class:`AgvType` defaults. With ``cache`` an unchanged build is
     returned from ``out_dir`` (see the module docstring); without it everything is rebuilt.
+    ``store``: a folder of networks shared by every build (module docstring), used with
+    ``cache``.
 
     Raises :class:`EmptyNetworkError` for a grid without a free cell or without a move,
     :class:`~networks.errors.SitesError` for a site off the network,
@@ -371,9 +388,14 @@ def build_network(grid: Grid, *, out_dir: str | os.PathLike[str], connectivity: 
     old = _read_manifest(manifest_file) if cache else {}
 
     stats = _cached_stats(old, net_key, net_file)
+    entry = Path(store) / net_key if store is not None and cache else None
+    if stats is None and entry is not None:
+        stats = _from_store(entry, net_file)
     net_cached = stats is not None
     if stats is None:
         stats = _build_net(graph, grid, net_file)
+        if entry is not None:
+            _to_store(entry, net_file, stats)
     net_sha = _file_sha(net_file)
     add_cached = (net_cached and old.get("add_key") == add_key
                   and old.get("add_sha256") == _file_sha(add_file))
@@ -407,6 +429,59 @@ def _cached_stats(manifest: dict, net_key: str, net_file: Path) -> NetStats | No
         return None
 
 
+_STORE_NET = "net.xml"
+_STORE_MANIFEST = "build.json"
+
+
+def _from_store(entry: Path, net_file: Path) -> NetStats | None:
+    """Copy the store's network of this entry to ``net_file``; its stats, or None when the
+    entry is missing or damaged (its file not the one its manifest names)."""
+    manifest = _read_manifest(entry / _STORE_MANIFEST)
+    stored = entry / _STORE_NET
+    if not manifest or manifest.get("net_sha256") != _file_sha(stored):
+        return None
+    try:
+        stats = NetStats(**manifest["stats"])
+    except (KeyError, TypeError):
+        return None
+    tmp = net_file.with_name(f".{net_file.name}.{os.getpid()}.tmp")
+    try:
+        shutil.copyfile(stored, tmp)
+        os.replace(tmp, net_file)
+    except OSError as exc:   # the store vanished meanwhile: build instead
+        log.warning("network store %s: cannot copy (%s); building the network", entry, exc)
+        tmp.unlink(missing_ok=True)
+        return None
+    if _file_sha(net_file) != manifest["net_sha256"]:   # replaced while being copied
+        return None
+    log.info("network %s copied from the store %s", net_file.name, entry)
+    return stats
+
+
+def _to_store(entry: Path, net_file: Path, stats: NetStats) -> None:
+    """Put a freshly built network into the store (temporary name, then renamed); a store
+    that cannot be written is skipped with a warning."""
+    tmp = entry / f".{_STORE_NET}.{os.getpid()}.tmp"
+    try:
+        entry.mkdir(parents=True, exist_ok=True)
+        for name in os.listdir(entry):   # what a killed writer left
+            m = re.fullmatch(r"\.(?:net\.xml|build\.json)\.(\d+)\.(?:.+\.)?tmp", name)
+            if m and not _pid_alive(int(m.group(1))):
+                (entry / name).unlink(missing_ok=True)
+        shutil.copyfile(net_file, tmp)
+        os.replace(tmp, entry / _STORE_NET)
+        _atomic_write_json(entry / _STORE_MANIFEST, {
+            "net_sha256": _file_sha(entry / _STORE_NET), "stats": stats.__dict__,
+            "sumo": _sumo_version(), "format": FORMAT_VERSION})
+    except OSError as exc:
+        log.warning("network store %s: not written (%s); runs will build this network "
+                    "again", entry, exc)
+        try:
+            tmp.unlink(missing_ok=True)
+        except OSError:
+            pass
+
+
 def _build_net(graph: GridGraph, grid: Grid, net_file: Path) -> NetStats:
     work = Path(tempfile.mkdtemp(dir=net_file.parent, prefix=f".{grid.name}-build-{os.getpid()}-"))
     try:
@@ -427,6 +502,7 @@ def _leftover_patterns(name: str) -> tuple[re.Pattern[str], ...]:
     n = re.escape(name)
     return (re.compile(rf"\.{n}-build-(\d+)-.+"),                      # netconvert's work dir
             re.compile(rf"\.{n}\.add\.xml\.(\d+)\.tmp"),                 # additional file
+            re.compile(rf"\.{n}\.net\.xml\.(\d+)\.tmp"),                 # copy from the store
             re.compile(rf"\.{n}\.build\.json\.(\d+)\..+\.tmp"))          # manifest
 
 

@@ -1,4 +1,8 @@
-"""Starting SUMO for a scenario: its network built (cached) by :mod:`networks`, then the bridge."""
+"""Starting SUMO for a scenario: its network built (cached) by :mod:`networks`, then the bridge.
+
+Networks are kept in a store shared by every run on the machine (:func:`network_store`), so
+the second run of a map, and every run of a sweep after the first, copies its network instead
+of running netconvert (same bytes: :mod:`networks.build`)."""
 
 from __future__ import annotations
 
@@ -10,7 +14,20 @@ from networks import AgvType, build_network
 from networks.ids import edge_id
 from planner.grid import Cell
 
-__all__ = ["start_sumo"]
+__all__ = ["start_sumo", "network_store", "STORE_ENV"]
+
+#: environment variable naming the network store's folder; ``off`` (or empty) disables it
+STORE_ENV = "AGV_DES_NET_STORE"
+
+
+def network_store() -> str | None:
+    """The folder of the shared network store: ``$AGV_DES_NET_STORE`` when set (``off`` or
+    empty: no store), else ``$XDG_CACHE_HOME/agv-des/networks`` (``~/.cache`` by default)."""
+    value = os.environ.get(STORE_ENV)
+    if value is not None:
+        return None if value.strip().lower() in ("", "off") else value
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "agv-des", "networks")
 
 
 def start_sumo(scenario, out_dir: str, *, gui: bool = False, seed: int = 0,
@@ -23,7 +40,8 @@ def start_sumo(scenario, out_dir: str, *, gui: bool = False, seed: int = 0,
                     accel_mps2=f.accel_mps2, decel_mps2=f.decel_mps2)
     sites = network_sites(scenario.stations, scenario.chargers, scenario.depots)
     net = build_network(grid, connectivity=scenario.connectivity,
-                        out_dir=os.path.join(out_dir, "net"), sites=sites, vtype=vtype, cache=True)
+                        out_dir=os.path.join(out_dir, "net"), sites=sites, vtype=vtype, cache=True,
+                        store=network_store())
     nbr, _ = grid.neighbor_table(scenario.connectivity)
     edges: dict[tuple[Cell, Cell], str] = {}
     for i in range(nbr.shape[0]):

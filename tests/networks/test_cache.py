@@ -103,3 +103,81 @@ def test_leftovers_of_a_killed_build_are_removed_by_the_next(tmp_path):
     assert not half.exists() and not any(p.exists() for p in stale)
     assert live.exists() and other.exists()
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".shop") and p != live]
+
+
+# -- the store shared by runs (module docstring of networks.build) ----------------------------
+def _network(path) -> str:
+    """A net file without netconvert's header comment (its time and input file names)."""
+    return path.read_text().split("-->", 1)[1]
+
+
+def test_a_second_folder_copies_the_stores_network_instead_of_running_netconvert(
+        tmp_path, count_netconvert):
+    grid = Grid.from_strings(ROWS, name="shop")
+    store = tmp_path / "store"
+    first = build_network(grid, out_dir=tmp_path / "a", store=store)
+    second = build_network(grid, out_dir=tmp_path / "b", store=store)
+    assert len(count_netconvert) == 1
+    assert (first.from_cache, second.from_cache) == (False, True)
+    assert second.net_file.read_bytes() == first.net_file.read_bytes()
+    assert (second.nodes, second.edges, second.connections, second.lane_length_m) == (
+        first.nodes, first.edges, first.connections, first.lane_length_m)
+    other = Grid.from_strings(["....", "..@.", "...."], name="shop")   # other cells: built
+    assert not build_network(other, out_dir=tmp_path / "c", store=store).from_cache
+    assert not build_network(grid, out_dir=tmp_path / "d", store=store, cache=False).from_cache
+    assert len(count_netconvert) == 3
+    assert not [p for p in store.rglob(".*")], "temporary files left in the store"
+
+
+def test_a_damaged_store_entry_is_rebuilt_and_replaced(tmp_path, count_netconvert):
+    grid = Grid.from_strings(ROWS, name="shop")
+    store = tmp_path / "store"
+    first = build_network(grid, out_dir=tmp_path / "a", store=store)
+    (stored,) = store.glob("*/net.xml")
+    stored.write_text(stored.read_text()[:100])   # cut short
+    again = build_network(grid, out_dir=tmp_path / "b", store=store)
+    assert not again.from_cache and len(count_netconvert) == 2
+    assert _network(again.net_file) == _network(first.net_file)
+    assert stored.read_bytes() == again.net_file.read_bytes()
+    assert build_network(grid, out_dir=tmp_path / "c", store=store).from_cache
+    assert len(count_netconvert) == 2
+
+
+def test_a_store_that_cannot_be_written_is_skipped_with_a_warning(tmp_path, caplog):
+    grid = Grid.from_strings(ROWS, name="shop")
+    blocker = tmp_path / "store"
+    blocker.write_text("a file, not a folder")
+    net = build_network(grid, out_dir=tmp_path / "a", store=blocker)
+    assert net.net_file.exists() and not net.from_cache
+    assert any("network store" in r.getMessage() and "not written" in r.getMessage()
+               for r in caplog.records)
+
+
+def test_what_a_killed_writer_left_in_the_store_is_removed(tmp_path):
+    grid = Grid.from_strings(ROWS, name="shop")
+    store = tmp_path / "store"
+    build_network(grid, out_dir=tmp_path / "a", store=store)
+    (entry,) = store.iterdir()
+    dead = 2**22 + 12345
+    stale = [entry / f".net.xml.{dead}.tmp", entry / f".build.json.{dead}.ab12.tmp"]
+    for p in stale:
+        p.write_text("half")
+    (entry / "net.xml").unlink()   # forces a build, which writes the entry again
+    build_network(grid, out_dir=tmp_path / "b", store=store)
+    assert not any(p.exists() for p in stale) and (entry / "net.xml").exists()
+
+
+def test_the_store_folder_comes_from_the_environment(monkeypatch, tmp_path):
+    from agv_des.sumo.start import STORE_ENV, network_store
+
+    monkeypatch.setenv(STORE_ENV, str(tmp_path / "s"))
+    assert network_store() == str(tmp_path / "s")
+    for off in ("off", "", "OFF "):
+        monkeypatch.setenv(STORE_ENV, off)
+        assert network_store() is None
+    monkeypatch.delenv(STORE_ENV)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert network_store() == str(tmp_path / "xdg" / "agv-des" / "networks")
+    monkeypatch.delenv("XDG_CACHE_HOME")
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    assert network_store() == str(tmp_path / "home" / ".cache" / "agv-des" / "networks")
