@@ -39,6 +39,21 @@ every step against the table; the validator confirms it in the tests) but not op
 route ignores time and repairs are local. Failure raises
 :class:`~planner.errors.NoPathError` with the reason.
 
+When the loop gives up (``attempts`` routes could not be timed, the conflict points cut the
+map, or a conflict point is the start or goal) the paper says no more. ``fallback=True``
+(the simulation's default, ``[planner] fallback`` of a scenario) then returns SIPP's plan on
+the whole map, the AGV's avoided cells still avoided, and fails only when that finds none
+either; each such plan is counted in the cache's ``stats["fallbacks"]``. Why: the colony's
+route and a one-cell corridor around it are a small part of the floor, so on a crowded floor
+the loop often fails where a conflict-free plan exists, and the AGV then stood still until
+its next try. Measured on a jammed 1000-AGV floor (10 simulated minutes): 23 495 of 57 536
+colony plans failed that way, and SIPP on the whole map found a plan for 22 931 of them; the
+failed batches, their restarts and the deadlock resolutions they caused were half the run
+(with the fallback 303.6 s -> 226.5 s, planning 160.6 s -> 23.9 s, 139 tasks delivered
+instead of 133). On the shipped factory_20 (2 h) and warehouse_100 (1 h) floors the loop never
+gave up, so nothing changes there. ``fallback=False`` keeps the paper's loop alone (the
+planner benchmarks).
+
 A simulation plans thousands of routes on one map, mostly between the same few sites. A
 :class:`ColonyCache`, created once per simulation and passed as ``colony_cache=``, keeps
 what one call can hand to the next (see its docstring): the move tables and eta per goal,
@@ -112,7 +127,7 @@ class ColonyCache:
     costs two arrays of cells x moves floats, 0.6 MB on a 161 x 63 warehouse 4-connected),
     four routes are kept per (start, goal). The state depends only on the sequence of calls, so
     the same seeds and calls give the same plans. ``stats`` counts colony runs, reused
-    routes and colony iterations.
+    routes, colony iterations and the plans of the SIPP fallback (``pp_iac(fallback=True)``).
 
     >>> from planner import Agent, Grid, ReservationTable, prioritized_plan
     >>> from planner.pp_iac import ColonyCache
@@ -146,7 +161,7 @@ class ColonyCache:
         self._pheromone: OrderedDict[tuple, object] = OrderedDict()
         self._routes: OrderedDict[tuple, list[tuple[np.ndarray, tuple[Cell, ...]]]] = OrderedDict()
         self._params: dict[tuple, tuple] = {}
-        self.stats = {"colonies": 0, "reused": 0, "iterations": 0}
+        self.stats = {"colonies": 0, "reused": 0, "iterations": 0, "fallbacks": 0}
 
     def __repr__(self) -> str:
         return (f"ColonyCache({self.grid.name}, goals={len(self._pheromone)}, "
@@ -285,7 +300,7 @@ def pp_iac(grid: Grid, start: Cell, goal: Cell, *, reservations: ReservationTabl
            max_wait: int | None = 0, corridor: int = 1, deadline: float | None = None,
            should_stop: Callable[[], bool] | None = None,
            colony_cache: ColonyCache | None = None, heading: int | None = None,
-           turn_steps: int = 0, **colony: object) -> Plan:
+           turn_steps: int = 0, fallback: bool = False, **colony: object) -> Plan:
     """A conflict-free plan from an IAC route repaired by waits and obstacles (module doc).
 
     ``attempts`` bounds the IAC routes tried, ``max_wait`` the steps of waiting and side
@@ -298,7 +313,8 @@ def pp_iac(grid: Grid, start: Cell, goal: Cell, *, reservations: ReservationTabl
     :class:`~planner.errors.PlanningInterrupted`. ``colony_cache``: a :class:`ColonyCache`
     of this grid, kept across calls (None: every call starts from scratch). ``heading`` and
     ``turn_steps``: the start heading and the steps of a 90 degree turn in place, as for
-    :func:`planner.sipp.sipp` (0: omnidirectional).
+    :func:`planner.sipp.sipp` (0: omnidirectional). ``fallback``: SIPP on the whole map when
+    the loop gives up (module docstring).
 
     >>> from planner import Grid
     >>> from planner.validate import validate
@@ -325,6 +341,8 @@ def pp_iac(grid: Grid, start: Cell, goal: Cell, *, reservations: ReservationTabl
                              f"got {type(colony_cache).__name__}")
     if colony_cache is not None and colony_cache.grid is not grid:
         raise ParameterError("colony_cache: the cache belongs to another grid")
+    if not isinstance(fallback, bool):
+        raise ParameterError(f"fallback: expected True or False, got {fallback!r}")
     table, start, goal, t0 = check_request(grid, start, goal, reservations, start_time,
                                            connectivity)
     turn_steps = _check_turn_steps(turn_steps)
@@ -350,9 +368,11 @@ def pp_iac(grid: Grid, start: Cell, goal: Cell, *, reservations: ReservationTabl
     obstacles: list[Cell] = []
     best: Plan | None = None
     why = ""
+    out_of_time = False
     for attempt in range(attempts):
         if deadline is not None and time.perf_counter() > deadline:
             why = "time limit reached"
+            out_of_time = True
             break
         if should_stop is not None and should_stop():
             raise PlanningInterrupted(f"agent {agent}: pp-iac interrupted by a stop request "
@@ -404,6 +424,17 @@ def pp_iac(grid: Grid, start: Cell, goal: Cell, *, reservations: ReservationTabl
         why = f"no conflict-free timing of the IAC route after {attempts} attempts (obstacles {obstacles})"
     if best is not None:
         return best
+    if fallback and not out_of_time:
+        try:
+            plan = sipp(grid, start, goal, reservations=table, agent=agent, start_time=t0,
+                        connectivity=connectivity, avoid=mask, heading=heading,
+                        turn_steps=turn_steps)
+        except NoPathError:
+            why += "; SIPP on the whole map found none either"
+        else:
+            if colony_cache is not None:
+                colony_cache.stats["fallbacks"] += 1
+            return plan
     raise fail("none", why)
 
 

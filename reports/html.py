@@ -85,6 +85,7 @@ _LABELS = {
     "stalls": "Stalled AGVs", "stall_s": "Stalled (time)", "overtakes": "Overtakes",
     "conflicts_other": "Other conflicts", "planner_calls": "Planner calls",
     "planner_seconds": "Planner CPU time", "wall_seconds": "Wall time",
+    "planner_fallbacks": "Plans from the SIPP fallback",
     "complete": "Complete", "reason": "Reason",
 }
 
@@ -108,7 +109,7 @@ _GROUPS: tuple[tuple[str, tuple[str, ...]], ...] = (
                             "execution_wait_s", "stalls", "stall_s", "overtakes",
                             "conflicts_other")),
     ("Run", ("fleet_size", "shift_hours", "warmup_h", "complete", "reason",
-             "planner_calls", "planner_seconds", "wall_seconds")),
+             "planner_calls", "planner_fallbacks", "planner_seconds", "wall_seconds")),
 )
 _IDENTITY = ("scenario", "seed", "version", "scenario_hash", "planner")
 

@@ -166,6 +166,8 @@ class RunLog:
     replans: int = 0
     planner_calls: int = 0
     planner_seconds: float = 0.0
+    #: pp-iac plans that came from its SIPP fallback (``planner.pp_iac``, ``fallback=True``)
+    planner_fallbacks: int = 0
     wall_seconds: float = 0.0
     complete: bool = True
     reason: str = ""

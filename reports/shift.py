@@ -330,6 +330,7 @@ def _summary(log: RunLog, vehicles: list[dict[str, object]], events: list[dict[s
                                   / (points * max(end, 1e-9))) if points else math.nan,
     })
     row.update(conflict_counts(log))
+    row["planner_fallbacks"] = log.planner_fallbacks   # added with the SIPP fallback of pp-iac
     return row
 
 

@@ -307,7 +307,9 @@ class PlannerSpec(_Spec):
     re-plans of pp-iac's conflict loop (Section 2.2): these five only matter for pp-iac.
     ``restarts`` bounds the retries of a failed batch with another priority order
     (``planner.prioritized.prioritized_plan``). ``seed_offset`` picks the planner's random
-    stream independently of the task stream.
+    stream independently of the task stream. ``fallback`` (pp-iac): when the paper's conflict
+    loop gives up, the AGV takes SIPP's plan on the whole map instead of waiting for its next
+    try (:mod:`planner.pp_iac`; counted as ``planner_fallbacks`` in ``summary.csv``).
     """
 
     name: str = _f(_Choice(PLANNERS), "pp-iac")
@@ -319,19 +321,21 @@ class PlannerSpec(_Spec):
     max_attempts: int = _f(_Int(1, 1000), 5)
     restarts: int = _f(_Int(0, 1000), 2)
     seed_offset: int = _f(_Int(0, 2**32 - 1), 0)
+    fallback: bool = _f(_Bool(), True)
 
     def options(self, name: str | None = None) -> dict[str, object]:
         """Keyword options of ``prioritized_plan`` for planner ``name`` (default ``self.name``).
 
         ``restarts`` for both planners; the colony options (ants, iterations, alpha, beta,
-        rho) and ``attempts`` (``max_attempts``: conflict-resolution rounds of
-        :func:`planner.pp_iac.pp_iac`) for pp-iac only.
+        rho), ``attempts`` (``max_attempts``: conflict-resolution rounds of
+        :func:`planner.pp_iac.pp_iac`) and ``fallback`` for pp-iac only.
         """
         name = self.name if name is None else name
         out: dict[str, object] = {"restarts": self.restarts}
         if uses_colony(name):
             out.update(ants=self.ants, iterations=self.iterations, alpha=self.alpha,
-                       beta=self.beta, rho=self.rho, attempts=self.max_attempts)
+                       beta=self.beta, rho=self.rho, attempts=self.max_attempts,
+                       fallback=self.fallback)
         return out
 
 

@@ -417,6 +417,8 @@ class World:
             self.abort(f"internal error: {type(exc).__name__}" + (f": {text}" if text else ""))
         finally:
             self.log.wall_seconds = time.perf_counter() - t0
+            cache = self.traffic.colony_cache
+            self.log.planner_fallbacks = cache.stats["fallbacks"] if cache is not None else 0
         self._finish(env.now if self._abort_reason is not None else end)
         return self.log
 

@@ -40,6 +40,33 @@ def test_corridor_the_lower_agv_steps_aside_into_the_pocket():
         pp_iac(g, (5, 0), (0, 0), reservations=table, agent=2, seed=1, corridor=0, **FAST)
 
 
+def test_when_the_loop_gives_up_the_fallback_takes_sipps_plan_on_the_whole_map():
+    """corridor=0: the colony's route alone leaves no room to give way, so the paper's loop
+    fails; with fallback=True SIPP on the whole map steps aside into the pocket, the plan
+    is valid and counted; where SIPP finds nothing either the call still fails."""
+    g = Grid.from_strings([".......", "@@@.@@@"])
+    table = ReservationTable(g)
+    high = Plan(1, 0, [(x, 0) for x in range(7)])
+    table.reserve(high)
+    cache = ColonyCache(g)
+    with pytest.raises(NoPathError):
+        pp_iac(g, (5, 0), (0, 0), reservations=table, agent=2, seed=1, corridor=0,
+               colony_cache=cache, **FAST)
+    assert cache.stats["fallbacks"] == 0
+    low = pp_iac(g, (5, 0), (0, 0), reservations=table, agent=2, seed=1, corridor=0,
+                 colony_cache=cache, fallback=True, **FAST)
+    assert (3, 1) in low.cells and cache.stats["fallbacks"] == 1
+    validate(g, [high, low])
+    pocketless = Grid.from_strings([".......", "@@@@@@@"])
+    table = ReservationTable(pocketless)
+    table.reserve(high)
+    with pytest.raises(NoPathError, match="SIPP on the whole map found none either"):
+        pp_iac(pocketless, (5, 0), (0, 0), reservations=table, agent=2, seed=1,
+               fallback=True, **FAST)
+    with pytest.raises(ParameterError, match="fallback"):
+        pp_iac(g, (5, 0), (0, 0), fallback=1, **FAST)
+
+
 def test_a_conflict_point_becomes_an_obstacle_and_the_route_changes():
     g = Grid.from_strings([".....", ".....", "....."])
     table = ReservationTable(g)
@@ -249,7 +276,8 @@ def test_cache_routes_are_never_longer_than_the_colony_alone(warm_start):
             assert path_length(route) <= full.length + 1e-9
             assert path_length(route) == pytest.approx(astar(grid, a, b).length)
         # the first route is optimal and stays legal: the next two calls reuse it
-        assert cache.stats == {"colonies": 1, "reused": 2, "iterations": cache.stats["iterations"]}
+        assert cache.stats == {"colonies": 1, "reused": 2, "iterations": cache.stats["iterations"],
+                               "fallbacks": 0}
 
 
 @settings(max_examples=60, deadline=None)
