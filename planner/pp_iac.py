@@ -49,10 +49,13 @@ the loop often fails where a conflict-free plan exists, and the AGV then stood s
 its next try. Measured on a jammed 1000-AGV floor (10 simulated minutes): 23 495 of 57 536
 colony plans failed that way, and SIPP on the whole map found a plan for 22 931 of them; the
 failed batches, their restarts and the deadlock resolutions they caused were half the run
-(with the fallback 303.6 s -> 226.5 s, planning 160.6 s -> 23.9 s, 139 tasks delivered
+(with the fallback 303.6 s -> 215.7 s, planning 160.6 s -> 24.6 s, 139 tasks delivered
 instead of 133). On the shipped factory_20 (2 h) and warehouse_100 (1 h) floors the loop never
-gave up, so nothing changes there. ``fallback=False`` keeps the paper's loop alone (the
-planner benchmarks).
+gave up, so nothing changes there; in warehouse_100's 8 h it gave up 15 times (6768 tasks
+delivered against 6770 without the fallback, whose 14 failed plans waited for a retry). The
+loop alone leaves the corridor fixture of the tests deadlocked for its whole shift (0 of 2
+tasks; 2 with the fallback, as with pp-sipp). ``fallback=False`` keeps the paper's loop alone
+(the planner benchmarks).
 
 A simulation plans thousands of routes on one map, mostly between the same few sites. A
 :class:`ColonyCache`, created once per simulation and passed as ``colony_cache=``, keeps
