@@ -309,7 +309,7 @@ class PlannerSpec(_Spec):
     (``planner.prioritized.prioritized_plan``). ``seed_offset`` picks the planner's random
     stream independently of the task stream. ``fallback`` (pp-iac): when the paper's conflict
     loop gives up, the AGV takes SIPP's plan on the whole map instead of waiting for its next
-    try (:mod:`planner.pp_iac`; counted as ``planner_fallbacks`` in ``summary.csv``).
+    try (:mod:`planner.pp_iac`; counted as ``planner_fallbacks`` in ``shift_summary.csv``).
     """
 
     name: str = _f(_Choice(PLANNERS), "pp-iac")
