@@ -165,6 +165,7 @@ class ColonyCache:
         self._routes: OrderedDict[tuple, list[tuple[np.ndarray, tuple[Cell, ...]]]] = OrderedDict()
         self._params: dict[tuple, tuple] = {}
         self.stats = {"colonies": 0, "reused": 0, "iterations": 0, "fallbacks": 0}
+        self._cells: list[Cell] | None = None   # (x, y) by flat index, built on first use
 
     def __repr__(self) -> str:
         return (f"ColonyCache({self.grid.name}, goals={len(self._pheromone)}, "
@@ -236,9 +237,22 @@ class ColonyCache:
         self.stats["iterations"] += len(result.history_best)
         if self.reuse:
             flat = _flat(grid, result.cells)
+            cells = self._shared(flat)
             kept = self._lru(self._routes, pair, list, 16 * self.max_goals)
-            kept[:] = [(flat, result.cells)] + [r for r in kept if r[1] != result.cells][:3]
+            kept[:] = [(flat, cells)] + [r for r in kept if r[1] != cells][:3]
         return result.cells
+
+    def _shared(self, flat: np.ndarray) -> tuple[Cell, ...]:
+        """The route's cells as one shared ``(x, y)`` object per grid cell: the kept routes
+        (up to four for each of ``16 * max_goals`` pairs) then cost 8 bytes a cell instead of
+        a tuple of their own (64 bytes). On warehouse_100 the routes kept grew by some 350
+        pairs an hour until the bound, and were what grew the run's memory most after its
+        task records."""
+        if self._cells is None:
+            g = self.grid
+            self._cells = [(x, y) for y in range(g.height) for x in range(g.width)]
+        cells = self._cells
+        return tuple(cells[i] for i in flat.tolist())
 
 
 def _flat(grid: Grid, cells: tuple[Cell, ...]) -> np.ndarray:

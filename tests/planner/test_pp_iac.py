@@ -237,6 +237,19 @@ def test_cache_same_seed_same_sequence_same_plans():
     assert a == b
 
 
+def test_kept_routes_share_one_object_per_cell():
+    """The routes kept for reuse hold the grid's shared (x, y) objects, not copies of their
+    own, and still equal the colony's routes; the plans are the same as before (above)."""
+    g = read_map(MAPS / "factory_large.map")
+    cache = ColonyCache(g)
+    _dispatch(g, cache, batches=10)
+    kept = [(flat, cells) for routes in cache._routes.values() for flat, cells in routes]
+    assert len(kept) > 5
+    for flat, cells in kept:
+        assert cells == tuple(g.cell(int(i)) for i in flat)
+        assert all(c is cache._cells[int(i)] for c, i in zip(cells, flat))
+
+
 def test_cache_with_everything_off_plans_as_without_a_cache():
     """The cache's own map (the grid's move table patched around the avoided cells) and its
     tables are exactly what a call without it builds: same plans, call for call."""
