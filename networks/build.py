@@ -38,10 +38,9 @@ The store (``store=``)
     that did run netconvert puts its file there. The network is the same either way (same
     inputs, same SUMO version; only netconvert's header comment, with its time and input
     file names, is the first build's), so no answer changes; the copy is checked against
-    the entry's sha256. Entries
-    are written to a temporary name and renamed, so parallel runs (a sweep's workers) never
-    read half a file; a damaged entry is rebuilt; a store that cannot be written (read-only,
-    full) is skipped with a warning: it only saves time.
+    the entry's sha256. Entries are written to a temporary name and renamed, so parallel
+    runs (a sweep's workers) never read half a file; a damaged entry is rebuilt; a store
+    that cannot be written (read-only, full) is skipped with a warning: it only saves time.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 Networks are kept in a store shared by every run on the machine (:func:`network_store`), so
 the second run of a map, and every run of a sweep after the first, copies its network instead
-of running netconvert (same bytes: :mod:`networks.build`)."""
+of running netconvert (the same network: :mod:`networks.build`)."""
 
 from __future__ import annotations
 
