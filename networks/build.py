@@ -436,8 +436,7 @@ def _from_store(entry: Path, net_file: Path) -> NetStats | None:
     """Copy the store's network of this entry to ``net_file``; its stats, or None when the
     entry is missing or damaged (its file not the one its manifest names)."""
     manifest = _read_manifest(entry / _STORE_MANIFEST)
-    stored = entry / _STORE_NET
-    if not manifest or manifest.get("net_sha256") != _file_sha(stored):
+    if not manifest or not (entry / _STORE_NET).exists():
         return None
     try:
         stats = NetStats(**manifest["stats"])
@@ -445,13 +444,15 @@ def _from_store(entry: Path, net_file: Path) -> NetStats | None:
         return None
     tmp = net_file.with_name(f".{net_file.name}.{os.getpid()}.tmp")
     try:
-        shutil.copyfile(stored, tmp)
+        shutil.copyfile(entry / _STORE_NET, tmp)
+        # the copy itself is checked: a damaged entry, or one replaced while being copied
+        if _file_sha(tmp) != manifest.get("net_sha256"):
+            tmp.unlink()
+            return None
         os.replace(tmp, net_file)
     except OSError as exc:   # the store vanished meanwhile: build instead
         log.warning("network store %s: cannot copy (%s); building the network", entry, exc)
         tmp.unlink(missing_ok=True)
-        return None
-    if _file_sha(net_file) != manifest["net_sha256"]:   # replaced while being copied
         return None
     log.info("network %s copied from the store %s", net_file.name, entry)
     return stats

@@ -360,7 +360,7 @@ class Dependencies:
         place = self._placer()
         if stuck is None:
             return not self._first_stuck(starts, index, place)
-        queues, mine = self._queues, self._mine
+        mine = self._mine
         succ: dict[tuple[int, int], list[tuple[int, int]]] = {}
         stack = list(starts)
         while stack:
@@ -379,15 +379,9 @@ class Dependencies:
             d = never = int(j == len(visits))
             if 0 < j <= len(visits) and visits[j - 1] is not None and not visits[j - 1].granted:
                 d += (agv, j - 1) in succ
-            if j < len(visits) and visits[j] is not None and not visits[j].granted:
-                v = visits[j]
-                k = place(v)
-                if k > 0:
-                    w = queues[v.cell][k - 1]
-                    if w.agv != agv:
-                        p_agv, p_i = index(w)
-                        p = (p_agv, p_i + 1)
-                        d += p in succ or p_i + 1 == len(mine.get(p_agv, ()))
+            p = self._before(n, index, place)
+            if p is not None:
+                d += p in succ or p[1] == len(mine.get(p[0], ()))
             indeg[n] = d
             ends += never
         ready = [n for n, d in indeg.items() if d == 0]
@@ -434,28 +428,34 @@ class Dependencies:
                 out.append(index(q[k]))
         return out
 
+    def _before(self, n: tuple[int, int], index, place) -> tuple[int, int] | None:
+        """The event that event ``n``'s entry waits for in its cell (the end of the visit
+        of another AGV ordered just before it there), or None."""
+        agv, j = n
+        visits = self._mine.get(agv, ())
+        if j >= len(visits) or visits[j] is None or visits[j].granted:
+            return None
+        v = visits[j]
+        k = place(v)
+        if k == 0:
+            return None
+        w = self._queues[v.cell][k - 1]
+        if w.agv == agv:
+            return None
+        p_agv, p_i = index(w)
+        return (p_agv, p_i + 1)
+
     def _first_stuck(self, starts: list[tuple[int, int]], index, place) -> bool:
         """Is some event reachable from ``starts`` unable to happen? Exactly when one waits
         for the end of another AGV's plan (its visit is queued right behind a goal) or the
         events form a cycle: the two ways an event of :meth:`_can_happen` keeps a positive
         in-degree. Depth first, with the three colours of cycle detection, stopping at the
         first such event."""
-        queues, mine = self._queues, self._mine
+        mine = self._mine
 
         def behind_goal(n: tuple[int, int]) -> bool:
-            agv, j = n
-            visits = mine.get(agv, ())
-            if j >= len(visits) or visits[j] is None or visits[j].granted:
-                return False
-            v = visits[j]
-            k = place(v)
-            if k == 0:
-                return False
-            w = queues[v.cell][k - 1]
-            if w.agv == agv:
-                return False
-            p_agv, p_i = index(w)
-            return p_i + 1 == len(mine.get(p_agv, ()))
+            p = self._before(n, index, place)
+            return p is not None and p[1] == len(mine.get(p[0], ()))
 
         colour: dict[tuple[int, int], int] = {}   # 1: on the search path, 2: done
         for s in starts:
