@@ -3,6 +3,14 @@
 :func:`main` wraps everything the program does, the imports of the command line included
 (the numba kernels take a while to load), so Ctrl-C at any moment is one line and exit code
 130. Only the interpreter's own start, before this module runs, is out of its reach.
+
+A Ctrl-C does not always arrive as :class:`KeyboardInterrupt`: when it lands while a C
+extension imports a module of its own (numpy's ``PyCapsule_Import`` of ``datetime``), the
+extension turns the interrupt into an :class:`ImportError` with a page of advice about a
+broken install. So :func:`main` notes every SIGINT in a flag (its handler then raises
+:class:`KeyboardInterrupt` exactly as Python's own does), and any error after a SIGINT is
+reported as the interruption it is. The commands install their own handlers later (a
+graceful stop mid-run); the flag only covers the time before.
 """
 
 from __future__ import annotations
@@ -14,16 +22,41 @@ __all__ = ["main"]
 
 def main(argv: list[str] | None = None) -> int:
     """Run ``agv-des`` with ``argv`` (default ``sys.argv[1:]``); the process's entry point."""
+    interrupted = []
+
+    def _on_sigint(signum: int, frame: object) -> None:
+        interrupted.append(signum)
+        raise KeyboardInterrupt
+
     try:
+        _watch_sigint(_on_sigint)
         from agv_des.cli import main as cli_main
 
         return cli_main(argv)
     except KeyboardInterrupt:
-        _exiting()
-        print("agv-des: interrupted", file=sys.stderr)
-        return 130
+        return _interrupted()
+    except Exception:
+        if interrupted:  # a C extension turned the Ctrl-C into another error
+            return _interrupted()
+        raise
     finally:
         _exiting()
+
+
+def _watch_sigint(handler: object) -> None:
+    import _signal
+
+    try:
+        if _signal.getsignal(_signal.SIGINT) is _signal.default_int_handler:
+            _signal.signal(_signal.SIGINT, handler)
+    except ValueError:  # not the main thread: it receives no signals
+        pass
+
+
+def _interrupted() -> int:
+    _exiting()
+    print("agv-des: interrupted", file=sys.stderr)
+    return 130
 
 
 def _exiting() -> None:

@@ -57,3 +57,43 @@ def test_python_dash_m_has_the_same_entry(tmp_path):
     proc.send_signal(signal.SIGINT)
     _, stderr = proc.communicate(timeout=120)
     assert proc.returncode in (0, 130) and "Traceback" not in stderr, stderr
+
+
+def test_a_ctrl_c_that_an_extension_turns_into_an_import_error_is_still_130(monkeypatch, capsys):
+    """numpy's C import of ``datetime`` turns a KeyboardInterrupt into an ImportError (the
+    flaky case of the test above, seen 3 times in 48 at 30-80 ms): it is still one line."""
+    import types
+
+    from agv_des.__main__ import main
+
+    def cli_main(argv):  # what numpy's C code does with the interrupt
+        try:
+            signal.getsignal(signal.SIGINT)(signal.SIGINT, None)
+        except KeyboardInterrupt as exc:
+            raise ImportError('PyCapsule_Import could not import module "datetime"') from exc
+        return 0
+
+    monkeypatch.setitem(sys.modules, "agv_des.cli", types.SimpleNamespace(main=cli_main))
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        assert main(["run"]) == 130
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert capsys.readouterr().err == "agv-des: interrupted\n"
+
+
+def test_an_import_error_without_a_ctrl_c_is_not_hidden(monkeypatch):
+    import types
+
+    from agv_des.__main__ import main
+
+    def cli_main(argv):
+        raise ImportError("a broken install")
+
+    monkeypatch.setitem(sys.modules, "agv_des.cli", types.SimpleNamespace(main=cli_main))
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(ImportError, match="a broken install"):
+            main(["run"])
+    finally:
+        signal.signal(signal.SIGINT, previous)
