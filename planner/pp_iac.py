@@ -410,9 +410,12 @@ def pp_iac(grid: Grid, start: Cell, goal: Cell, *, reservations: ReservationTabl
             why = f"{what} cut the route to the goal (pp-iac, attempt {attempt + 1})"
             break
         outside = np.ones(grid.width * grid.height, dtype=bool)
-        outside[_flat(grid, route)] = False
-        for _ in range(corridor):
-            outside[nbr[~outside][nbr[~outside] >= 0]] = False
+        inside = _flat(grid, route)
+        for ring in range(corridor + 1):   # the route's cells, then each ring around them
+            outside[inside] = False
+            if ring < corridor:
+                inside = nbr[np.flatnonzero(~outside) if ring else inside].ravel()
+                inside = inside[inside >= 0]
         try:
             plan = sipp(grid, start, goal, reservations=table, agent=agent, start_time=t0,
                         connectivity=connectivity, avoid=outside | mask.astype(bool),

@@ -389,6 +389,6 @@ def sipp(grid: Grid, start: Cell, goal: Cell, *, reservations: ReservationTable 
                           reason=explain_failure(table, start, goal, agent=agent, start_time=t0,
                                                  avoid=mask, status=kind))
     w = grid.width
-    cells = tuple((int(i % w), int(i // w)) for i in path)
+    cells = tuple((i % w, i // w) for i in path.tolist())
     return Plan(agent_id=agent, start_time=t0, cells=cells)
 

@@ -545,7 +545,8 @@ def planned_waits(cells: tuple[Cell, ...], start_heading: int | None, turn_steps
         still = n - 1
         if following is not None:
             out = heading(cell, following[0])
-            still -= min(still, turn_cost(h, out, turn_steps))
+            if still:   # a run of one cell turns without waiting: no cost to look up
+                still -= min(still, turn_cost(h, out, turn_steps))
             h = out
         waits += still
     return waits

@@ -272,7 +272,9 @@ def eta_beta(grid: Grid, goal: Cell, connectivity: int, corner_cutting: bool, he
             eta = 1.0 / (scale + cost + dj - d[:, None])
         else:
             eta = 1.0 / np.maximum(dj, 1e-300)
-        return np.ascontiguousarray(np.where(ok, eta ** beta, 0.0).ravel())
+        # illegal moves set to 1 before the power: their values (negative, inf) send pow down
+        # its slow path for the whole array (2.3 ms against 0.15 ms on a 161 x 63 map)
+        return np.ascontiguousarray(np.where(ok, np.where(ok, eta, 1.0) ** beta, 0.0).ravel())
 
 
 def solve(grid: Grid, start: Cell, goal: Cell, *, connectivity: int, corner_cutting: bool,
