@@ -159,14 +159,8 @@ class Agv:
     def energy_needed_pct(self, task: TaskRecord) -> float:
         """SoC a task costs from here, plus the way from its drop station to a charger."""
         w = self.world
-        fleet = w.fleet
-        pickup, drop = w.stations[task.origin], w.stations[task.destination]
-        d_empty = w.distance_m(self.cell, pickup) + w.nearest_charger_m(drop)
-        d_loaded = w.distance_m(pickup, drop)
-        wh = d_empty * fleet.wh_per_m_empty + d_loaded * fleet.wh_per_m_loaded
-        seconds = (d_empty + d_loaded) / fleet.speed_mps + w.load_s + w.unload_s
-        wh += fleet.idle_w * seconds / 3600.0
-        return 100.0 * wh / self.battery.capacity_wh
+        pickup = w.stations[task.origin]
+        return _task_pct(w, task, w.distance_m(self.cell, pickup), self.battery.capacity_wh)
 
     def can_afford(self, task: TaskRecord) -> bool:
         self.battery.idle_until(self.env.now)
@@ -557,3 +551,41 @@ class Agv:
             else:
                 keep.append(h)
         self.held = keep
+
+
+def _task_pct(w, task: TaskRecord, to_pickup_m, capacity_wh):
+    """SoC % that ``task`` costs an AGV ``to_pickup_m`` metres from its pickup, the way from
+    the drop station to the nearest charger included. ``to_pickup_m`` and ``capacity_wh``
+    are floats or numpy arrays: the same IEEE operations in the same order either way, so
+    :func:`affordable` and :meth:`Agv.can_afford` agree to the bit."""
+    fleet = w.fleet
+    pickup, drop = w.stations[task.origin], w.stations[task.destination]
+    d_empty = to_pickup_m + w.nearest_charger_m(drop)
+    d_loaded = w.distance_m(pickup, drop)
+    wh = d_empty * fleet.wh_per_m_empty + d_loaded * fleet.wh_per_m_loaded
+    seconds = (d_empty + d_loaded) / fleet.speed_mps + w.load_s + w.unload_s
+    wh += fleet.idle_w * seconds / 3600.0
+    return 100.0 * wh / capacity_wh
+
+
+def affordable(agvs: list[Agv], task: TaskRecord) -> list[tuple[Agv, float]]:
+    """The AGVs of ``agvs`` that can afford ``task`` (:meth:`Agv.can_afford`), in order, each
+    with its path length to the pickup (what the ``nearest`` rule compares).
+
+    One numpy pass over the idle fleet instead of a method call chain per AGV: at 500 AGVs
+    every task arrival asked some 400 idle AGVs, 566 000 calls an hour (3.7 s profiled).
+    """
+    if not agvs:
+        return []
+    w = agvs[0].world
+    now = agvs[0].env.now
+    soc = []
+    for a in agvs:
+        a.battery.idle_until(now)
+        soc.append(a.battery.soc)
+    field = w.distance_field(w.stations[task.origin])
+    xy = np.array([a.cell for a in agvs], dtype=np.int64)
+    to_pickup = field[xy[:, 1], xy[:, 0]] * w.grid.pitch
+    need = _task_pct(w, task, to_pickup, np.array([a.battery.capacity_wh for a in agvs]))
+    ok = (np.array(soc) - need >= w.policy.reserve_pct).tolist()
+    return [(a, d) for a, d, k in zip(agvs, to_pickup.tolist(), ok) if k]

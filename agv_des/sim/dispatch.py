@@ -68,28 +68,28 @@ class Dispatcher:
         if not self.idle:
             return
         for task in list(self.open):
-            able = [a for a in self.idle if a.can_afford(task)]
+            able = self.world.affordable(task, self.idle)
             if not able:
                 continue
-            agv = self._choose(task, able)
+            agv = self._choose(able)
             self.open.remove(task)
             self._wake(agv, task)
             if not self.idle:
                 return
         # idle AGVs that cannot afford the oldest waiting task go and charge
         if self.open:
-            oldest = self.open[0]
+            able = {id(a) for a, _ in self.world.affordable(self.open[0], self.idle)}
             for agv in list(self.idle):
-                if not agv.can_afford(oldest) and agv.soc < self.world.policy.resume_above_pct:
+                if id(agv) not in able and agv.soc < self.world.policy.resume_above_pct:
                     self._wake(agv, "charge")
 
-    def _choose(self, task: TaskRecord, able: list[Agv]) -> Agv:
+    def _choose(self, able: list[tuple[Agv, float]]) -> Agv:
+        """``able``: the AGVs that can afford the task, each with its metres to the pickup."""
         if self.rule == "nearest":
-            pickup = self.world.stations[task.origin]
-            return min(able, key=lambda a: (self.world.distance_m(a.cell, pickup), a.idx))
+            return min(able, key=lambda ad: (ad[1], ad[0].idx))[0]
         if self.rule == "fcfs":
-            return min(able, key=lambda a: (a.idle_since, a.idx))
-        return min(able, key=lambda a: (-a.soc, a.idx))
+            return min(able, key=lambda ad: (ad[0].idle_since, ad[0].idx))[0]
+        return min(able, key=lambda ad: (-ad[0].soc, ad[0].idx))[0]
 
     def _wake(self, agv: Agv, what: TaskRecord | str) -> None:
         self.idle.remove(agv)

@@ -63,6 +63,8 @@ class DispatchServices(Protocol):
 
     def distance_m(self, a: Cell, b: Cell) -> float: ...
 
+    def affordable(self, task: TaskRecord, agvs: list) -> list[tuple[Any, float]]: ...
+
 
 class AgvServices(DispatchServices, Protocol):
     """Everything an AGV process may use: the clock, specs, sites, resources, routes, log."""

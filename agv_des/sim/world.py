@@ -24,7 +24,7 @@ import numpy as np
 import simpy
 
 from agv_des.errors import RunStopped, SimulationError
-from agv_des.sim.agv import Agv
+from agv_des.sim.agv import Agv, affordable
 from agv_des.sim.arrivals import task_stream
 from agv_des.sim.battery import Battery
 from agv_des.sim.dispatch import Dispatcher
@@ -161,11 +161,20 @@ class World:
     # -- services for the AGVs --------------------------------------------------------------
     def distance_m(self, a: Cell, b: Cell) -> float:
         """Exact grid path length from ``a`` to ``b`` in metres (fields cached per target)."""
+        return float(self.distance_field(b)[a[1], a[0]]) * self.grid.pitch
+
+    def distance_field(self, b: Cell) -> np.ndarray:
+        """Path lengths in cells from every cell to ``b`` (cached per target)."""
         field = self._distance_cache.get(b)
         if field is None:
             field = distance_field(self.grid, b, connectivity=self.scenario.connectivity)
             self._distance_cache[b] = field
-        return float(field[a[1], a[0]]) * self.grid.pitch
+        return field
+
+    def affordable(self, task: TaskRecord, agvs: list) -> list[tuple[Agv, float]]:
+        """The AGVs of ``agvs`` that can afford ``task``, each with its metres to the pickup
+        (:func:`agv_des.sim.agv.affordable`)."""
+        return affordable(agvs, task)
 
     def show_state(self, agv: int, state: str) -> None:
         """An AGV's state changed: sumo-gui colours it (a no-op without the GUI)."""

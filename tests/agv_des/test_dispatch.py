@@ -93,3 +93,43 @@ def test_a_pp_astar_shift(tmp_path, capsys):
         row = next(csv.DictReader(fh))
     assert row["planner"] == "pp-astar" and row["complete"] == "true"
     assert int(row["tasks_completed"]) > 0 and row["collisions"] == "0"
+
+
+def test_the_fleet_wide_check_agrees_with_each_agvs_own_to_the_bit(tmp_path):
+    """:func:`agv_des.sim.agv.affordable` (one numpy pass over the idle AGVs) takes exactly
+    the AGVs whose own :meth:`can_afford` says yes, with the path lengths the ``nearest``
+    rule compares, on factory_20's stations and charges from empty to full, the ones at the
+    reserve's edge included."""
+    import random
+
+    from agv_des.sim import World
+    from agv_des.sim.agv import affordable
+    from reports.log import TaskRecord
+
+    scenario = load_scenario(SCEN / "factory_20.toml")
+    world = World(scenario, seed=1, hours=0.02, out_dir=str(tmp_path))
+    try:
+        world.run()
+    finally:
+        world.close()
+    rng = random.Random(3)
+    cells = [c for c in world.stations.values()] + [a.cell for a in world.agvs]
+    names = sorted(world.stations)
+    checked = edge = 0
+    for trial in range(60):
+        for a in world.agvs:
+            a.cell = rng.choice(cells)
+            a.battery.energy_wh = rng.uniform(0.0, 1.0) * a.battery.capacity_wh
+        origin, dest = rng.sample(names, 2)
+        task = TaskRecord(id=trial, origin=origin, destination=dest, created_s=0.0)
+        if trial % 3 == 0:   # put one AGV exactly at the reserve after the task
+            a = world.agvs[trial % len(world.agvs)]
+            need = a.energy_needed_pct(task) + world.policy.reserve_pct
+            a.battery.energy_wh = need / 100.0 * a.battery.capacity_wh
+        want = [(a, world.distance_m(a.cell, world.stations[origin])) for a in world.agvs
+                if a.can_afford(task)]
+        got = affordable(list(world.agvs), task)
+        assert [(a.idx, d) for a, d in got] == [(a.idx, d) for a, d in want]
+        checked += len(world.agvs)
+        edge += len(want)
+    assert checked == 60 * len(world.agvs) and 0 < edge < checked
