@@ -32,6 +32,9 @@ memory``: the memory case on it instead, ``--cases replay memory``: both); with 
 the results go to stdout as JSON (the table to stderr)::
 
     .venv/bin/python benchmarks/shift.py --scenario scenarios/warehouse_100.toml --hours 1 --json -
+
+On a shared, noisy machine ``--repeat N`` runs the three N times and reports the median of
+the rounds' ratios (each round's full run and replays run back to back).
 """
 
 from __future__ import annotations
@@ -209,18 +212,34 @@ def memory_case(rows: list, scenario: str, planner: str | None) -> dict:
             "8h": m8, "24h": m24}
 
 
-def replay_case(rows: list, scenario: str, hours: float, planner: str | None) -> dict:
+def replay_case(rows: list, scenario: str, hours: float, planner: str | None,
+                repeat: int = 1) -> dict:
     """Full run of ``scenario`` recording its routes, then SUMO alone replaying them (bare,
-    and with the per-step measurement); ratios of the wall times."""
+    and with the per-step measurement); ratios of the wall times.
+
+    With ``repeat`` > 1 the three runs are repeated that many times one after another (the
+    full runs are deterministic: the first one's routes are replayed), each round's ratio is
+    full / bare of that round (neighbours in time share the machine's mood), and the ratio
+    reported is the median of the rounds' (the lower middle one for an even count); the runs
+    shown are the round with that ratio.
+    """
     label = pathlib.Path(scenario).stem
+    rounds = []
     with tempfile.TemporaryDirectory() as tmp:
         trace = os.path.join(tmp, "trace.pkl")
-        full = _child(["run", scenario, str(hours), planner or "-", trace, "workers"])
-        bare = _child(["replay", scenario, trace, "0"])
-        meas = _child(["replay", scenario, trace, "1"])
-    ratio = full["wall_s"] / bare["wall_s"]
+        for k in range(repeat):
+            full = _child(["run", scenario, str(hours), planner or "-",
+                           trace if k == 0 else "-", "workers"])
+            bare = _child(["replay", scenario, trace, "0"])
+            meas = _child(["replay", scenario, trace, "1"])
+            rounds.append((full["wall_s"] / bare["wall_s"], full, bare, meas))
+    ratios = sorted(r[0] for r in rounds)
+    ratio, full, bare, meas = sorted(rounds, key=lambda r: r[0])[(len(rounds) - 1) // 2]
     out = {"scenario": scenario, "hours": hours, "full": full, "sumo_alone": bare,
            "sumo_alone_measured": meas, "ratio": ratio,
+           "rounds": [{"full_s": f["wall_s"], "run_s": f["run_s"], "planner_s": f["planner_s"],
+                       "bare_s": b["wall_s"], "measured_s": m["wall_s"], "ratio": r}
+                      for r, f, b, m in rounds],
            "ratio_vs_measured": full["wall_s"] / meas["wall_s"],
            "measured_over_bare": meas["wall_s"] / bare["wall_s"],
            # the simulation alone (World.run), without the start-up (network build in a
@@ -239,6 +258,9 @@ def replay_case(rows: list, scenario: str, hours: float, planner: str | None) ->
     rows.append(("  ratio full / SUMO alone", "", f"{ratio:.2f} (simulation only "
                  f"{out['ratio_run']:.2f}; start-up {full['setup_s']:.1f} s)", "<= 1.3", "", "",
                  "", "", ""))
+    if repeat > 1:
+        rows.append((f"  ratios of the {repeat} rounds", "", " ".join(f"{r:.2f}" for r in ratios)
+                     + " (median shown)", "", "", "", "", "", ""))
     return out
 
 
@@ -256,6 +278,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--hours", type=float, default=1.0,
                    help="shift length of --scenario (default 1)")
     p.add_argument("--planner", help="planner of --scenario (default: the scenario's)")
+    p.add_argument("--repeat", type=int, default=1,
+                   help="rounds of full run + replays for --scenario; the median ratio is "
+                        "reported (default 1)")
     p.add_argument("--rounds", type=int, default=5,
                    help="rounds of the report case (default 5)")
     p.add_argument("--child", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
@@ -280,7 +305,10 @@ def main(argv: list[str] | None = None) -> int:
         if "memory" in (args.cases or ()):
             results["memory"] = memory_case(rows, args.scenario, args.planner)
         if "replay" in (args.cases or ("replay",)):
-            results["replay"] = replay_case(rows, args.scenario, args.hours, args.planner)
+            if args.repeat < 1:
+                p.error(f"--repeat: expected a positive integer, got {args.repeat}")
+            results["replay"] = replay_case(rows, args.scenario, args.hours, args.planner,
+                                            args.repeat)
         results["load_avg_end"] = os.getloadavg()
         print_table(head, rows, file=sys.stderr if args.json == "-" else None)
         print(f"load average at start / end: {results['load_avg']} / {results['load_avg_end']}",

@@ -46,11 +46,15 @@ def test_the_shift_benchmark_runs_replay_and_memory_on_any_scenario(tmp_path):
     proc = subprocess.run(
         [sys.executable, str(ROOT / "benchmarks" / "shift.py"), "--scenario",
          str(ROOT / "scenarios" / "paper_avoidance.toml"), "--hours", "0.05",
-         "--cases", "replay", "memory", "--json", str(out)],
+         "--cases", "replay", "memory", "--repeat", "3", "--json", str(out)],
         capture_output=True, text=True, cwd=ROOT, timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
     doc = json.loads(out.read_text())
     assert doc["replay"]["ratio"] > 0 and doc["replay"]["full"]["collisions"] == 0
+    rounds = doc["replay"]["rounds"]
+    assert len(rounds) == 3 and {r["full_s"] > 0 < r["bare_s"] for r in rounds} == {True}
+    assert doc["replay"]["ratio"] == sorted(r["ratio"] for r in rounds)[1]   # the median
+    assert "ratios of the 3 rounds" in proc.stdout
     mem = doc["memory"]
     assert 0 < mem["8h_rss_sim_mb"] <= mem["8h_rss_mb"]
     assert mem["24h"]["tasks_arrived"] == mem["8h"]["tasks_arrived"] == 6   # its schedule
