@@ -220,8 +220,8 @@ def replay_case(rows: list, scenario: str, hours: float, planner: str | None,
     With ``repeat`` > 1 the three runs are repeated that many times one after another (the
     full runs are deterministic: the first one's routes are replayed), each round's ratio is
     full / bare of that round (neighbours in time share the machine's mood), and the ratio
-    reported is the median of the rounds' (the lower middle one for an even count); the runs
-    shown are the round with that ratio.
+    reported is the median of the rounds' (the upper middle one for an even count: the
+    less flattering); the runs shown are the round with that ratio.
     """
     label = pathlib.Path(scenario).stem
     rounds = []
@@ -234,7 +234,7 @@ def replay_case(rows: list, scenario: str, hours: float, planner: str | None,
             meas = _child(["replay", scenario, trace, "1"])
             rounds.append((full["wall_s"] / bare["wall_s"], full, bare, meas))
     ratios = sorted(r[0] for r in rounds)
-    ratio, full, bare, meas = sorted(rounds, key=lambda r: r[0])[(len(rounds) - 1) // 2]
+    ratio, full, bare, meas = sorted(rounds, key=lambda r: r[0])[len(rounds) // 2]
     out = {"scenario": scenario, "hours": hours, "full": full, "sumo_alone": bare,
            "sumo_alone_measured": meas, "ratio": ratio,
            "rounds": [{"full_s": f["wall_s"], "run_s": f["run_s"], "planner_s": f["planner_s"],
