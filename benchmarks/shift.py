@@ -221,7 +221,8 @@ def replay_case(rows: list, scenario: str, hours: float, planner: str | None,
     full runs are deterministic: the first one's routes are replayed), each round's ratio is
     full / bare of that round (neighbours in time share the machine's mood), and the ratio
     reported is the median of the rounds' (the upper middle one for an even count: the
-    less flattering); the runs shown are the round with that ratio.
+    less flattering); the runs shown are the round with that ratio. Beside it, the fastest
+    full run over the fastest bare replay (noise only ever adds time).
     """
     label = pathlib.Path(scenario).stem
     rounds = []
@@ -240,6 +241,9 @@ def replay_case(rows: list, scenario: str, hours: float, planner: str | None,
            "rounds": [{"full_s": f["wall_s"], "run_s": f["run_s"], "planner_s": f["planner_s"],
                        "bare_s": b["wall_s"], "measured_s": m["wall_s"], "ratio": r}
                       for r, f, b, m in rounds],
+           # noise only ever adds time: the fastest full run over the fastest bare replay
+           "ratio_of_fastest": (min(r[1]["wall_s"] for r in rounds)
+                                / min(r[2]["wall_s"] for r in rounds)),
            "ratio_vs_measured": full["wall_s"] / meas["wall_s"],
            "measured_over_bare": meas["wall_s"] / bare["wall_s"],
            # the simulation alone (World.run), without the start-up (network build in a
@@ -260,7 +264,8 @@ def replay_case(rows: list, scenario: str, hours: float, planner: str | None,
                  "", "", ""))
     if repeat > 1:
         rows.append((f"  ratios of the {repeat} rounds", "", " ".join(f"{r:.2f}" for r in ratios)
-                     + " (median shown)", "", "", "", "", "", ""))
+                     + f" (median shown); fastest / fastest {out['ratio_of_fastest']:.2f}",
+                     "", "", "", "", "", ""))
     return out
 
 

@@ -55,6 +55,8 @@ def test_the_shift_benchmark_runs_replay_and_memory_on_any_scenario(tmp_path):
     assert len(rounds) == 3 and {r["full_s"] > 0 < r["bare_s"] for r in rounds} == {True}
     assert doc["replay"]["ratio"] == sorted(r["ratio"] for r in rounds)[1]   # the median
     assert "ratios of the 3 rounds" in proc.stdout
+    assert doc["replay"]["ratio_of_fastest"] == (min(r["full_s"] for r in rounds)
+                                                 / min(r["bare_s"] for r in rounds))
     mem = doc["memory"]
     assert 0 < mem["8h_rss_sim_mb"] <= mem["8h_rss_mb"]
     assert mem["24h"]["tasks_arrived"] == mem["8h"]["tasks_arrived"] == 6   # its schedule
