@@ -248,7 +248,10 @@ def seed_state(seed: object) -> np.ndarray:
     if isinstance(seed, np.random.SeedSequence):
         # a SeedSequence's words depend on these alone; the simulation asks for the same
         # (seed, agent, attempt) streams again and again (80 us each through a Generator)
-        key = (seed.entropy, tuple(seed.spawn_key), seed.pool_size)
+        entropy = seed.entropy   # an int, or a sequence of ints (SeedSequence([1, 2]))
+        if not isinstance(entropy, (int, np.integer)):
+            entropy = tuple(int(e) for e in np.asarray(entropy).ravel())
+        key = (entropy, tuple(int(k) for k in seed.spawn_key), seed.pool_size)
         got = _STATES.get(key)
         if got is not None:
             return got.copy()

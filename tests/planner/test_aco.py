@@ -222,16 +222,17 @@ def test_seed_state_is_deterministic_and_nonzero():
 
 def test_seed_states_of_seed_sequences_are_remembered_as_copies():
     """The words of a SeedSequence are kept (the simulation asks for the same streams again
-    and again): the same words as through a fresh Generator, and a caller's kernel that
-    advances its copy does not change the next caller's."""
+    and again): the same words as through a fresh Generator, for int and sequence entropy,
+    and a caller's kernel that advances its copy does not change the next caller's."""
     def fresh(ss):
         rng = np.random.default_rng(ss)
         return rng.integers(0, np.iinfo(np.uint64).max, size=4, dtype=np.uint64, endpoint=True)
 
-    for key in [(1, 0), (7, 3), (2**40, 9)]:
+    for entropy, key in [(11, (1, 0)), (11, (7, 3)), (11, (2**40, 9)), ([1, 2, 3], (4,)),
+                         (np.array([5, 6], dtype=np.uint32), ())]:
         for _ in range(3):   # computed, then remembered twice
-            got = _engine.seed_state(np.random.SeedSequence(11, spawn_key=key))
-            assert (got == fresh(np.random.SeedSequence(11, spawn_key=key))).all()
+            got = _engine.seed_state(np.random.SeedSequence(entropy, spawn_key=key))
+            assert (got == fresh(np.random.SeedSequence(entropy, spawn_key=key))).all()
             got[:] = 0   # what the colony's generator does to its state
     assert not (_engine.seed_state(np.random.SeedSequence(11, spawn_key=(1, 0)))
                 == _engine.seed_state(np.random.SeedSequence(12, spawn_key=(1, 0)))).all()
