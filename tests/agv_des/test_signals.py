@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import pathlib
+import re
 import signal
 import subprocess
 import sys
@@ -18,9 +19,12 @@ SCRIPT = pathlib.Path(sys.executable).parent / "agv-des"
 
 
 def _ours(stderr: str) -> bool:
-    """Whether a traceback went through agv-des's code (the console script or the tree):
-    one without is the interpreter's own start (site, .pth files), before agv-des runs."""
-    return str(SCRIPT) in stderr or str(ROOT) in stderr
+    """Whether a traceback went through :func:`agv_des.__main__.main`: from its first line
+    on, everything runs inside it, so a Ctrl-C is ours to turn into one line. Before it the
+    interrupt is Python's: the interpreter's start (site, .pth files, the editable install's
+    finder) and the console script importing the package (seen at 30 ms on this machine,
+    3 times in 90 interrupts, tracebacks through the finder's ``os.stat``)."""
+    return re.search(r'agv_des[/\\]__main__\.py", line \d+, in main\b', stderr) is not None
 
 
 @pytest.mark.skipif(not SCRIPT.exists(), reason="the console script is not installed")
