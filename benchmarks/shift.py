@@ -234,8 +234,9 @@ def replay_case(rows: list, scenario: str, hours: float, planner: str | None,
             bare = _child(["replay", scenario, trace, "0"])
             meas = _child(["replay", scenario, trace, "1"])
             rounds.append((full["wall_s"] / bare["wall_s"], full, bare, meas))
-    ratios = sorted(r[0] for r in rounds)
-    ratio, full, bare, meas = sorted(rounds, key=lambda r: r[0])[len(rounds) // 2]
+    ranked = sorted(rounds, key=lambda r: r[0])
+    ratios = [r[0] for r in ranked]
+    ratio, full, bare, meas = ranked[len(ranked) // 2]
     out = {"scenario": scenario, "hours": hours, "full": full, "sumo_alone": bare,
            "sumo_alone_measured": meas, "ratio": ratio,
            "rounds": [{"full_s": f["wall_s"], "run_s": f["run_s"], "planner_s": f["planner_s"],

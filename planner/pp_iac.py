@@ -411,11 +411,10 @@ def pp_iac(grid: Grid, start: Cell, goal: Cell, *, reservations: ReservationTabl
             break
         outside = np.ones(grid.width * grid.height, dtype=bool)
         inside = _flat(grid, route)
-        for ring in range(corridor + 1):   # the route's cells, then each ring around them
-            outside[inside] = False
-            if ring < corridor:
-                inside = nbr[np.flatnonzero(~outside) if ring else inside].ravel()
-                inside = inside[inside >= 0]
+        outside[inside] = False
+        for ring in range(corridor):   # each ring around what is inside so far
+            near = nbr[inside if ring == 0 else np.flatnonzero(~outside)].ravel()
+            outside[near[near >= 0]] = False
         try:
             plan = sipp(grid, start, goal, reservations=table, agent=agent, start_time=t0,
                         connectivity=connectivity, avoid=outside | mask.astype(bool),

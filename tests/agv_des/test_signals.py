@@ -63,13 +63,28 @@ def test_python_dash_m_has_the_same_entry(tmp_path):
     assert proc.returncode in (0, 130) and "Traceback" not in stderr, stderr
 
 
-def test_a_ctrl_c_that_an_extension_turns_into_an_import_error_is_still_130(monkeypatch, capsys):
-    """numpy's C import of ``datetime`` turns a KeyboardInterrupt into an ImportError (the
-    flaky case of the test above, seen 3 times in 48 at 30-80 ms): it is still one line."""
+@pytest.fixture
+def main_with_cli(monkeypatch):
+    """:func:`agv_des.__main__.main` with a stand-in for the command line, under Python's
+    own SIGINT handler (restored afterwards: ``main`` ignores SIGINT when it ends)."""
     import types
 
     from agv_des.__main__ import main
 
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+
+    def run(cli_main):
+        monkeypatch.setitem(sys.modules, "agv_des.cli", types.SimpleNamespace(main=cli_main))
+        return main(["run"])
+
+    yield run
+    signal.signal(signal.SIGINT, previous)
+
+
+def test_a_ctrl_c_that_an_extension_turns_into_an_import_error_is_still_130(main_with_cli,
+                                                                           capsys):
+    """numpy's C import of ``datetime`` turns a KeyboardInterrupt into an ImportError (the
+    flaky case of the test above, seen 3 times in 48 at 30-80 ms): it is still one line."""
     def cli_main(argv):  # what numpy's C code does with the interrupt
         try:
             signal.getsignal(signal.SIGINT)(signal.SIGINT, None)
@@ -77,27 +92,13 @@ def test_a_ctrl_c_that_an_extension_turns_into_an_import_error_is_still_130(monk
             raise ImportError('PyCapsule_Import could not import module "datetime"') from exc
         return 0
 
-    monkeypatch.setitem(sys.modules, "agv_des.cli", types.SimpleNamespace(main=cli_main))
-    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
-    try:
-        assert main(["run"]) == 130
-    finally:
-        signal.signal(signal.SIGINT, previous)
+    assert main_with_cli(cli_main) == 130
     assert capsys.readouterr().err == "agv-des: interrupted\n"
 
 
-def test_an_import_error_without_a_ctrl_c_is_not_hidden(monkeypatch):
-    import types
-
-    from agv_des.__main__ import main
-
+def test_an_import_error_without_a_ctrl_c_is_not_hidden(main_with_cli):
     def cli_main(argv):
         raise ImportError("a broken install")
 
-    monkeypatch.setitem(sys.modules, "agv_des.cli", types.SimpleNamespace(main=cli_main))
-    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
-    try:
-        with pytest.raises(ImportError, match="a broken install"):
-            main(["run"])
-    finally:
-        signal.signal(signal.SIGINT, previous)
+    with pytest.raises(ImportError, match="a broken install"):
+        main_with_cli(cli_main)
