@@ -244,29 +244,11 @@ def seed_state(seed: object) -> np.ndarray:
     ``seed`` is anything :func:`numpy.random.default_rng` takes (None, an int, a
     SeedSequence or a Generator, e.g. a child generator spawned by the caller).
     """
-    key = None
-    if isinstance(seed, np.random.SeedSequence):
-        # a SeedSequence's words depend on these alone; the simulation asks for the same
-        # (seed, agent, attempt) streams again and again (80 us each through a Generator)
-        entropy = seed.entropy   # an int, or a sequence of ints (SeedSequence([1, 2]))
-        if not isinstance(entropy, (int, np.integer)):
-            entropy = tuple(int(e) for e in np.asarray(entropy).ravel())
-        key = (entropy, tuple(int(k) for k in seed.spawn_key), seed.pool_size)
-        got = _STATES.get(key)
-        if got is not None:
-            return got.copy()
     rng = np.random.default_rng(seed)  # type: ignore[arg-type]
     state = rng.integers(0, _U64_MAX, size=4, dtype=np.uint64, endpoint=True)
     if not state.any():
         state[0] = 1
-    if key is not None:
-        if len(_STATES) >= 65536:
-            _STATES.clear()
-        _STATES[key] = state.copy()
     return state
-
-
-_STATES: dict[tuple, np.ndarray] = {}
 
 
 def eta_beta(grid: Grid, goal: Cell, connectivity: int, corner_cutting: bool, heuristic: str,

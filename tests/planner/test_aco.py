@@ -220,20 +220,18 @@ def test_seed_state_is_deterministic_and_nonzero():
     assert _engine.seed_state(3).any() and _engine.seed_state(None).dtype == np.uint64
 
 
-def test_seed_states_of_seed_sequences_are_remembered_as_copies():
-    """The words of a SeedSequence are kept (the simulation asks for the same streams again
-    and again): the same words as through a fresh Generator, for int and sequence entropy,
-    and a caller's kernel that advances its copy does not change the next caller's."""
+def test_seed_state_is_a_fresh_generators_first_words():
+    """The kernel's xoshiro words are the first four 64-bit draws of ``default_rng(seed)``,
+    for int and sequence entropy and spawned children alike: the streams the simulation's
+    (batch seed, agent, attempt) keys name."""
     def fresh(ss):
         rng = np.random.default_rng(ss)
         return rng.integers(0, np.iinfo(np.uint64).max, size=4, dtype=np.uint64, endpoint=True)
 
     for entropy, key in [(11, (1, 0)), (11, (7, 3)), (11, (2**40, 9)), ([1, 2, 3], (4,)),
                          (np.array([5, 6], dtype=np.uint32), ())]:
-        for _ in range(3):   # computed, then remembered twice
-            got = _engine.seed_state(np.random.SeedSequence(entropy, spawn_key=key))
-            assert (got == fresh(np.random.SeedSequence(entropy, spawn_key=key))).all()
-            got[:] = 0   # what the colony's generator does to its state
+        got = _engine.seed_state(np.random.SeedSequence(entropy, spawn_key=key))
+        assert (got == fresh(np.random.SeedSequence(entropy, spawn_key=key))).all()
     assert not (_engine.seed_state(np.random.SeedSequence(11, spawn_key=(1, 0)))
                 == _engine.seed_state(np.random.SeedSequence(12, spawn_key=(1, 0)))).all()
 
