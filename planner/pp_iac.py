@@ -162,7 +162,7 @@ class ColonyCache:
         self.max_goals = max_goals
         self._eta: OrderedDict[tuple, np.ndarray] = OrderedDict()
         self._pheromone: OrderedDict[tuple, object] = OrderedDict()
-        self._routes: OrderedDict[tuple, list[tuple[np.ndarray, tuple[Cell, ...]]]] = OrderedDict()
+        self._routes: OrderedDict[tuple, list[np.ndarray]] = OrderedDict()
         self._params: dict[tuple, tuple] = {}
         self.stats = {"colonies": 0, "reused": 0, "iterations": 0, "fallbacks": 0}
         self._cells: list[Cell] | None = None   # (x, y) by flat index, built on first use
@@ -213,11 +213,11 @@ class ColonyCache:
             raise NoPathError(start, goal, reason="the avoided cells cut the goal off")
         pair = (s, g, connectivity)
         if self.reuse:
-            for flat, cells in self._routes.get(pair, ()):
+            for flat in self._routes.get(pair, ()):
                 if _route_length(nbr, cost, flat) <= best + 1e-9:
                     self._routes.move_to_end(pair)
                     self.stats["reused"] += 1
-                    return cells
+                    return self._shared(flat)
         goal_key = (g, connectivity)
         eta_key = goal_key + (params.heuristic, float(params.beta), float(params.eta_scale))
         eta_b = self._lru(self._eta, eta_key, lambda: eta_beta(
@@ -236,18 +236,28 @@ class ColonyCache:
         self.stats["colonies"] += 1
         self.stats["iterations"] += len(result.history_best)
         if self.reuse:
-            flat = _flat(grid, result.cells)
-            cells = self._shared(flat)
+            flat = _flat(grid, result.cells).astype(self._index_type)
             kept = self._lru(self._routes, pair, list, 16 * self.max_goals)
-            kept[:] = [(flat, cells)] + [r for r in kept if r[1] != cells][:3]
+            kept[:] = [flat] + [r for r in kept if not np.array_equal(r, flat)][:3]
         return result.cells
 
+    @property
+    def _index_type(self) -> type:
+        """The smallest integer type that holds a flat cell index of this grid."""
+        n = self.grid.width * self.grid.height
+        return np.int16 if n <= 2 ** 15 else np.int32 if n <= 2 ** 31 else np.int64
+
     def _shared(self, flat: np.ndarray) -> tuple[Cell, ...]:
-        """The route's cells as one shared ``(x, y)`` object per grid cell: the kept routes
-        (up to four for each of ``16 * max_goals`` pairs) then cost 8 bytes a cell instead of
-        a tuple of their own (64 bytes). On warehouse_100 the routes kept grew by some 350
-        pairs an hour until the bound, and were what grew the run's memory most after its
-        task records."""
+        """A kept route's cells, built again from its flat indices, as one shared ``(x, y)``
+        object per grid cell.
+
+        The kept routes (up to four for each of ``16 * max_goals`` (start, goal) pairs) are
+        stored as flat indices only, in the smallest integer type the grid allows: 2 bytes a
+        cell on warehouse_100 instead of 8 for an int64 index plus 8 for a tuple slot. There
+        the routes kept grew by some 300 pairs (600 routes) an hour until the bound, and
+        were what grew the run's memory most: about 1 MB an hour as int64 arrays with a
+        tuple each. Building the tuple again when a route is reused costs a few
+        microseconds."""
         if self._cells is None:
             g = self.grid
             self._cells = [(x, y) for y in range(g.height) for x in range(g.width)]

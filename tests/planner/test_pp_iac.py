@@ -237,15 +237,18 @@ def test_cache_same_seed_same_sequence_same_plans():
     assert a == b
 
 
-def test_kept_routes_share_one_object_per_cell():
-    """The routes kept for reuse hold the grid's shared (x, y) objects, not copies of their
-    own, and still equal the colony's routes; the plans are the same as before (above)."""
+def test_kept_routes_are_compact_and_reused_as_shared_cells():
+    """The routes kept for reuse are flat indices in the grid's smallest integer type (2
+    bytes a cell here); a reused route comes back as the grid's shared (x, y) objects, equal
+    to the colony's route; the plans are the same as before (above)."""
     g = read_map(MAPS / "factory_large.map")
     cache = ColonyCache(g)
     _dispatch(g, cache, batches=10)
-    kept = [(flat, cells) for routes in cache._routes.values() for flat, cells in routes]
-    assert len(kept) > 5
-    for flat, cells in kept:
+    kept = [flat for routes in cache._routes.values() for flat in routes]
+    assert len(kept) > 5 and cache.stats["reused"] > 0
+    for flat in kept:
+        assert flat.dtype == np.int16
+        cells = cache._shared(flat)
         assert cells == tuple(g.cell(int(i)) for i in flat)
         assert all(c is cache._cells[int(i)] for c, i in zip(cells, flat))
 
