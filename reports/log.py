@@ -2,9 +2,11 @@
 
 Times are simulated seconds from the start of the shift; energies in Wh; SoC in %.
 
-The lists that grow with the shift and are final when appended (state spans, conflicts, SoC
-samples, station visits, node lateness) are :class:`~reports.spool.Spool` s: kept on disk
-but for their newest few thousand items, so a 24 h shift needs no more memory than an 8 h one.
+The lists that grow with the shift (state spans, conflicts, SoC samples, station visits,
+node lateness, tasks) are :class:`~reports.spool.Spool` s: kept on disk but for their newest
+few thousand items, so a 24 h shift needs no more memory than an 8 h one. A task changes
+until it is delivered (or failed), so its spool writes a chunk only when every task in it is
+(:func:`task_final`).
 
 The records have slots, not instance dictionaries: a big floor logs some 16,000 of them an
 hour (state spans, SoC samples, station visits, conflicts, tasks), and the dictionaries had
@@ -13,14 +15,14 @@ been a quarter of a kilobyte each, about 4 MB per simulated hour on warehouse_10
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import partial
 
 from reports.spline import RoutePieces
 from reports.spool import Spool
 
-__all__ = ["STATES", "TaskRecord", "StateSpan", "ChargeRecord", "ConflictRecord",
+__all__ = ["STATES", "TaskRecord", "task_final", "StateSpan", "ChargeRecord", "ConflictRecord",
            "VehicleRecord", "SocSample", "StationVisit", "RunLog"]
 
 #: AGV states of :class:`StateSpan`; ``vehicles.csv`` folds them into the categories of
@@ -57,6 +59,11 @@ class TaskRecord:
     failed: str = ""                    # why the task was abandoned, if it was
     arrived_pickup_s: float | None = None
     arrived_drop_s: float | None = None
+
+
+def task_final(task: TaskRecord) -> bool:
+    """The task will not change any more: delivered (its last field set) or failed."""
+    return task.delivered_s is not None or bool(task.failed)
 
 
 @dataclass(frozen=True, slots=True)
@@ -144,15 +151,17 @@ class RunLog:
     scenario_hash: str = ""
     version: str = ""
     planner: str = ""
-    tasks: list[TaskRecord] = field(default_factory=list)
+    tasks: Sequence[TaskRecord] = field(default_factory=partial(Spool, final=task_final))
     spans: Sequence[StateSpan] = field(default_factory=Spool)
     charges: list[ChargeRecord] = field(default_factory=list)
     conflicts: Sequence[ConflictRecord] = field(default_factory=Spool)
     vehicles: list[VehicleRecord] = field(default_factory=list)
     soc_samples: Sequence[SocSample] = field(default_factory=Spool)
     #: routes per AGV for the route plot: sequences of cells or (n, 2) int arrays, or (from
-    #: the simulator) the :class:`~reports.spline.RoutePieces` they were gathered into
-    routes: dict[int, Sequence[Sequence[Sequence[int]]] | RoutePieces] = field(default_factory=dict)
+    #: the simulator) the :class:`~reports.spline.RoutePieces` they were gathered into (a
+    #: :class:`~reports.spline.RouteBook`: each AGV's built when asked for)
+    routes: Mapping[int, Sequence[Sequence[Sequence[int]]] | RoutePieces] = field(
+        default_factory=dict)
     cell_visits: dict[tuple[int, int], int] = field(default_factory=dict)
     cell_waits: dict[tuple[int, int], int] = field(default_factory=dict)  # planned wait steps
     station_visits: Sequence[StationVisit] = field(default_factory=Spool)

@@ -15,12 +15,15 @@ centres, and the spline resumes, clamped again, on each side of the stretch.
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from itertools import chain
-from typing import Sequence
 
 import numpy as np
 
-__all__ = ["smooth_route", "spline_pieces", "RoutePieces", "dedupe_waits", "LOOP_STEPS"]
+from reports.spool import Spool
+
+__all__ = ["smooth_route", "spline_pieces", "RoutePieces", "RouteBook", "dedupe_waits",
+           "LOOP_STEPS", "BOOK_ROWS"]
 
 #: a route back on a cell within this many moves is drawn straight over that stretch
 LOOP_STEPS = 4
@@ -135,6 +138,21 @@ class RoutePieces:
         """Pieces to draw."""
         return len(self._win) + len(self._moves)
 
+    @property
+    def rows(self) -> int:
+        """Rows held: pieces and end cells (what a :class:`RouteBook` bounds)."""
+        return len(self._win) + len(self._moves) + len(self._ends)
+
+    @classmethod
+    def union(cls, parts: Sequence["RoutePieces"]) -> "RoutePieces":
+        """The pieces of all ``parts`` (each distinct one once)."""
+        out = cls()
+        for name in ("_win", "_moves", "_ends"):
+            arrays = [getattr(p, name) for p in parts]
+            if any(len(a) for a in arrays):
+                setattr(out, name, np.unique(np.concatenate(arrays), axis=0))
+        return out
+
     def cells(self) -> set[tuple[int, int]]:
         """Every cell of the routes added."""
         pts = np.concatenate([self._win.reshape(-1, 2), self._moves.reshape(-1, 2)])
@@ -153,6 +171,78 @@ class RoutePieces:
         u = (np.arange(samples + 1, dtype=float) / samples)[None, :, None]
         lines = moves[:, :1] + u * (moves[:, 1:] - moves[:, :1])
         return _as_polyline(np.concatenate([pts, lines]))
+
+
+#: rows (pieces and end cells, 16-32 bytes each) a :class:`RouteBook` keeps in memory for
+#: the whole fleet before it writes them to disk
+BOOK_ROWS = 1 << 17
+
+
+class RouteBook(Mapping[int, RoutePieces]):
+    """Every AGV's :class:`RoutePieces`, in bounded memory over any shift length: a mapping
+    AGV -> its pieces, each built when asked for.
+
+    The distinct pieces are bounded by the map, but the bound is far: warehouse_100's fleet
+    adds some 1.3 MB of them an hour in its first hours and 0.95 MB in its eighth, each AGV
+    driving new combinations of aisles (9.2 MB after 8 h, more than half of what its peak
+    memory grew by from 8 h to 24 h). When the fleet's pieces come to :data:`BOOK_ROWS`
+    rows, every AGV's are written to an unnamed temporary file (a :class:`Spool`, one item
+    per AGV) and the book starts empty. ``book[agv]`` reads that AGV's items back and unites
+    them with what is in memory, so the simulation never holds more than the bound; the
+    report asks for one AGV at a time (a plot worker gets them all, as a dict). A piece
+    driven again after a write is written again (some 4 MB per write; warehouse_100 writes
+    every 2-3 simulated hours).
+    """
+
+    def __init__(self, rows: int = BOOK_ROWS, agvs: Iterable[int] = ()) -> None:
+        if rows < 1:
+            raise ValueError(f"rows: expected a positive bound, got {rows!r}")
+        self.limit = int(rows)
+        self.rows = 0
+        self.writes = 0
+        self._mem: dict[int, RoutePieces] = {}
+        # one item per AGV and write; chunk 1: nothing of it stays in memory
+        self._disk: Spool[RoutePieces] = Spool(chunk=1)
+        self._where: dict[int, list[int]] = {int(a): [] for a in agvs}   # items on disk
+
+    def add(self, agv: int, routes: Sequence[Sequence[Sequence[int]]]) -> None:
+        """Add ``routes`` (as :meth:`RoutePieces.add`) to AGV ``agv``'s pieces."""
+        self._where.setdefault(agv, [])
+        p = self._mem.get(agv)
+        if p is None:
+            p = self._mem[agv] = RoutePieces()
+        before = p.rows
+        p.add(routes)
+        self.rows += p.rows - before
+        if self.rows >= self.limit:
+            self._write()
+
+    def _write(self) -> None:
+        for agv in sorted(self._mem):
+            if self._mem[agv].rows:
+                self._where[agv].append(len(self._disk))
+                self._disk.append(self._mem[agv])
+        self._mem = {}
+        self.rows = 0
+        self.writes += 1
+
+    def __getitem__(self, agv: int) -> RoutePieces:
+        parts = [self._disk[k] for k in self._where[agv]]   # KeyError: not an AGV of it
+        if agv in self._mem:
+            parts.append(self._mem[agv])
+        return parts[0] if len(parts) == 1 else RoutePieces.union(parts)
+
+    def __contains__(self, agv: object) -> bool:
+        return agv in self._where   # without building the pieces
+
+    def __iter__(self) -> Iterator[int]:
+        return iter(sorted(self._where))
+
+    def __len__(self) -> int:
+        return len(self._where)
+
+    def __reduce__(self) -> tuple:
+        return (dict, (dict(self.items()),))   # to a plot worker: a plain dict
 
 
 def _canonical(a: np.ndarray, b: np.ndarray) -> np.ndarray:

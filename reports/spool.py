@@ -13,9 +13,13 @@ Choices:
 - **Unnamed temporary file** (:func:`tempfile.TemporaryFile`): it has no name from the
   start, so a killed run leaves nothing behind, and it lives in ``$TMPDIR``. About 60 bytes
   a record on disk (a 24 h warehouse_100 shift: some 25 MB).
-- **Only immutable items**: a chunk on disk cannot be changed, so the spool is for records
-  that are final when appended (the frozen records of :mod:`reports.log`, numbers, arrays
-  not changed afterwards). Records the simulator updates later (tasks, charges) stay lists.
+- **Only final items go to disk**: a chunk on disk cannot be changed. Records that are final
+  when appended (the frozen records of :mod:`reports.log`, numbers, arrays not changed
+  afterwards) are written a chunk at a time. Records the simulator updates later (tasks)
+  take ``final``, a test of when one is done: a chunk is written only when every record in
+  it is, so the oldest open record holds the ones after it in memory (a task delivered
+  within minutes holds a few; one never served holds the rest of the shift, as a list
+  would). The tasks of warehouse_100 came to 0.3 MB an hour (850 of 336 bytes).
 - **A list to everyone else**: ``len``, iteration, indexing, slices, ``==`` with a list,
   and pickling as the list of its items (a plot worker or a test gets the plain list).
   ``numpy.asarray`` of a number spool reads the chunks as arrays (no list of floats).
@@ -26,7 +30,7 @@ from __future__ import annotations
 import pickle
 import tempfile
 from array import array
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from typing import Any, BinaryIO, Generic, TypeVar, overload
 
 import numpy as np
@@ -40,14 +44,19 @@ CHUNK = 4096
 
 
 class Spool(Sequence[T], Generic[T]):
-    """Append-only; ``numbers=True`` for floats (stored as doubles, read as ``float``)."""
+    """Append-only; ``numbers=True`` for floats (stored as doubles, read as ``float``);
+    ``final``: items may change until ``final(item)`` is true (then never again)."""
 
     def __init__(self, items: Iterable[T] = (), *, numbers: bool = False,
-                 chunk: int = CHUNK) -> None:
+                 chunk: int = CHUNK, final: Callable[[T], bool] | None = None) -> None:
         if chunk < 1:
             raise ValueError(f"chunk: expected a positive size, got {chunk!r}")
+        if numbers and final is not None:
+            raise ValueError("final: numbers are final when appended")
         self.numbers = bool(numbers)
         self._chunk = int(chunk)
+        self._final = final
+        self._settled = 0   # with final: the tail's leading items known to be final
         self._tail: list[Any] | array = array("d") if self.numbers else []
         self._file: BinaryIO | None = None
         self._at: list[tuple[int, int]] = []   # (offset, bytes) of each chunk on disk
@@ -58,11 +67,37 @@ class Spool(Sequence[T], Generic[T]):
     def append(self, item: T) -> None:
         self._tail.append(item)   # type: ignore[arg-type]
         if len(self._tail) >= self._chunk:
-            self._flush()
+            if self._final is None:
+                self._flush()
+            else:
+                self._flush_settled()
 
     def extend(self, items: Iterable[T]) -> None:
         for item in items:
             self.append(item)
+
+    def _flush_settled(self) -> None:
+        """Write the tail's first chunks whose items are all final (re-tests one open item
+        an append while it stays open)."""
+        final, k = self._final, self._settled
+        assert final is not None
+        while True:
+            tail = self._tail
+            while k < self._chunk and final(tail[k]):
+                k += 1
+            if k < self._chunk:
+                break
+            rest = tail[self._chunk:]
+            self._tail = tail[:self._chunk]
+            try:
+                self._flush()
+            except OSError:
+                self._tail = tail   # nothing lost: the items stay in memory
+                raise
+            self._tail, k = rest, 0
+            if len(rest) < self._chunk:
+                break
+        self._settled = k
 
     def _flush(self) -> None:
         tail = self._tail

@@ -46,7 +46,6 @@ from agv_des.errors import SimulationError
 from agv_des.sim.battery import Battery
 from agv_des.sim.services import AgvServices
 from reports.log import ChargeRecord, ConflictRecord, StateSpan, TaskRecord
-from reports.spline import RoutePieces
 
 __all__ = ["Agv"]
 
@@ -112,8 +111,7 @@ class Agv:
         self.distance_m = 0.0
         self.distance_loaded_m = 0.0
         self.tasks_done = 0
-        self.routes = RoutePieces()          # the pieces of the routes driven (record_route)
-        self._new_routes: list[np.ndarray] = []
+        self._new_routes: list[np.ndarray] = []   # driven, not yet in the world's route book
         self.held: list[_Hold] = []
         self.arrival: simpy.Event | None = None
         self.charging: _Charging | None = None
@@ -524,8 +522,8 @@ class Agv:
 
     def record_route(self, cells) -> None:
         """Keep what the route plot draws of a route: it goes, as an ``(n, 2)`` int16 array,
-        waits collapsed, into :attr:`routes` (:class:`reports.spline.RoutePieces`), a
-        :data:`ROUTE_FOLD` at a time. The pieces are bounded by the map, not the shift: kept
+        waits collapsed, into the world's :class:`reports.spline.RouteBook`, a
+        :data:`ROUTE_FOLD` at a time, where the fleet's pieces stay in bounded memory. Kept
         whole, the distinct routes had grown by 0.75 MB an hour on warehouse_100 (some 3400
         an hour, 0.5 kB each) and before that, as lists of cell tuples, by 7 MB."""
         a = np.asarray(cells, dtype=np.int16).reshape(-1, 2)
@@ -535,12 +533,11 @@ class Agv:
         if len(self._new_routes) >= ROUTE_FOLD:
             self.fold_routes()
 
-    def fold_routes(self) -> RoutePieces:
-        """The routes recorded so far gathered into :attr:`routes` (which is returned)."""
+    def fold_routes(self) -> None:
+        """Give the routes recorded so far to the world's route book."""
         if self._new_routes:
-            self.routes.add(self._new_routes)
+            self.world.route_book.add(self.idx, self._new_routes)
             self._new_routes = []
-        return self.routes
 
     def _leave(self, cell: Cell) -> None:
         """A route away from ``cell`` is committed: free what was held for that cell."""

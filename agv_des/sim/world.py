@@ -38,6 +38,7 @@ from planner.distance import distance_field
 from planner.errors import PlanningInterrupted
 from planner.grid import Cell
 from reports.log import ConflictRecord, RunLog, SocSample, TaskRecord, VehicleRecord
+from reports.spline import RouteBook
 
 __all__ = ["World", "WATCHDOG_S", "SOC_SAMPLE_S"]
 
@@ -136,6 +137,8 @@ class World:
                 self.traffic.late = self.mover.late
         socs = self.fleet.initial_socs(np.random.default_rng(soc_seq))
         self.agvs: list[Agv] = []
+        # the pieces of the routes driven, for the route plot
+        self.route_book = RouteBook(agvs=range(1, self.fleet.count + 1))
         depot_names = list(self.fleet.depots)
         for i in range(self.fleet.count):
             name = depot_names[i]
@@ -384,7 +387,8 @@ class World:
                 self.log.soc_samples.append(SocSample(self.env.now, a.idx, round(a.soc, 6),
                                                       round(b.consumed_wh, 6), round(b.charged_wh, 6)))
             if self._progress is not None:
-                self._progress(self.env.now, sum(1 for t in self.log.tasks if t.delivered_s))
+                # (the tasks are a spool, mostly on disk: counted by the AGVs instead)
+                self._progress(self.env.now, sum(a.tasks_done for a in self.agvs))
             yield self.env.timeout(SOC_SAMPLE_S)
 
     # -- run ------------------------------------------------------------------------------
@@ -464,7 +468,8 @@ class World:
                 distance_m=a.distance_m, distance_loaded_m=a.distance_loaded_m,
                 tasks_done=a.tasks_done, depletions=a.battery.depleted,
                 **(self.mover.execution_times(a.idx) if sumo else {})))
-            self.log.routes[a.idx] = a.fold_routes()
+            a.fold_routes()
+        self.log.routes = self.route_book   # each AGV's pieces built when the report asks
         for server in list(self.station_servers.values()) + list(self.charger_servers.values()):
             self.log.station_visits.extend(server.unfinished())
         self.log.collisions = self.mover.collisions

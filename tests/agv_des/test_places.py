@@ -403,13 +403,16 @@ def test_a_signal_during_a_long_idle_stretch_stops_the_run_within_seconds(tmp_pa
 
 
 def test_recorded_routes_are_kept_as_pieces_bounded_by_the_map():
+    import types
+
     import numpy as np
 
     from agv_des.sim.agv import ROUTE_FOLD, Agv
-    from reports.spline import RoutePieces, spline_pieces
+    from reports.spline import RouteBook, spline_pieces
 
-    agv = Agv.__new__(Agv)   # record_route needs only its two containers
-    agv.routes, agv._new_routes = RoutePieces(), []
+    agv = Agv.__new__(Agv)   # record_route needs its list and the world's route book
+    agv.idx, agv._new_routes = 7, []
+    agv.world = types.SimpleNamespace(route_book=RouteBook())
     rng = np.random.default_rng(0)
     routes = []
     for _ in range(100):                      # routes between a few stations of a 6 x 6 area
@@ -420,10 +423,11 @@ def test_recorded_routes_are_kept_as_pieces_bounded_by_the_map():
     for rounds in range(4):
         for r in routes:
             agv.record_route(r)
-        held = agv.fold_routes()
-        sizes.append(held._win.nbytes + held._moves.nbytes + held._ends.nbytes)
+        agv.fold_routes()
+        sizes.append(agv.world.route_book.rows)
     assert len(agv._new_routes) == 0 and ROUTE_FOLD < len(routes)
-    assert sizes[0] == sizes[-1]              # driving the same aisles again costs nothing
+    assert sizes[0] == sizes[-1] > 0          # driving the same aisles again costs nothing
+    held = agv.world.route_book[7]
     assert np.array_equal(spline_pieces(held), spline_pieces(routes), equal_nan=True)
     assert held.ends() == {r[0] for r in routes} | {r[-1] for r in routes}
 

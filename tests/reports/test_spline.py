@@ -128,3 +128,40 @@ def test_route_pieces_gathered_in_any_grouping_draw_the_same():
     assert gathered.cells() == {c for r in routes for c in r}
     ends = {tuple(r[0]) for r in routes} | {tuple(r[-1]) for r in routes}
     assert gathered.ends() == ends
+
+
+def test_a_route_book_bounds_memory_and_gives_back_every_agvs_pieces(monkeypatch):
+    """Written to disk at its bound, read back whole: the same pieces as one RoutePieces
+    per AGV holding everything."""
+    import os
+    import pickle
+    import tempfile
+
+    from reports.spline import RouteBook, RoutePieces
+
+    rng = np.random.default_rng(5)
+    routes = {agv: [_walk(rng, 12) for _ in range(40)] for agv in (1, 2, 3)}
+    with tempfile.TemporaryDirectory() as tmp:
+        monkeypatch.setattr(tempfile, "tempdir", tmp)
+        book = RouteBook(rows=200, agvs=[4])
+        most = 0
+        for k in range(0, 40, 4):
+            for agv in (3, 1, 2):
+                book.add(agv, routes[agv][k:k + 4])
+                most = max(most, book.rows)
+                assert book.rows < 200
+            book.add(1, routes[1][:3])                # driven again, maybe after a write
+        assert book.writes >= 3 and most > 100
+        assert os.listdir(tmp) == []                  # unnamed: a killed run leaves nothing
+        got = dict(book)                              # each AGV's read back from disk
+        assert pickle.loads(pickle.dumps(book)).keys() == got.keys()
+    assert sorted(got) == [1, 2, 3, 4] and len(got[4]) == 0 and len(book) == 4
+    for agv, rs in routes.items():
+        whole = RoutePieces().add(rs)
+        assert np.array_equal(spline_pieces(got[agv]), spline_pieces(whole), equal_nan=True)
+        assert got[agv].ends() == whole.ends() and len(got[agv]) == len(whole)
+    assert dict(RouteBook()) == {}
+    with pytest.raises(KeyError):
+        book[5]
+    with pytest.raises(ValueError, match="positive bound"):
+        RouteBook(rows=0)

@@ -10,7 +10,7 @@ import tracemalloc
 import numpy as np
 import pytest
 
-from reports.log import RunLog, SocSample, StateSpan
+from reports.log import RunLog, SocSample, StateSpan, TaskRecord, task_final
 from reports.spool import Spool
 
 
@@ -58,7 +58,8 @@ def test_memory_stays_at_one_chunk_and_the_file_has_no_name(monkeypatch):
 
 def test_the_run_log_spools_what_grows_with_the_shift():
     log = RunLog(scenario="s", seed=1, fleet_size=1, shift_hours=1.0)
-    for name in ("spans", "conflicts", "soc_samples", "station_visits", "arrival_lags"):
+    for name in ("spans", "conflicts", "soc_samples", "station_visits", "arrival_lags",
+                 "tasks"):
         assert isinstance(getattr(log, name), Spool), name
     assert log.arrival_lags.numbers and not log.spans.numbers
 
@@ -79,3 +80,52 @@ def test_a_full_disk_is_one_clear_error(monkeypatch):
     with pytest.raises(OSError, match=r"cannot keep the run log in a temporary file in "
                                       r"/some/tmp: No space left on device"):
         sp.append(2)
+
+
+def test_records_that_change_go_to_disk_only_once_final():
+    """Tasks are updated after they are appended: a chunk is written only when all of its
+    tasks are delivered, so no later change is lost, and an open task holds the rest."""
+    sp = Spool(chunk=10, final=task_final)
+    tasks = [TaskRecord(i, "A", "B", created_s=float(i)) for i in range(100)]
+    for t in tasks[:30]:
+        sp.append(t)
+    assert len(sp._at) == 0                       # nothing delivered yet: all in memory
+    for t in tasks[1:30]:
+        t.delivered_s = t.created_s + 5.0
+    for t in tasks[30:]:                          # task 0 is still open: it holds the rest
+        sp.append(t)
+        t.picked_s = t.created_s + 1.0
+        t.delivered_s = t.created_s + 2.0
+    assert len(sp._at) == 0 and len(sp._tail) == 100
+    tasks[0].picked_s = 3.0                       # changed while in the spool's memory
+    tasks[0].delivered_s = 9.0
+    sp.append(TaskRecord(100, "A", "B", created_s=100.0))
+    assert len(sp._at) == 10 and len(sp._tail) == 1    # every delivered chunk went out
+    back = list(sp)
+    assert [t.id for t in back] == list(range(101))
+    assert back[0].picked_s == 3.0 and back[0].delivered_s == 9.0
+    assert back[29].delivered_s == 34.0 and back[57].picked_s == 58.0
+    assert sp[42] == tasks[42] and sp[-1].delivered_s is None
+    failed = TaskRecord(101, "A", "B", created_s=1.0, failed="unreachable")
+    assert task_final(failed) and not task_final(TaskRecord(102, "A", "B", created_s=1.0))
+    with pytest.raises(ValueError, match="numbers are final"):
+        Spool(numbers=True, final=task_final)
+
+
+def test_a_full_disk_loses_no_changing_record(monkeypatch):
+    import errno
+    import types
+
+    import reports.spool as spool
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    sp = Spool(chunk=2, final=task_final)
+    done = [TaskRecord(i, "A", "B", created_s=0.0, delivered_s=1.0) for i in range(3)]
+    sp.append(done[0])
+    monkeypatch.setattr(spool, "tempfile", types.SimpleNamespace(
+        TemporaryFile=full, gettempdir=lambda: "/some/tmp"))
+    with pytest.raises(OSError, match="No space left on device"):
+        sp.append(done[1])
+    assert list(sp) == done[:2]
