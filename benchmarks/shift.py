@@ -86,10 +86,20 @@ def child_run(scenario: str, hours: float, planner: str | None, trace_file: str 
         with PlotWorkers(None if plot_workers else 0) as workers:
             prepare_report(workers, scenario=sc.name, seed=sc.seed,
                            agvs=range(1, sc.fleet.count + 1), hours=hours, **sc.report_inputs())
+            # resident memory after each simulated hour, read by the progress callback (it
+            # adds no event to the simulation): a peak reached early can hide a slope
+            hourly: list[float] = []
+
+            def sample(now: float, delivered: int) -> None:
+                if now >= 3600.0 * (len(hourly) + 1):
+                    hourly.append(_current_rss_mb())
+
             world = World(sc, seed=sc.seed, hours=hours, out_dir=out, planner=planner,
-                          trace=trace)
+                          trace=trace, progress=sample)
             try:
                 log = world.run()
+                if len(hourly) < int(hours + 1e-9):   # the last hour ends with the shift
+                    hourly.append(_current_rss_mb())
             finally:
                 world.close()
             t_sim = time.perf_counter() - t0
@@ -109,7 +119,8 @@ def child_run(scenario: str, hours: float, planner: str | None, trace_file: str 
             "planner_calls": log.planner_calls, "rss_sim_mb": rss_sim, "rss_mb": _rss_mb(),
             "plot_workers": len(workers) if plot_workers else 0,
             "report_wait_s": workers.stats.get("wait_s"), "plot_stats": workers.stats,
-            "rss_plot_worker_mb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0}
+            "rss_plot_worker_mb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0,
+            "rss_hourly_mb": hourly}
 
 
 def report_cost(rows: list, rounds: int) -> dict:
@@ -194,7 +205,9 @@ def _scenario_path(scenario: str) -> pathlib.Path:
 
 
 def memory_case(rows: list, scenario: str, planner: str | None) -> dict:
-    """Peak RSS of ``scenario`` over 8 h and over 24 h, each in a process of its own."""
+    """Peak RSS of ``scenario`` over 8 h and over 24 h, each in a process of its own, and
+    the 24 h run's resident memory after each simulated hour: its slope from 8 h on (MB per
+    hour) tells growth from a peak reached early, which two peaks alone cannot."""
     label = pathlib.Path(scenario).stem
     m8 = _child(["run", scenario, "8", planner or "-", "-", "workers"])
     m24 = _child(["run", scenario, "24", planner or "-", "-", "workers"])
@@ -202,6 +215,12 @@ def memory_case(rows: list, scenario: str, planner: str | None) -> dict:
                  f"{m8['rss_sim_mb']:.0f} / {m24['rss_sim_mb']:.0f} MB", "flat",
                  f"{m24['tasks_delivered']} (24 h)", m24["collisions"],
                  f"{m24['min_separation_m']:.2f}", "", ""))
+    slope = rss_slope(m24["rss_hourly_mb"])
+    hourly = m24["rss_hourly_mb"]
+    if slope is not None:
+        rows.append((f"{label} RSS sampled hourly, 24 h run", "",
+                     f"{hourly[7]:.1f} MB at 8 h, {hourly[-1]:.1f} MB at {len(hourly)} h: "
+                     f"{slope:+.2f} MB/h", "flat", "", "", "", "", ""))
     rows.append((f"{label} peak RSS 8 h / 24 h, with report", "",
                  f"{m8['rss_mb']:.0f} / {m24['rss_mb']:.0f} MB", "", "", "", "", "", ""))
     rows.append(("  each plot worker, peak RSS 8 h / 24 h", "",
@@ -209,7 +228,7 @@ def memory_case(rows: list, scenario: str, planner: str | None) -> dict:
                  "", "", "", "", "", ""))
     return {"8h_rss_mb": m8["rss_mb"], "24h_rss_mb": m24["rss_mb"],
             "8h_rss_sim_mb": m8["rss_sim_mb"], "24h_rss_sim_mb": m24["rss_sim_mb"],
-            "8h": m8, "24h": m24}
+            "rss_slope_mb_per_h_after_8h": slope, "8h": m8, "24h": m24}
 
 
 def replay_case(rows: list, scenario: str, hours: float, planner: str | None,
@@ -272,6 +291,27 @@ def replay_case(rows: list, scenario: str, hours: float, planner: str | None,
 
 def _rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _current_rss_mb() -> float:
+    """Resident memory now (Linux ``/proc``; elsewhere the peak so far)."""
+    try:
+        with open("/proc/self/statm") as fh:
+            return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+    except (OSError, ValueError, IndexError):
+        return _rss_mb()
+
+
+def rss_slope(hourly: list[float], from_h: int = 8) -> float | None:
+    """MB per simulated hour from hour ``from_h`` to the last sample (``hourly[k]``: after
+    hour k + 1); None with too few samples.
+
+    >>> rss_slope([500.0] * 8 + [501.0, 502.0, 503.0])
+    1.0
+    """
+    if len(hourly) <= from_h:
+        return None
+    return (hourly[-1] - hourly[from_h - 1]) / (len(hourly) - from_h)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -61,3 +61,9 @@ def test_the_shift_benchmark_runs_replay_and_memory_on_any_scenario(tmp_path):
     assert 0 < mem["8h_rss_sim_mb"] <= mem["8h_rss_mb"]
     assert mem["24h"]["tasks_arrived"] == mem["8h"]["tasks_arrived"] == 6   # its schedule
     assert "peak RSS 8 h / 24 h" in proc.stdout
+    # resident memory after every simulated hour of the 24 h run, and its slope from 8 h
+    hourly = mem["24h"]["rss_hourly_mb"]
+    assert len(hourly) == 24 and len(mem["8h"]["rss_hourly_mb"]) == 8
+    assert 0 < min(hourly) and max(hourly) <= mem["24h"]["rss_mb"]
+    assert mem["rss_slope_mb_per_h_after_8h"] == pytest.approx((hourly[-1] - hourly[7]) / 16)
+    assert "RSS sampled hourly, 24 h run" in proc.stdout
