@@ -219,9 +219,9 @@ class RouteBook(Mapping[int, RoutePieces]):
 
     def _write(self) -> None:
         for agv in sorted(self._mem):
-            if self._mem[agv].rows:
-                self._where[agv].append(len(self._disk))
+            if self._mem[agv].rows:   # (a failed write leaves the book as it was)
                 self._disk.append(self._mem[agv])
+                self._where[agv].append(len(self._disk) - 1)
         self._mem = {}
         self.rows = 0
         self.writes += 1

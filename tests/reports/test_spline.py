@@ -165,3 +165,25 @@ def test_a_route_book_bounds_memory_and_gives_back_every_agvs_pieces(monkeypatch
         book[5]
     with pytest.raises(ValueError, match="positive bound"):
         RouteBook(rows=0)
+
+
+def test_a_route_book_that_cannot_write_keeps_its_pieces(monkeypatch):
+    """A full disk is the spool's one clear error, and nothing of the book is lost."""
+    import errno
+    import types
+
+    import reports.spool as spool
+    from reports.spline import RouteBook, RoutePieces
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    rng = np.random.default_rng(8)
+    routes = [_walk(rng, 12) for _ in range(20)]
+    monkeypatch.setattr(spool, "tempfile", types.SimpleNamespace(
+        TemporaryFile=full, gettempdir=lambda: "/some/tmp"))
+    book = RouteBook(rows=50)
+    with pytest.raises(OSError, match="cannot keep the run log in a temporary file"):
+        book.add(1, routes)
+    assert np.array_equal(spline_pieces(book[1]), spline_pieces(RoutePieces().add(routes)),
+                          equal_nan=True)
