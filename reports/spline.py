@@ -125,13 +125,12 @@ class RoutePieces:
     def add(self, routes: Sequence[Sequence[Sequence[int]]]) -> "RoutePieces":
         ends = [(r[0], r[-1]) for r in routes if len(r)]
         if ends:
-            self._ends = np.unique(np.concatenate(
-                [self._ends, np.asarray(ends, dtype=np.int32).reshape(-1, 2)]), axis=0)
+            self._ends = _distinct([self._ends, np.asarray(ends, dtype=np.int32).reshape(-1, 2)])
         win, moves = _windows(routes)
         if len(win):
-            self._win = np.unique(np.concatenate([self._win, win]), axis=0)
+            self._win = _distinct([self._win, win])
         if len(moves):
-            self._moves = np.unique(np.concatenate([self._moves, moves]), axis=0)
+            self._moves = _distinct([self._moves, moves])
         return self
 
     def __len__(self) -> int:
@@ -150,7 +149,7 @@ class RoutePieces:
         for name in ("_win", "_moves", "_ends"):
             arrays = [getattr(p, name) for p in parts]
             if any(len(a) for a in arrays):
-                setattr(out, name, np.unique(np.concatenate(arrays), axis=0))
+                setattr(out, name, _distinct(arrays))
         return out
 
     def cells(self) -> set[tuple[int, int]]:
@@ -243,6 +242,11 @@ class RouteBook(Mapping[int, RoutePieces]):
 
     def __reduce__(self) -> tuple:
         return (dict, (dict(self.items()),))   # to a plot worker: a plain dict
+
+
+def _distinct(arrays: Sequence[np.ndarray]) -> np.ndarray:
+    """The distinct rows of ``arrays`` together, sorted."""
+    return np.unique(np.concatenate(arrays), axis=0)
 
 
 def _canonical(a: np.ndarray, b: np.ndarray) -> np.ndarray:

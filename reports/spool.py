@@ -68,41 +68,34 @@ class Spool(Sequence[T], Generic[T]):
         self._tail.append(item)   # type: ignore[arg-type]
         if len(self._tail) >= self._chunk:
             if self._final is None:
-                self._flush()
+                self._write(self._tail)
+                self._tail = array("d") if self.numbers else []
             else:
-                self._flush_settled()
+                self._write_settled()
 
     def extend(self, items: Iterable[T]) -> None:
         for item in items:
             self.append(item)
 
-    def _flush_settled(self) -> None:
+    def _write_settled(self) -> None:
         """Write the tail's first chunks whose items are all final (re-tests one open item
-        an append while it stays open)."""
-        final, k = self._final, self._settled
-        assert final is not None
+        an append while it stays open). A failed write leaves the tail as it was."""
+        final, n, tail, k = self._final, self._chunk, self._tail, self._settled
+        assert final is not None and isinstance(tail, list)
         while True:
-            tail = self._tail
-            while k < self._chunk and final(tail[k]):
+            while k < min(n, len(tail)) and final(tail[k]):
                 k += 1
-            if k < self._chunk:
+            if k < n:
                 break
-            rest = tail[self._chunk:]
-            self._tail = tail[:self._chunk]
-            try:
-                self._flush()
-            except OSError:
-                self._tail = tail   # nothing lost: the items stay in memory
-                raise
-            self._tail, k = rest, 0
-            if len(rest) < self._chunk:
-                break
+            self._write(tail[:n])
+            del tail[:n]
+            k = 0
         self._settled = k
 
-    def _flush(self) -> None:
-        tail = self._tail
-        data = tail.tobytes() if isinstance(tail, array) else \
-            pickle.dumps(tail, protocol=pickle.HIGHEST_PROTOCOL)
+    def _write(self, items: list[Any] | array) -> None:
+        """Append one chunk of ``items`` to the file."""
+        data = items.tobytes() if isinstance(items, array) else \
+            pickle.dumps(items, protocol=pickle.HIGHEST_PROTOCOL)
         try:
             if self._file is None:
                 self._file = tempfile.TemporaryFile(prefix="agv-des-log-")
@@ -113,7 +106,6 @@ class Spool(Sequence[T], Generic[T]):
                                      f"{tempfile.gettempdir()}: {exc.strerror or exc}") from None
         self._at.append((self._end, len(data)))
         self._end += len(data)
-        self._tail = array("d") if self.numbers else []
 
     # -- reading --------------------------------------------------------------------------
     def _load(self, k: int) -> list[Any] | array:
