@@ -180,6 +180,12 @@ def turn_table(turn_steps: int) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=64)
+def _turn_rows(turn_steps: int) -> tuple[tuple[int, ...], ...]:
+    """:func:`turn_table` as nested tuples of Python ints (the fast lookup for Python loops)."""
+    return tuple(tuple(int(v) for v in row) for row in _turn_table(turn_steps))
+
+
+@functools.lru_cache(maxsize=64)
 def _turn_table(turn_steps: int) -> np.ndarray:
     out = np.zeros((9, 8), dtype=np.int64)
     for a in range(8):

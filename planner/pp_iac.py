@@ -82,8 +82,8 @@ import numpy as np
 from numba import njit
 
 from planner.errors import NoPathError, ParameterError, PlanningInterrupted
-from planner.grid import (Cell, Grid, _check_heading, _check_turn_steps, _move_heading, _turn,
-                          moves)
+from planner.grid import (_HEADING, Cell, Grid, _check_heading, _check_turn_steps,
+                          _move_heading, _turn_rows, moves)
 from planner.reservations import FOREVER, Plan, ReservationTable
 from planner.sipp import (_fill_intervals, _move_blocked, _agent_key, avoid_mask,
                           check_request, explain_failure, sipp, turn_args)
@@ -469,16 +469,23 @@ def pp_iac(grid: Grid, start: Cell, goal: Cell, *, reservations: ReservationTabl
 def _with_turns(route: tuple[Cell, ...], heading: int | None,
                 turn_steps: int) -> tuple[Cell, ...]:
     """``route`` with each turn's waits on its turn cell: the schedule of an AGV that meets
-    no traffic (``route`` itself when ``turn_steps`` is 0)."""
+    no traffic (``route`` itself when ``turn_steps`` is 0). One table lookup per move (row 8
+    of :func:`planner.grid.turn_table`: the unknown heading, no turn)."""
     if not turn_steps:
         return route
-    out = [route[0]]
-    for u, v in zip(route, route[1:]):
-        d = _move_heading(u, v)
-        if heading is not None:
-            out.extend([u] * _turn(heading, d, turn_steps))
+    rows = _turn_rows(turn_steps)
+    h = 8 if heading is None else heading
+    u = route[0]
+    out = [u]
+    for v in route[1:]:
+        d = _HEADING.get((v[0] - u[0], v[1] - u[1]))
+        if d is None:
+            d = _move_heading(u, v)   # raises: not one move
+        n = rows[h][d]
+        if n:
+            out.extend([u] * n)
         out.append(v)
-        heading = d
+        h, u = d, v
     return tuple(out)
 
 

@@ -295,7 +295,7 @@ def prioritized_plan(grid: Grid, agents: Sequence[Agent], *,
     if planner == "iac":
         options = {**options, "seed": seed} if "seed" not in options else options
     deadline = None if time_limit is None else t_begin + float(time_limit)
-    rng = np.random.default_rng(seed)
+    rng: np.random.Generator | None = None   # made on the first restart (most batches have none)
     snapshot = table.snapshot([a.id for a in agents])  # planning changes only theirs
     nbr, _ = grid.neighbor_table(connectivity)
     n_cells = grid.width * grid.height
@@ -355,7 +355,7 @@ def prioritized_plan(grid: Grid, agents: Sequence[Agent], *,
                 except PlanningInterrupted:
                     table.restore(snapshot)
                     raise
-                table.reserve(plan, park=True)
+                table.reserve(plan, park=True, supersede=False)   # released above
                 plans[i] = plan
         if failed is None:
             if not commit:
@@ -374,6 +374,8 @@ def prioritized_plan(grid: Grid, agents: Sequence[Agent], *,
                             restarts=used, seconds=time.perf_counter() - t_begin)
         used += 1
         log.debug("restart %d: agent %s failed: %s", used, failed, reason)
+        if rng is None:
+            rng = np.random.default_rng(seed)
         order = _next_order(order, failed, blockers, n_urgent, rng, tried)
 
 

@@ -104,6 +104,17 @@ class Plan:
                 k0 = k
 
 
+def _made_plan(agent_id: int, start_time: int, cells: tuple[Cell, ...]) -> Plan:
+    """A :class:`Plan` of a planner's own making: ``cells`` a non-empty tuple of ``(int,
+    int)`` tuples and ``start_time`` an ``int`` already, so the conversions of
+    ``Plan.__post_init__`` (a second pass over every cell) are skipped."""
+    plan = object.__new__(Plan)
+    object.__setattr__(plan, "agent_id", agent_id)
+    object.__setattr__(plan, "start_time", start_time)
+    object.__setattr__(plan, "cells", cells)
+    return plan
+
+
 # -- compiled kernels on the (cells, capacity) arrays --------------------------------------
 @njit(cache=True)
 def _insert_runs(cnt, lo, hi, ag, cells, los, his, agent, first):
@@ -337,11 +348,14 @@ class ReservationTable:
                 return
             self._grow()
 
-    def reserve(self, plan: Plan, *, park: bool = True) -> None:
+    def reserve(self, plan: Plan, *, park: bool = True, supersede: bool = True) -> None:
         """Add ``plan``; it supersedes the agent's reservations from ``plan.start_time`` on.
 
         With ``park`` (the default) the agent stays on its goal after ``end_time`` until it
         is released or re-planned; without it the reservation ends at ``end_time``.
+        ``supersede=False`` is for a caller that has released the agent from
+        ``plan.start_time`` on itself (:func:`planner.prioritized.prioritized_plan` releases
+        a whole batch at once): the pass over the table that would find nothing is skipped.
         """
         agent = self._agent(plan.agent_id)
         self._check_not_pruned(plan.start_time, "plan start_time")
@@ -361,7 +375,8 @@ class ReservationTable:
             if not step.all():
                 k = int(np.argmin(step))
                 raise ParameterError(f"agent {agent}: plan jumps from {runs[k][0]} to {runs[k + 1][0]}")
-        self.release(agent, from_time=plan.start_time)
+        if supersede:
+            self.release(agent, from_time=plan.start_time)
         los = np.array([lo for _, lo, _ in runs], dtype=np.int64)
         his = np.array([hi for _, _, hi in runs], dtype=np.int64)
         if park:

@@ -53,7 +53,7 @@ from numba import njit
 
 from planner.errors import NoPathError, ParameterError
 from planner.grid import Cell, Grid, _check_heading, _check_turn_steps, moves, turn_table
-from planner.reservations import FOREVER, NOBODY, Plan, ReservationTable
+from planner.reservations import FOREVER, NOBODY, Plan, ReservationTable, _made_plan
 
 __all__ = ["sipp", "avoid_mask", "check_request", "turn_args"]
 
@@ -390,5 +390,5 @@ def sipp(grid: Grid, start: Cell, goal: Cell, *, reservations: ReservationTable 
                                                  avoid=mask, status=kind))
     w = grid.width
     cells = tuple((i % w, i // w) for i in path.tolist())
-    return Plan(agent_id=agent, start_time=t0, cells=cells)
+    return _made_plan(agent, t0, cells)
 

@@ -80,14 +80,13 @@ import math
 import time
 from collections import deque
 from dataclasses import dataclass, replace
-from itertools import groupby
 from typing import Callable
 
 import simpy
 
 from planner.astar import astar
 from planner.errors import PlannerError
-from planner.grid import Cell, Grid, end_heading, heading, turn_cost
+from planner.grid import Cell, Grid, end_heading, heading, turn_table
 from planner.pp_iac import ColonyCache
 from planner.prioritized import Agent, prioritized_plan
 from planner.reservations import Plan, ReservationTable
@@ -352,7 +351,7 @@ class Traffic:
 
     def _timed(self, plan) -> tuple[tuple[Cell, ...], tuple[float, ...]]:
         """A plan's cells and the simulated time (s) of each."""
-        cells = tuple(tuple(c) for c in plan.cells)
+        cells = plan.cells   # a Plan's cells are (int, int) tuples already
         return cells, tuple((plan.start_time + i) * self.step_s for i in range(len(cells)))
 
     def _rejected(self, res, *, trust_order: bool = True) -> int | None:
@@ -538,16 +537,20 @@ def planned_waits(cells: tuple[Cell, ...], start_heading: int | None, turn_steps
     >>> planned_waits(((0, 0), (0, 0), (1, 0)), None, 2)                 # unknown heading
     1
     """
-    runs = [(c, len(list(group))) for c, group in groupby(cells)]
+    rows = turn_table(turn_steps).tolist()   # row 8: the unknown heading, no turn
+    h = 8 if start_heading is None else start_heading
     waits = 0
-    h = start_heading
-    for (cell, n), following in zip(runs, runs[1:] + [None]):
-        still = n - 1
-        if following is not None:
-            out = heading(cell, following[0])
+    k0, n = 0, len(cells)
+    for k in range(1, n + 1):
+        if k < n and cells[k] == cells[k0]:
+            continue
+        still = k - k0 - 1   # the run cells[k0:k] stands still this many steps
+        if k < n:
+            out = heading(cells[k0], cells[k])
             if still:   # a run of one cell turns without waiting: no cost to look up
-                still -= min(still, turn_cost(h, out, turn_steps))
+                still -= min(still, rows[h][out])
             h = out
         waits += still
+        k0 = k
     return waits
 

@@ -204,3 +204,38 @@ def test_requests_of_one_planner_step_form_one_batch_in_battery_order():
     env.run(until=30)
     assert [b[2] for b in tr.batches] == [(2, 1), (3,)]
     assert got[1].start_step == got[2].start_step == 1 and got[3].start_step == 2
+
+
+def test_planned_waits_counts_the_still_steps_that_are_not_turns():
+    """A plan's waits for traffic, against the rule written out step by step: each
+    stationary step is a wait unless the run it belongs to still owes turning before its
+    next move (turns first, at the cost of ``turn_cost`` from the heading held)."""
+    import numpy as np
+
+    from planner.grid import heading, moves, turn_cost
+    from agv_des.sim.traffic import planned_waits
+
+    rng = np.random.default_rng(7)
+    for turn_steps in (0, 1, 2, 3):
+        for _ in range(60):
+            cells = [(5, 5)]
+            for _ in range(int(rng.integers(0, 20))):
+                if rng.random() < 0.4:
+                    cells.append(cells[-1])                        # a still step
+                else:
+                    dx, dy = moves(8)[int(rng.integers(8))]
+                    cells.append((cells[-1][0] + dx, cells[-1][1] + dy))
+            start = None if rng.random() < 0.3 else int(rng.integers(8))
+            want, h, k = 0, start, 0
+            while k < len(cells):
+                j = k
+                while j + 1 < len(cells) and cells[j + 1] == cells[k]:
+                    j += 1
+                still = j - k
+                if j + 1 < len(cells):
+                    d = heading(cells[j], cells[j + 1])
+                    still -= min(still, turn_cost(h, d, turn_steps))
+                    h = d
+                want += still
+                k = j + 1
+            assert planned_waits(tuple(cells), start, turn_steps) == want, (cells, start)

@@ -162,3 +162,25 @@ def test_bad_input():
         t.park("a", (0, 0), from_time=0)
     with pytest.raises(ParameterError, match="jumps"):
         t.reserve(Plan(1, 0, [(0, 0), (2, 0)]))
+
+
+def test_reserve_without_supersede_after_a_release_builds_the_same_table():
+    """prioritized_plan releases a batch once and reserves each plan with supersede=False:
+    the table must be the one reserve(supersede=True) builds, run for run."""
+    old = Plan(1, 0, [(0, 0), (1, 0), (2, 0), (3, 0)])
+    new = Plan(1, 2, [(1, 1), (1, 1), (2, 1), (3, 1)])
+    a, b = ReservationTable(OPEN, dt_steps=1), ReservationTable(OPEN, dt_steps=1)
+    for t in (a, b):
+        t.reserve(old)
+        t.reserve(Plan(2, 0, [(0, 2), (1, 2)]))
+    a.reserve(new)
+    b.release(1, from_time=new.start_time)
+    b.reserve(new, supersede=False)
+    for x, y in zip(a.arrays(), b.arrays()):
+        assert np.array_equal(x, y)
+    assert a.runs((1, 0)) == [(1, 1, 1)] and a.runs((3, 0)) == []
+    # without the release, the old plan's later runs stay: the caller must have released
+    c = ReservationTable(OPEN, dt_steps=1)
+    c.reserve(old)
+    c.reserve(new, supersede=False)
+    assert c.runs((3, 0)) == [(1, 3, FOREVER)]

@@ -468,3 +468,28 @@ def test_compiled_follower_turns_as_the_step_by_step_one(seed):
     got = _Timer(table, 9, t0, heading=h0, turn_steps=turn_steps).conflict(route, goal_from)
     want = _conflict_with_turns(_Timer(table, 9, t0), route, goal_from, h0, turn_steps)
     assert got == want
+
+
+@pytest.mark.parametrize("conn", [4, 8])
+@pytest.mark.parametrize("turn_steps", [0, 1, 2, 3])
+def test_a_colony_routes_own_schedule_waits_each_turn_on_its_turn_cell(conn, turn_steps):
+    """pp-iac's traffic-free schedule of a route (``_with_turns``) against the rule written
+    out move by move with the public ``heading`` and ``turn_cost``."""
+    from planner.pp_iac import _with_turns
+
+    rng = np.random.default_rng(turn_steps + 10 * conn)
+    for _ in range(40):
+        route = [(10, 10)]
+        for _ in range(int(rng.integers(1, 25))):
+            dx, dy = moves(conn)[int(rng.integers(conn))]
+            route.append((route[-1][0] + dx, route[-1][1] + dy))
+        start = None if rng.random() < 0.3 else int(rng.integers(8))
+        want, h = [route[0]], start
+        for u, v in zip(route, route[1:]):
+            d = heading(u, v)
+            want += [u] * turn_cost(h, d, turn_steps) + [v]
+            h = d
+        assert _with_turns(tuple(route), start, turn_steps) == tuple(want)
+    if turn_steps:
+        with pytest.raises(ParameterError):
+            _with_turns(((0, 0), (2, 0)), 0, turn_steps)   # not one move
