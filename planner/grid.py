@@ -179,9 +179,14 @@ def turn_table(turn_steps: int) -> np.ndarray:
     return _turn_table(_check_turn_steps(turn_steps))
 
 
+def turn_rows(turn_steps: int) -> tuple[tuple[int, ...], ...]:
+    """:func:`turn_table` as nested tuples of Python ints, made once per ``turn_steps``: the
+    lookup for loops in Python (``turn_rows(t)[h][d]``, row 8 the unknown heading)."""
+    return _turn_rows(_check_turn_steps(turn_steps))
+
+
 @functools.lru_cache(maxsize=64)
 def _turn_rows(turn_steps: int) -> tuple[tuple[int, ...], ...]:
-    """:func:`turn_table` as nested tuples of Python ints (the fast lookup for Python loops)."""
     return tuple(tuple(int(v) for v in row) for row in _turn_table(turn_steps))
 
 

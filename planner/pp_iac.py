@@ -83,7 +83,7 @@ from numba import njit
 
 from planner.errors import NoPathError, ParameterError, PlanningInterrupted
 from planner.grid import (_HEADING, Cell, Grid, _check_heading, _check_turn_steps,
-                          _move_heading, _turn_rows, moves)
+                          _move_heading, moves, turn_rows)
 from planner.reservations import FOREVER, Plan, ReservationTable
 from planner.sipp import (_fill_intervals, _move_blocked, _agent_key, avoid_mask,
                           check_request, explain_failure, sipp, turn_args)
@@ -470,10 +470,10 @@ def _with_turns(route: tuple[Cell, ...], heading: int | None,
                 turn_steps: int) -> tuple[Cell, ...]:
     """``route`` with each turn's waits on its turn cell: the schedule of an AGV that meets
     no traffic (``route`` itself when ``turn_steps`` is 0). One table lookup per move (row 8
-    of :func:`planner.grid.turn_table`: the unknown heading, no turn)."""
+    of :func:`planner.grid.turn_rows`: the unknown heading, no turn)."""
     if not turn_steps:
         return route
-    rows = _turn_rows(turn_steps)
+    rows = turn_rows(turn_steps)
     h = 8 if heading is None else heading
     u = route[0]
     out = [u]

@@ -86,7 +86,7 @@ import simpy
 
 from planner.astar import astar
 from planner.errors import PlannerError
-from planner.grid import Cell, Grid, end_heading, heading, turn_table
+from planner.grid import Cell, Grid, end_heading, heading, turn_rows
 from planner.pp_iac import ColonyCache
 from planner.prioritized import Agent, prioritized_plan
 from planner.reservations import Plan, ReservationTable
@@ -537,7 +537,7 @@ def planned_waits(cells: tuple[Cell, ...], start_heading: int | None, turn_steps
     >>> planned_waits(((0, 0), (0, 0), (1, 0)), None, 2)                 # unknown heading
     1
     """
-    rows = turn_table(turn_steps).tolist()   # row 8: the unknown heading, no turn
+    rows = turn_rows(turn_steps)   # row 8: the unknown heading, no turn
     h = 8 if start_heading is None else start_heading
     waits = 0
     k0, n = 0, len(cells)
