@@ -348,6 +348,22 @@ class Grid:
             self._tables[key] = _build_table(self.blocked, moves(connectivity), corner_cutting)
         return self._tables[key]
 
+    def legal_moves(self, connectivity: int = 8, *, corner_cutting: bool = False
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(flat, src, dst, cost)`` of the allowed moves of :meth:`neighbor_table`: their
+        flat positions ``i * k + m`` in it, source and target cells (flat indices, ``intp``)
+        and costs, in that order. Computed once per grid and rule, read-only."""
+        key = ("legal", connectivity, bool(corner_cutting))
+        if key not in self._tables:
+            nbr, cost = self.neighbor_table(connectivity, corner_cutting=corner_cutting)
+            flat = np.flatnonzero(nbr.ravel() >= 0)
+            arrays = (flat, flat // nbr.shape[1], nbr.ravel()[flat].astype(np.intp),
+                      cost.ravel()[flat])
+            for a in arrays:
+                a.setflags(write=False)
+            self._tables[key] = arrays
+        return self._tables[key]
+
 
 def _build_table(blocked: np.ndarray, offsets: tuple[Cell, ...],
                  corner_cutting: bool) -> tuple[np.ndarray, np.ndarray]:

@@ -253,10 +253,20 @@ def seed_state(seed: object) -> np.ndarray:
 
 def eta_beta(grid: Grid, goal: Cell, connectivity: int, corner_cutting: bool, heuristic: str,
              beta: float, scale: float) -> np.ndarray:
-    """``eta**beta`` per move (flat ``cell * k + m``; 0 for illegal moves), see above."""
-    ys, xs = np.indices((grid.height, grid.width))
-    dx = np.abs(xs - goal[0]).astype(np.float64)
-    dy = np.abs(ys - goal[1]).astype(np.float64)
+    """``eta**beta`` per move (flat ``cell * k + m``; 0 for illegal moves), see above.
+
+    The power is the costly part (some 17 500 legal moves on a 161 x 63 warehouse), so it is
+    taken once per distinct value and gathered, which gives the same floats as one power per
+    move: ``octile`` and ``euclidean`` depend on the target cell alone (one power per cell);
+    ``detour``'s denominators, when they are whole numbers in a small range (4-connected
+    with a whole ``eta_scale``: ``scale + 1 +- 1``), take one power per number. Other
+    denominators (8-connected) take one per move. 0.36 ms a goal instead of 1.6-2.2 ms
+    (warehouse_100's map).
+    """
+    flat, src, dst, cost = grid.legal_moves(connectivity, corner_cutting=corner_cutting)
+    h, w = grid.height, grid.width
+    dx = np.broadcast_to(np.abs(np.arange(w, dtype=np.float64) - goal[0]), (h, w))
+    dy = np.broadcast_to(np.abs(np.arange(h, dtype=np.float64) - goal[1])[:, None], (h, w))
     if heuristic == "euclidean":
         d = np.hypot(dx, dy)
     elif connectivity == 8:
@@ -264,17 +274,22 @@ def eta_beta(grid: Grid, goal: Cell, connectivity: int, corner_cutting: bool, he
     else:
         d = dx + dy
     d = d.ravel()
-    nbr, cost = grid.neighbor_table(connectivity, corner_cutting=corner_cutting)
-    ok = nbr >= 0
-    dj = d[np.where(ok, nbr, 0)]
-    with np.errstate(divide="ignore", over="ignore", invalid="ignore"):  # illegal moves
-        if heuristic == "detour":
-            eta = 1.0 / (scale + cost + dj - d[:, None])
-        else:
-            eta = 1.0 / np.maximum(dj, 1e-300)
-        # illegal moves set to 1 before the power: their values (negative, inf) send pow down
-        # its slow path for the whole array (2.3 ms against 0.15 ms on a 161 x 63 map)
-        return np.ascontiguousarray(np.where(ok, np.where(ok, eta, 1.0) ** beta, 0.0).ravel())
+    out = np.zeros(h * w * len(moves(connectivity)))
+    with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
+        if heuristic != "detour":
+            out[flat] = ((1.0 / np.maximum(d, 1e-300)) ** beta)[dst]
+            return out
+        den = scale + cost + d[dst] - d[src]
+        if len(den):
+            lo, hi = float(den.min()), float(den.max())
+            if hi - lo < 64.0 and lo == math.floor(lo):
+                vals = lo + np.arange(int(hi - lo) + 1, dtype=np.float64)
+                at = (den - lo).astype(np.intp)
+                if np.array_equal(vals[at], den):   # every denominator is one of vals
+                    out[flat] = ((1.0 / vals) ** beta)[at]
+                    return out
+        out[flat] = (1.0 / den) ** beta
+        return out
 
 
 def solve(grid: Grid, start: Cell, goal: Cell, *, connectivity: int, corner_cutting: bool,

@@ -170,6 +170,54 @@ def test_detour_eta_prefers_moves_straight_at_the_goal():
     assert classic[centre, 4] == pytest.approx(1 / (2 * math.sqrt(2)))
 
 
+def _eta_beta_per_move(grid, goal, connectivity, corner_cutting, heuristic, beta, scale):
+    """The reference: the heuristic move by move in plain Python, one power per move."""
+    nbr, cost = grid.neighbor_table(connectivity, corner_cutting=corner_cutting)
+    eta = np.ones(nbr.shape)   # illegal moves: 1 before the power, 0 after
+
+    def h(i):
+        x, y = grid.cell(i)
+        dx, dy = float(abs(x - goal[0])), float(abs(y - goal[1]))
+        if heuristic == "euclidean":
+            return math.hypot(dx, dy)
+        if connectivity == 8:
+            return dx + dy + (math.sqrt(2.0) - 2.0) * min(dx, dy)
+        return dx + dy
+
+    for i in range(nbr.shape[0]):
+        for m in range(nbr.shape[1]):
+            j = int(nbr[i, m])
+            if j < 0:
+                continue
+            if heuristic == "detour":
+                den = scale + float(cost[i, m]) + h(j) - h(i)
+                eta[i, m] = 1.0 / den if den else math.inf
+            else:
+                eta[i, m] = 1.0 / max(h(j), 1e-300)
+    with np.errstate(over="ignore"):
+        return np.where(nbr >= 0, eta ** beta, 0.0).ravel()   # one power per move
+
+
+@pytest.mark.parametrize("connectivity,corner_cutting", [(4, False), (8, False), (8, True)])
+@pytest.mark.parametrize("heuristic", ["detour", "octile", "euclidean"])
+@pytest.mark.parametrize("beta,scale", [(6.0, 4.0), (2.5, 3.0), (6.0, 3.3), (1.0, 0.0)])
+def test_eta_beta_gives_the_floats_of_one_power_per_move(connectivity, corner_cutting,
+                                                         heuristic, beta, scale):
+    # eta_beta takes the power once per distinct value and gathers it: the same floats to
+    # the bit as one power per move (goals on the map, in a corner and on an edge)
+    g = Grid.from_strings(["..........",
+                           ".@@@..@@..",
+                           "....@.....",
+                           ".@.....@@.",
+                           "..@@......",
+                           "......@..."])
+    for goal in [(4, 3), (0, 0), (9, 5), (5, 0)]:
+        got = _engine.eta_beta(g, goal, connectivity, corner_cutting, heuristic, beta, scale)
+        want = _eta_beta_per_move(g, goal, connectivity, corner_cutting, heuristic, beta, scale)
+        assert got.dtype == np.float64 and got.shape == want.shape
+        assert np.array_equal(got.view(np.uint64), want.view(np.uint64)), goal
+
+
 def test_pheromone_lives_on_moves_or_cells():
     g = Grid.from_strings(["....", "....", "...."])
     on_moves, on_cells, paper = Pheromone(), Pheromone(), Pheromone()
