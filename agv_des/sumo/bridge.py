@@ -38,7 +38,8 @@ import numpy as np
 from agv_des.errors import RunStopped, SimulationError
 from agv_des.sumo.execution import Dependencies
 from agv_des.sumo.executor import PARK_S, PlanExecutor, _collapse, _Vehicle
-from agv_des.sumo.separation import _all_pairs, _closest, _smallest, dist, within
+from agv_des.sumo.separation import (_all_pairs, _closest, _smallest, closest_involving,
+                                     dist, within)
 from networks.build import sumo_binary
 
 __all__ = ["Mover", "SumoBridge", "veh_id", "sumo_seed", "SUMO_MAX_SEED"]
@@ -194,6 +195,7 @@ class SumoBridge(PlanExecutor):
         self._holding: dict[int, _Vehicle] = {}      # standing at a stop short of their goal
         self._halted: dict[int, _Vehicle] = {}       # stopped between nodes by a breakdown
         self._still: np.ndarray | None = None          # cached centres of standing vehicles
+        self._still_changed = False   # some stopped or left: None measures all pairs again
         self._still_ids: list[int] = []
         self._still_pts: list[tuple[float, float]] = []
         #: pairs closer than a bucket side at the last full check: (step due, agv, agv, rate)
@@ -315,7 +317,7 @@ class SumoBridge(PlanExecutor):
         self._reinserts += 1
         self._insert(v, standing_on, generation=self._reinserts)
         v.stopped_step = self._step + 1   # it is inserted, and its stop begins, next step
-        self._still = None
+        self._still_changed = True
         self.reinsertions += 1
 
     def drive(self, agv: int, cells: Sequence[Cell], times: Sequence[float]) -> None:
@@ -346,7 +348,7 @@ class SumoBridge(PlanExecutor):
         v.fresh = True   # its pairs with standing AGVs are not watched until a full check
         self._moving[agv] = v
         self._holding[agv] = v
-        self._still = None
+        self._still_changed = True
 
     def distance_m(self, agv: int) -> float:
         """SUMO's odometer of the AGV (m driven since insertion; 0 before it is inserted,
@@ -423,7 +425,7 @@ class SumoBridge(PlanExecutor):
                 if v.hold == len(v.nodes) - 1:   # the goal
                     v.moving = False
                     del self._moving[v.agv]
-                    self._still = None
+                    self._still_changed = True
                     arrived.append(v.agv)
                 else:
                     self._holding[v.agv] = v
@@ -473,8 +475,11 @@ class SumoBridge(PlanExecutor):
         * each pair closer than that is kept with the step at which it could first beat the
           record, and only that pair's two centres are read again then (:meth:`_check_near`).
 
-        A standing AGV's pairs with other standing ones do not change until it moves: the
-        first release after :meth:`drive` forces a full check at the next step. Until the
+        A standing AGV's pairs with other standing ones do not change until it moves: they
+        are measured once, when it stops (its pairs with every standing AGV,
+        :func:`~agv_des.sumo.separation.closest_involving`: O(n) for one AGV, where measuring
+        all standing pairs again cost 1.2 s of a 500-AGV half hour); the first release after
+        :meth:`drive` forces a full check at the next step. Until the
         record is below a bucket side (the first steps of a sparse fleet) every check is
         full and compares all pairs. The record is therefore the same as with a full check at
         every step (a test compares both, bit for bit), at a fraction of the cost.
@@ -501,11 +506,13 @@ class SumoBridge(PlanExecutor):
         road, lanepos = tr.vehicle.getRoadID, tr.vehicle.getLanePosition
         unseen = False   # a vehicle not yet in the network, or settling: again next step
         settling = False
-        if self._still is None:
+        if self._still is None or self._still_changed:
             # standing vehicles do not move: their centres are computed once per standstill,
             # from the step after the stop began (in that step SUMO still creeps the last
-            # 0.3 mm to the stop position: measured)
-            ids, pts = [], []
+            # 0.3 mm to the stop position: measured). Pairs of two of them are measured when
+            # the second stops: only the new ones' pairs, unless all are asked for.
+            every = self._still is None or self.check_every_step
+            ids, pts, new = [], [], []
             for v in self._vehicles.values():
                 if not v.moving:
                     pt = v.still_pt
@@ -519,18 +526,23 @@ class SumoBridge(PlanExecutor):
                             v.still_pt = pt
                         else:
                             settling = True
+                        new.append(len(ids))
                     ids.append(v.agv)
                     pts.append(pt)
             self._still_ids = ids
             self._still_pts = pts
             self._still = np.array(pts, dtype=float).reshape(-1, 2)
-            if len(pts) > 1:
+            self._still_changed = unseen or settling   # read those again at the next step
+            d = math.inf
+            if every and len(pts) > 1:
                 d, i, j = _closest(self._still, cell=cell)
                 if math.isinf(d) and self.min_separation_m > cell:
                     d, i, j = _all_pairs(self._still)
-                if d < self.min_separation_m:  # two standing AGVs too close
-                    self.min_separation_m = d
-                    self.min_separation_at = (self.time, *sorted((ids[i], ids[j])))
+            elif new:
+                d, i, j = closest_involving(self._still, new)
+            if d < self.min_separation_m:  # two standing AGVs too close
+                self.min_separation_m = d
+                self.min_separation_at = (self.time, *sorted((ids[i], ids[j])))
         movers, mpts = [], []
         centre = self._centre
         for v in self._moving.values():
@@ -600,8 +612,6 @@ class SumoBridge(PlanExecutor):
             skip = min((mm - record) / rate if math.isfinite(mm) else math.inf,
                        2.0 * (ms - record) / rate if math.isfinite(ms) else math.inf)
             self._near = []
-        if settling:   # the standing set is read again, and cached, at the next step
-            self._still = None
         if unseen or settling or self.check_every_step:
             skip = 1
         self._next_check = step + max(1, int(skip) if math.isfinite(skip) else 1)

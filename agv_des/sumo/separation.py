@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-__all__ = ["closest_pair", "within", "dist", "ALL_PAIRS_BELOW"]
+__all__ = ["closest_pair", "closest_involving", "within", "dist", "ALL_PAIRS_BELOW"]
 
 _NEIGHBOURS = [(dx, dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1)]
 
@@ -97,6 +97,27 @@ def closest_pair(a: np.ndarray, b: np.ndarray | None = None, *,
     """
     ia, jb, d = _candidates(a, b, cell)
     return _smallest(ia, jb, d, len(a) if b is None else len(b))
+
+
+def closest_involving(a: np.ndarray, rows: list[int]) -> tuple[float, int, int]:
+    """The closest pair of ``a`` (n x 2) with at least one point among ``rows``: ``(distance,
+    i, j)``, ``i < j``, the smallest ``(i, j)`` on equal distances, as :func:`_all_pairs`
+    would pick it among those pairs (the same bits: a difference and its negation square
+    alike); ``(inf, -1, -1)`` without such a pair. O(len(rows) n): for a few AGVs that have
+    just stopped, against all standing ones."""
+    n = len(a)
+    if n < 2 or not rows:
+        return math.inf, -1, -1
+    r = np.asarray(rows, dtype=np.intp)
+    d = _dist(a[r, None, 0] - a[None, :, 0], a[r, None, 1] - a[None, :, 1])
+    d[np.arange(len(r)), r] = np.inf   # a point and itself
+    best = d.min()
+    if math.isinf(best):
+        return math.inf, -1, -1
+    ri, cj = np.nonzero(d == best)
+    lo, hi = np.minimum(r[ri], cj), np.maximum(r[ri], cj)
+    s = int(np.argmin(lo * n + hi))
+    return float(best), int(lo[s]), int(hi[s])
 
 
 def within(a: np.ndarray, b: np.ndarray | None = None, *,

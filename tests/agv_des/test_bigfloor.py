@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from agv_des.sumo.executor import _segments
-from agv_des.sumo.separation import _all_pairs, _closest, closest_pair, dist, within
+from agv_des.sumo.separation import (_all_pairs, _closest, closest_involving, closest_pair,
+                                     dist, within)
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 
@@ -59,6 +60,28 @@ def test_bucketed_closest_pair_equals_all_pairs(seed):
         else:                # no pair closer than a bucket side: the buckets may not know more
             assert got[0] > cell
             assert _closest(*args, cell=cell)[0] in (ref[0], np.inf)
+
+
+@pytest.mark.parametrize("seed", range(30))
+def test_closest_pair_involving_some_points_equals_the_brute_force_over_their_pairs(seed):
+    # the AGVs that have just stopped (rows) against all standing ones: the pair a plain
+    # loop over the pairs that touch a row finds, to the bit, the smallest (i, j) on ties
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(1, 60))
+    a = (rng.integers(0, 8, (n, 2)) * 1.6 + rng.choice([0.0, 0.5], (n, 2))).astype(float)
+    if seed % 3 == 0 and n > 1:
+        a[-1] = a[0]   # two AGVs on one point
+    rows = sorted(set(rng.integers(0, n, int(rng.integers(0, 4))).tolist()))
+    best = (math.inf, -1, -1)
+    for i in range(n):
+        for j in range(i + 1, n):
+            if i in rows or j in rows:
+                d = dist(float(a[i, 0] - a[j, 0]), float(a[i, 1] - a[j, 1]))
+                if d < best[0]:
+                    best = (d, i, j)
+    assert closest_involving(a, rows) == best
+    if rows == list(range(n)):
+        assert best == _all_pairs(a)
 
 
 def test_many_points_use_the_buckets_and_stay_exact():
