@@ -244,8 +244,13 @@ def seed_state(seed: object) -> np.ndarray:
     ``seed`` is anything :func:`numpy.random.default_rng` takes (None, an int, a
     SeedSequence or a Generator, e.g. a child generator spawned by the caller).
     """
-    rng = np.random.default_rng(seed)  # type: ignore[arg-type]
-    state = rng.integers(0, _U64_MAX, size=4, dtype=np.uint64, endpoint=True)
+    if isinstance(seed, (np.random.Generator, np.random.BitGenerator)):
+        rng = np.random.default_rng(seed)   # the caller's generator, advanced
+        state = rng.integers(0, _U64_MAX, size=4, dtype=np.uint64, endpoint=True)
+    else:
+        # the first four raw words of default_rng(seed)'s PCG64: what its integers() over the
+        # full 64-bit range returns, without building a Generator (34 us instead of 78 us)
+        state = np.random.PCG64(seed).random_raw(4).astype(np.uint64)  # type: ignore[arg-type]
     if not state.any():
         state[0] = 1
     return state

@@ -282,6 +282,13 @@ def test_seed_state_is_a_fresh_generators_first_words():
         assert (got == fresh(np.random.SeedSequence(entropy, spawn_key=key))).all()
     assert not (_engine.seed_state(np.random.SeedSequence(11, spawn_key=(1, 0)))
                 == _engine.seed_state(np.random.SeedSequence(12, spawn_key=(1, 0)))).all()
+    for seed in (0, 3, 2**63 + 5, [7, 8]):   # ints and sequences, read from the bit generator
+        assert (_engine.seed_state(seed) == fresh(seed)).all()
+    # a caller's generator is drawn from (and advanced), as default_rng(generator) would be
+    a, b = np.random.default_rng(5), np.random.default_rng(5)
+    for _ in range(2):
+        assert (_engine.seed_state(a) == fresh(b)).all()
+    assert (_engine.seed_state(np.random.PCG64(9)) == fresh(np.random.PCG64(9))).all()
 
 
 # -- parameters ----------------------------------------------------------------------------
