@@ -18,6 +18,17 @@ from networks.errors import NetconvertError, NetconvertInterrupted
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 
+@pytest.fixture(autouse=True)
+def _ctrl_c_as_at_a_terminal():
+    """A shell starts its background jobs with SIGINT ignored, and every child inherits
+    that: netconvert, the fake ones and ``agv-des`` would then not see Ctrl-C at all (``make
+    test &`` failed these tests). They test Ctrl-C, so it gets its usual meaning here; a
+    Python handler becomes the default action in the processes they start."""
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, old)
+
+
 def _netconvert_child(pid: int) -> int | None:
     """The pid of a netconvert process whose parent is ``pid``, if one runs."""
     for entry in os.listdir("/proc"):
