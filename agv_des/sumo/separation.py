@@ -108,16 +108,12 @@ def closest_involving(a: np.ndarray, rows: list[int]) -> tuple[float, int, int]:
     n = len(a)
     if n < 2 or not rows:
         return math.inf, -1, -1
-    r = np.asarray(rows, dtype=np.intp)
-    d = _dist(a[r, None, 0] - a[None, :, 0], a[r, None, 1] - a[None, :, 1])
-    d[np.arange(len(r)), r] = np.inf   # a point and itself
-    best = d.min()
-    if math.isinf(best):
-        return math.inf, -1, -1
-    ri, cj = np.nonzero(d == best)
-    lo, hi = np.minimum(r[ri], cj), np.maximum(r[ri], cj)
-    s = int(np.argmin(lo * n + hi))
-    return float(best), int(lo[s]), int(hi[s])
+    r = np.asarray(rows, dtype=np.intp)[:, None]
+    col = np.arange(n)[None, :]
+    d = _dist(a[r, 0] - a[None, :, 0], a[r, 1] - a[None, :, 1])
+    lo, hi = np.broadcast_arrays(np.minimum(r, col), np.maximum(r, col))
+    pair = lo != hi   # not a point and itself
+    return _smallest(lo[pair], hi[pair], d[pair], n)
 
 
 def within(a: np.ndarray, b: np.ndarray | None = None, *,
