@@ -67,6 +67,12 @@ def _exiting() -> None:
         _signal.signal(_signal.SIGINT, _signal.SIG_IGN)
     except ValueError:  # not the main thread
         pass
+    # The exit status is main's to give. CPython notes a KeyboardInterrupt that left any
+    # exec or eval of a source string (dataclasses and namedtuple build their methods so, on
+    # import) even when a caller caught it, and under ``python -m`` it then ends the process
+    # by SIGINT instead of our 130 (seen in 3 of 80 Ctrl-Cs at 0.2-0.35 s). Evaluating a
+    # string clears that note: it is reset when any such evaluation starts.
+    eval("0")
 
 
 if __name__ == "__main__":

@@ -57,10 +57,13 @@ def test_python_dash_m_has_the_same_entry(tmp_path):
                              str(SCEN / "paper_avoidance.toml"), "--hours", "0.01", "--out",
                              str(tmp_path / "r")], cwd=ROOT, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
-    time.sleep(0.2)
+    time.sleep(0.2)  # mid-import on this machine; the moment is the point, as above
     proc.send_signal(signal.SIGINT)
     _, stderr = proc.communicate(timeout=120)
-    assert proc.returncode in (0, 130) and "Traceback" not in stderr, stderr
+    if proc.returncode in (-signal.SIGINT, 1) and "agv-des:" not in stderr:
+        assert not _ours(stderr), stderr  # a slow start: runpy was still importing agv_des
+        return
+    assert proc.returncode in (0, 130) and "Traceback" not in stderr, (proc.returncode, stderr)
 
 
 @pytest.fixture
@@ -102,3 +105,21 @@ def test_an_import_error_without_a_ctrl_c_is_not_hidden(main_with_cli):
 
     with pytest.raises(ImportError, match="a broken install"):
         main_with_cli(cli_main)
+
+
+def test_a_ctrl_c_inside_generated_code_is_still_130_under_python_dash_m(tmp_path):
+    """dataclasses and namedtuple build their methods with exec and eval of source text, so a
+    Ctrl-C while the command line imports often lands in such code (the flaky case of the
+    ``python -m`` test above: 3 times in 80 at 0.2-0.35 s). CPython keeps a note of that
+    interrupt after it was caught, and under ``python -m`` ended the process by SIGINT (-2)
+    after our one line instead of exiting 130."""
+    (tmp_path / "ctrl_c_in_exec.py").write_text(
+        "import sys, types\n"
+        "from agv_des.__main__ import main\n"
+        "def cli_main(argv):  # the interrupt raised in generated code, as the handler does\n"
+        "    exec('raise KeyboardInterrupt', {})\n"
+        "sys.modules['agv_des.cli'] = types.SimpleNamespace(main=cli_main)\n"
+        "sys.exit(main(['run']))\n")
+    proc = subprocess.run([sys.executable, "-m", "ctrl_c_in_exec"], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=120)
+    assert (proc.returncode, proc.stderr) == (130, "agv-des: interrupted\n")
