@@ -51,11 +51,15 @@ def _pids(w: PlotWorkers) -> list[int]:
 
 
 def _gone(pid: int, timeout: float = 10.0) -> bool:
+    """Wait until ``pid`` has ended: no such process, or a zombie (dead, its exit status not
+    yet read by its parent)."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         try:
             os.kill(pid, 0)
         except ProcessLookupError:
+            return True
+        if workers_mod._zombie(pid):
             return True
         time.sleep(0.05)
     return False
@@ -97,13 +101,15 @@ def test_prepared_layouts_give_the_same_bytes_as_one_full_draw(in_process, tmp_p
 def test_a_killed_worker_leaves_the_pictures_to_the_others(in_process, tmp_path):
     with PlotWorkers(2) as w:
         write_report(_log(), tmp_path / "warm", workers=w, **SITES)  # both warm
-        os.kill(_pids(w)[0], signal.SIGKILL)
-        time.sleep(0.2)
+        killed = _pids(w)[0]
+        os.kill(killed, signal.SIGKILL)
+        assert _gone(killed)
         write_report(_log(), tmp_path / "after", workers=w, **SITES)
         assert len(w) == 1
-        for pid in _pids(w):
+        left = _pids(w)
+        for pid in left:
             os.kill(pid, signal.SIGKILL)
-        time.sleep(0.2)
+        assert all(_gone(pid) for pid in left)
         write_report(_log(), tmp_path / "none", workers=w, **SITES)  # drawn here
         assert len(w) == 0
     for out in ("after", "none"):
