@@ -164,17 +164,23 @@ def _wait_gone(pid: int, timeout: float) -> None:
     """Wait for a process that is not our child to end; kill it after ``timeout``."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        try:
-            os.kill(pid, 0)
-        except ProcessLookupError:
-            return
-        if _zombie(pid):
+        if _ended(pid):
             return
         time.sleep(0.01)
     try:
         os.kill(pid, signal.SIGKILL)
     except ProcessLookupError:
         pass
+
+
+def _ended(pid: int) -> bool:
+    """Whether ``pid`` has ended: no such process, or a zombie (dead, its exit status not yet
+    read by its parent)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return _zombie(pid)
 
 
 def _zombie(pid: int) -> bool:

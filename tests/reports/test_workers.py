@@ -51,15 +51,10 @@ def _pids(w: PlotWorkers) -> list[int]:
 
 
 def _gone(pid: int, timeout: float = 10.0) -> bool:
-    """Wait until ``pid`` has ended: no such process, or a zombie (dead, its exit status not
-    yet read by its parent)."""
+    """Wait until ``pid`` has ended (``reports.workers._ended``: gone, or a zombie)."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        try:
-            os.kill(pid, 0)
-        except ProcessLookupError:
-            return True
-        if workers_mod._zombie(pid):
+        if workers_mod._ended(pid):
             return True
         time.sleep(0.05)
     return False
