@@ -23,16 +23,32 @@ conflicting point) is the route with those turn waits in it, so turning is not c
 waiting for traffic; the timing SIPP and the greedy follower place the turns as waits that
 must lie inside the turn cell's safe interval.
 
-The colony still chooses its route by length alone (the paper's Algorithm 2: eta and the
-pheromone deposit are per cell and move, the tour length is the fitness). Preferring fewer
-turns would pay with turns: of two routes of one length, the one with fewer corners arrives
-earlier. It is not done in the colony because an ant's choice would then depend on its
-heading, i.e. the pheromone and eta would have to live on (cell, heading, move) states, a
-different colony and no longer the paper's; and because the timing already straightens the
-route where it can: SIPP with headings picks, within the route's corridor (``corridor``
-cells around it), the plan that arrives first, turns included, so a zig-zag route on open
-floor is timed as the plan with fewer corners that the corridor holds. With
-``turn_steps == 0`` nothing of this changes a choice.
+*Straightening* (``straighten=True``, the default; only with ``turn_steps > 0`` on a
+4-connected grid). The colony chooses its route by length alone (the paper's Algorithm 2:
+eta and the pheromone deposit are per cell and move, the tour length is the fitness), and
+on open floor many routes share the shortest length: the colony's is usually a staircase.
+The paper says so and smooths its routes with a B-spline (Section 4.1: "the path ... is too
+tortuous"). On this grid every corner is a quarter turn in place, so the staircase costs
+time: on factory_20 (8 h, 5 seeds) the colony's routes turned 42 % longer than SIPP's
+plans over the same distance (32 700 s against 23 000 s of turning), and the lead time p95
+was 327 s against 280 s, outside both 95 % intervals. The timing alone could not mend it:
+SIPP may straighten within the route's corridor (``corridor`` cells around it), and a
+staircase's corridor holds no L.
+
+So before it is timed, each colony route is *straightened*: it is cut into its maximal
+stretches monotone in x and in y (a stretch ends where either direction reverses), and one
+dynamic programme over the stretches' boxes picks, through free cells (the grid, the
+avoided cells and the conflict points so far), the monotone path with the fewest turn steps
+from the AGV's start heading, the turns where two stretches meet included. Each stretch's
+box paths are all as long as the stretch, so the route keeps its length, its start, its goal
+and the cells where its stretches meet: the colony still decides where the AGV goes (which
+aisle, which side of an obstacle), and the grid's counterpart of the paper's smoothing
+decides how many corners it takes there. Straightening changes no choice of the colony
+(its pheromone, its cache and its stop at the optimum see the route it found), and
+``straighten=False`` keeps the paper's loop to the letter. It is not done in the colony
+itself, whose ants would then need (cell, heading, move) states: a different colony,
+and no longer the paper's. With ``turn_steps == 0`` a corner costs nothing and the route is
+left as it is.
 
 The cheapest timed plan found is returned; it is conflict-free by construction (SIPP checks
 every step against the table; the validator confirms it in the tests) but not optimal: the
@@ -83,7 +99,7 @@ from numba import njit
 
 from planner.errors import NoPathError, ParameterError, PlanningInterrupted
 from planner.grid import (_HEADING, Cell, Grid, _check_heading, _check_turn_steps,
-                          _move_heading, moves, turn_rows)
+                          _move_heading, moves, turn_rows, turn_table)
 from planner.reservations import FOREVER, Plan, ReservationTable
 from planner.sipp import (_fill_intervals, _move_blocked, _agent_key, avoid_mask,
                           check_request, explain_failure, sipp, turn_args)
@@ -326,7 +342,8 @@ def pp_iac(grid: Grid, start: Cell, goal: Cell, *, reservations: ReservationTabl
            max_wait: int | None = 0, corridor: int = 1, deadline: float | None = None,
            should_stop: Callable[[], bool] | None = None,
            colony_cache: ColonyCache | None = None, heading: int | None = None,
-           turn_steps: int = 0, fallback: bool = False, **colony: object) -> Plan:
+           turn_steps: int = 0, fallback: bool = False, straighten: bool = True,
+           **colony: object) -> Plan:
     """A conflict-free plan from an IAC route repaired by waits and obstacles (module doc).
 
     ``attempts`` bounds the IAC routes tried, ``max_wait`` the steps of waiting and side
@@ -340,7 +357,9 @@ def pp_iac(grid: Grid, start: Cell, goal: Cell, *, reservations: ReservationTabl
     of this grid, kept across calls (None: every call starts from scratch). ``heading`` and
     ``turn_steps``: the start heading and the steps of a 90 degree turn in place, as for
     :func:`planner.sipp.sipp` (0: omnidirectional). ``fallback``: SIPP on the whole map when
-    the loop gives up (module docstring).
+    the loop gives up (module docstring). ``straighten``: take the needless turns out of each
+    colony route before it is timed (module docstring, *Straightening*; only with
+    ``turn_steps > 0`` on a 4-connected grid).
 
     >>> from planner import Grid
     >>> from planner.validate import validate
@@ -369,6 +388,8 @@ def pp_iac(grid: Grid, start: Cell, goal: Cell, *, reservations: ReservationTabl
         raise ParameterError("colony_cache: the cache belongs to another grid")
     if not isinstance(fallback, bool):
         raise ParameterError(f"fallback: expected True or False, got {fallback!r}")
+    if not isinstance(straighten, bool):
+        raise ParameterError(f"straighten: expected True or False, got {straighten!r}")
     table, start, goal, t0 = check_request(grid, start, goal, reservations, start_time,
                                            connectivity)
     turn_steps = _check_turn_steps(turn_steps)
@@ -418,6 +439,8 @@ def pp_iac(grid: Grid, start: Cell, goal: Cell, *, reservations: ReservationTabl
             what = f"the conflict points {obstacles}" if obstacles else "the avoided start cells"
             why = f"{what} cut the route to the goal (pp-iac, attempt {attempt + 1})"
             break
+        if straighten and turn_steps and connectivity == 4:
+            route = _straightened(grid, tuple(route), blocked, heading, turn_steps)
         outside = np.ones(grid.width * grid.height, dtype=bool)
         inside = _flat(grid, route)
         outside[inside] = False
@@ -496,6 +519,165 @@ def _deviation(plan: Plan, route: tuple[Cell, ...]) -> Cell:
         if plan.at(plan.start_time + k) != cell:
             return cell
     return route[-1]
+
+
+def _straightened(grid: Grid, route: tuple[Cell, ...], blocked: np.ndarray,
+                  heading: int | None, turn_steps: int) -> tuple[Cell, ...]:
+    """``route`` with its needless turns taken out (module docstring, *Straightening*):
+    each stretch monotone in x and y replaced by the path of its box with the fewest quarter
+    turns, the turns at the stretches' ends included. ``blocked`` (``(height, width)`` bool)
+    holds every cell the route may not use. Same length, same start and goal, same
+    stretch ends; ``route`` itself when nothing changes."""
+    flat = _flat(grid, route)
+    w = grid.width
+    out = _straighten(flat, blocked.ravel(), np.int64(w),
+                      np.int64(8 if heading is None else heading), turn_table(turn_steps))
+    if np.array_equal(out, flat):
+        return route
+    return tuple((i % w, i // w) for i in out.tolist())
+
+
+@njit(cache=True)
+def _straighten(flat, blocked, width, head0, turns):
+    """The kernel of :func:`_straightened`: ``flat`` cell indices of a 4-connected route
+    (unit moves, no waits), ``blocked`` flat bool, ``head0`` the start heading (8: unknown),
+    ``turns`` :func:`planner.grid.turn_table`. A route that is not a chain of unit moves is
+    returned as it is."""
+    n = flat.size
+    out = flat.copy()
+    if n < 3:
+        return out
+    xs = flat % width
+    ys = flat // width
+    # 1. maximal stretches monotone in x and in y (a stretch ends where either reverses)
+    bounds = np.empty(n, dtype=np.int64)
+    nb = 1
+    bounds[0] = 0
+    sx = 0
+    sy = 0
+    for k in range(1, n):
+        dx = xs[k] - xs[k - 1]
+        dy = ys[k] - ys[k - 1]
+        if abs(dx) + abs(dy) != 1:
+            return out
+        if dx != 0:
+            if sx == 0:
+                sx = dx
+            elif sx != dx:
+                bounds[nb] = k - 1
+                nb += 1
+                sx = dx
+                sy = 0
+        else:
+            if sy == 0:
+                sy = dy
+            elif sy != dy:
+                bounds[nb] = k - 1
+                nb += 1
+                sy = dy
+                sx = 0
+    bounds[nb] = n - 1
+    nb += 1
+    # 2. one dynamic programme over the stretches' boxes: state (cell, heading of the move
+    # that entered it: 0 along x, 1 along y), cost the turn steps so far
+    size = np.empty(nb - 1, dtype=np.int64)
+    offset = np.zeros(nb, dtype=np.int64)
+    for s in range(nb - 1):
+        a_n = abs(xs[bounds[s + 1]] - xs[bounds[s]])
+        b_n = abs(ys[bounds[s + 1]] - ys[bounds[s]])
+        size[s] = (a_n + 1) * (b_n + 1)
+        offset[s + 1] = offset[s] + 2 * size[s]
+    inf = np.int64(1) << 60
+    cost = np.full(offset[nb - 1], inf, dtype=np.int64)
+    pred = np.full(offset[nb - 1], -1, dtype=np.int8)
+    entry = np.full(2 * (nb - 1), 8, dtype=np.int64)   # heading entering each stretch's moves
+    heads = np.empty(2 * (nb - 1), dtype=np.int64)      # per stretch: its x and y headings
+    cost_in = np.full(9, inf, dtype=np.int64)
+    cost_in[head0] = 0
+    for s in range(nb - 1):
+        p, q = bounds[s], bounds[s + 1]
+        x0, y0 = xs[p], ys[p]
+        gx = np.sign(xs[q] - x0)
+        gy = np.sign(ys[q] - y0)
+        a_n = abs(xs[q] - x0)
+        b_n = abs(ys[q] - y0)
+        hx = 0 if gx > 0 else 2      # MOVES_4 order: (1, 0), (0, 1), (-1, 0), (0, -1)
+        hy = 1 if gy > 0 else 3
+        heads[2 * s] = hx
+        heads[2 * s + 1] = hy
+        start = np.full(2, inf, dtype=np.int64)
+        for d in range(2):
+            if (d == 0 and a_n == 0) or (d == 1 and b_n == 0):
+                continue
+            hd = hx if d == 0 else hy
+            for h in range(9):
+                if cost_in[h] < inf and cost_in[h] + turns[h, hd] < start[d]:
+                    start[d] = cost_in[h] + turns[h, hd]
+                    entry[2 * s + d] = h
+        base = offset[s]
+        t_xy = turns[hx, hy]
+        t_yx = turns[hy, hx]
+        for a in range(a_n + 1):
+            for b in range(b_n + 1):
+                if a == 0 and b == 0:
+                    continue
+                cell = (x0 + a * gx) + (y0 + b * gy) * width
+                if blocked[cell]:
+                    continue
+                i = base + 2 * (a * (b_n + 1) + b)
+                if a > 0:   # entered by a move along x, from (a - 1, b)
+                    if a == 1 and b == 0:
+                        cost[i] = start[0]
+                    else:
+                        j = base + 2 * ((a - 1) * (b_n + 1) + b)
+                        if cost[j] <= cost[j + 1] + t_yx:
+                            cost[i], pred[i] = cost[j], 0
+                        else:
+                            cost[i], pred[i] = cost[j + 1] + t_yx, 1
+                if b > 0:   # entered by a move along y, from (a, b - 1)
+                    if a == 0 and b == 1:
+                        cost[i + 1] = start[1]
+                    else:
+                        j = base + 2 * (a * (b_n + 1) + b - 1)
+                        if cost[j + 1] <= cost[j] + t_xy:
+                            cost[i + 1], pred[i + 1] = cost[j + 1], 1
+                        else:
+                            cost[i + 1], pred[i + 1] = cost[j] + t_xy, 0
+        e = base + 2 * (a_n * (b_n + 1) + b_n)
+        cost_in[:] = inf
+        cost_in[hx] = min(cost_in[hx], cost[e])
+        cost_in[hy] = min(cost_in[hy], cost[e + 1])
+        if cost[e] >= inf and cost[e + 1] >= inf:
+            return out   # cannot happen: the route itself runs through the box
+    # 3. back from the goal: each stretch's cells, then the heading it was entered with
+    s = nb - 2
+    e = offset[s] + 2 * (size[s] - 1)
+    d = 0 if cost[e] <= cost[e + 1] else 1
+    while s >= 0:
+        p, q = bounds[s], bounds[s + 1]
+        x0, y0 = xs[p], ys[p]
+        gx = np.sign(xs[q] - x0)
+        gy = np.sign(ys[q] - y0)
+        a = abs(xs[q] - x0)
+        b = abs(ys[q] - y0)
+        b_n = b
+        while a + b > 0:
+            out[p + a + b] = (x0 + a * gx) + (y0 + b * gy) * width
+            i = offset[s] + 2 * (a * (b_n + 1) + b) + d
+            first = (a + b == 1)
+            nd = pred[i]
+            if d == 0:
+                a -= 1
+            else:
+                b -= 1
+            if first:
+                break
+            d = nd
+        h = entry[2 * s + d]
+        s -= 1
+        if s >= 0:
+            d = 0 if h == heads[2 * s] else 1
+    return out
 
 
 @njit(cache=True)

@@ -310,6 +310,10 @@ class PlannerSpec(_Spec):
     stream independently of the task stream. ``fallback`` (pp-iac): when the paper's conflict
     loop gives up, the AGV takes SIPP's plan on the whole map instead of waiting for its next
     try (:mod:`planner.pp_iac`; counted as ``planner_fallbacks`` in ``shift_summary.csv``).
+    ``straighten`` (pp-iac, with turning in place on a 4-connected floor): each colony route
+    loses its needless turns before it is timed, the grid's counterpart of the paper's
+    B-spline smoothing (:mod:`planner.pp_iac`, *Straightening*); ``false`` keeps the colony's
+    route as it is (the paper's planner to the letter, a what-if).
     """
 
     name: str = _f(_Choice(PLANNERS), "pp-iac")
@@ -322,6 +326,7 @@ class PlannerSpec(_Spec):
     restarts: int = _f(_Int(0, 1000), 2)
     seed_offset: int = _f(_Int(0, 2**32 - 1), 0)
     fallback: bool = _f(_Bool(), True)
+    straighten: bool = _f(_Bool(), True)
 
     def options(self, name: str | None = None) -> dict[str, object]:
         """Keyword options of ``prioritized_plan`` for planner ``name`` (default ``self.name``).
@@ -335,7 +340,7 @@ class PlannerSpec(_Spec):
         if uses_colony(name):
             out.update(ants=self.ants, iterations=self.iterations, alpha=self.alpha,
                        beta=self.beta, rho=self.rho, attempts=self.max_attempts,
-                       fallback=self.fallback)
+                       fallback=self.fallback, straighten=self.straighten)
         return out
 
 

@@ -122,7 +122,8 @@ def test_tiny_scenario_loads_with_defaults(tiny):
     assert s.step_s == s.plan_step_s == 1.6 and s.dt_s == 1.5 and s.dt_steps == 1
     assert s.hash == s.content_hash and s.policy.urgent_agvs == ()
     assert s.planner.options() == {"restarts": 2, "ants": 20, "iterations": 30, "alpha": 1.0,
-                                   "beta": 7.0, "rho": 0.3, "attempts": 5, "fallback": True}
+                                   "beta": 7.0, "rho": 0.3, "attempts": 5, "fallback": True,
+                                   "straighten": True}
     assert s.planner.options("pp-sipp") == {"restarts": 2}
     assert (s.tasks.flows[0].origin, s.tasks.flows[0].destination) == ("A", "B")
     assert s.tasks.schedule == () and s.tasks.schedule_file is None

@@ -493,3 +493,139 @@ def test_a_colony_routes_own_schedule_waits_each_turn_on_its_turn_cell(conn, tur
     if turn_steps:
         with pytest.raises(ParameterError):
             _with_turns(((0, 0), (2, 0)), 0, turn_steps)   # not one move
+
+
+# -- straightening a colony route (pp_iac, module docstring) ----------------------------------
+def _stretch_ends(route):
+    """Indexes where a route's maximal x- and y-monotone stretches meet, first and last
+    cell included: written here move by move, not from the kernel."""
+    ends, sx, sy = [0], 0, 0
+    for k in range(1, len(route)):
+        dx, dy = route[k][0] - route[k - 1][0], route[k][1] - route[k - 1][1]
+        if dx and sx and dx != sx or dy and sy and dy != sy:
+            ends.append(k - 1)
+            sx, sy = (dx, 0) if dx else (0, dy)
+        else:
+            sx, sy = (dx or sx), (dy or sy)
+    return ends + [len(route) - 1]
+
+
+def _box_paths(p, q, blocked):
+    """Every monotone path of free cells from ``p`` to ``q`` (brute force)."""
+    sx = (q[0] > p[0]) - (q[0] < p[0])
+    sy = (q[1] > p[1]) - (q[1] < p[1])
+
+    def walk(c):
+        if c == q:
+            yield (c,)
+            return
+        for m in ((sx, 0), (0, sy)):
+            n = (c[0] + m[0], c[1] + m[1])
+            if m != (0, 0) and abs(n[0] - p[0]) <= abs(q[0] - p[0]) \
+                    and abs(n[1] - p[1]) <= abs(q[1] - p[1]) and not blocked[n[1], n[0]]:
+                for rest in walk(n):
+                    yield (c,) + rest
+    yield from walk(p)
+
+
+def _turn_steps_of(path, h, turn_steps):
+    total = 0
+    for u, v in zip(path, path[1:]):
+        d = heading(u, v)
+        total += turn_cost(h, d, turn_steps)
+        h = d
+    return total, h
+
+
+def _fewest_turns(route, blocked, h0, turn_steps):
+    """The oracle: the fewest turn steps over every chain of monotone box paths between the
+    route's stretch ends, by enumeration."""
+    ends = _stretch_ends(route)
+    best = {h0: 0}
+    for a, b in zip(ends, ends[1:]):
+        nxt = {}
+        for path in _box_paths(route[a], route[b], blocked):
+            for h, c in best.items():
+                t, h_end = _turn_steps_of(path, h, turn_steps)
+                nxt[h_end] = min(nxt.get(h_end, math.inf), c + t)
+        best = nxt
+    return min(best.values())
+
+
+def _random_route(rng, g, n):
+    """A random self-avoiding 4-connected walk of free cells (at most ``n`` moves)."""
+    free = g.free_cells()
+    route = [free[int(rng.integers(len(free)))]]
+    for _ in range(n):
+        options = [(route[-1][0] + dx, route[-1][1] + dy) for dx, dy in moves(4)]
+        options = [c for c in options if 0 <= c[0] < g.width and 0 <= c[1] < g.height
+                   and not g.blocked[c[1], c[0]] and c not in route]
+        if not options:
+            break
+        route.append(options[int(rng.integers(len(options)))])
+    return tuple(route)
+
+
+@pytest.mark.parametrize("seed", range(60))
+def test_straightening_keeps_length_and_stretch_ends_and_turns_least(seed):
+    from planner.pp_iac import _straightened
+
+    rng = np.random.default_rng(seed)
+    g = Grid.from_array(rng.random((6, 7)) < 0.2)
+    if len(g.free_cells()) < 4:
+        pytest.skip("map too full")
+    route = _random_route(rng, g, int(rng.integers(2, 14)))
+    if len(route) < 3:
+        pytest.skip("walk too short")
+    turn_steps = int(rng.integers(1, 4))
+    h0 = None if seed % 4 == 0 else int(rng.integers(4))
+    blocked = g.blocked.copy()
+    if seed % 3 == 0:   # cells this AGV must avoid besides the map's (not on its route)
+        extra = [c for c in g.free_cells() if c not in route][:3]
+        for x, y in extra:
+            blocked[y, x] = True
+    got = _straightened(g, route, blocked, h0, turn_steps)
+    assert len(got) == len(route) and got[0] == route[0] and got[-1] == route[-1]
+    assert all(abs(u[0] - v[0]) + abs(u[1] - v[1]) == 1 for u, v in zip(got, got[1:]))
+    assert not any(blocked[y, x] for x, y in got)
+    ends = _stretch_ends(route)
+    assert [got[k] for k in ends] == [route[k] for k in ends]
+    mine, _ = _turn_steps_of(got, h0, turn_steps)
+    theirs, _ = _turn_steps_of(route, h0, turn_steps)
+    assert mine == _fewest_turns(route, blocked, h0, turn_steps) <= theirs
+
+
+def test_a_staircase_on_open_floor_becomes_one_corner_from_the_start_heading():
+    from planner.pp_iac import _straightened
+
+    g = Grid.from_strings(["." * 8] * 6)
+    stair = ((0, 0), (1, 0), (1, 1), (2, 1), (2, 2), (3, 2), (3, 3), (4, 3), (4, 4), (5, 4),
+             (5, 5), (6, 5), (7, 5))
+    east = _straightened(g, stair, g.blocked, 0, 2)      # facing east: along x first
+    assert east[:8] == tuple((x, 0) for x in range(8)) and east[-1] == (7, 5)
+    south = _straightened(g, stair, g.blocked, 1, 2)     # facing +y: along y first
+    assert south[:6] == tuple((0, y) for y in range(6))
+    # a wall across the first row: the corner moves, the count stays least
+    walled = g.blocked.copy()
+    walled[0, 3] = True
+    got = _straightened(g, stair, walled, 0, 2)
+    assert (3, 0) not in got and _turn_steps_of(got, 0, 2)[0] == 4
+
+
+def test_pp_iac_straightens_its_routes_only_with_turns():
+    open_floor = Grid.from_strings(["." * 12] * 9)
+    turns = {True: 0, False: 0}
+    for seed in range(6):
+        for straighten in (True, False):
+            p = pp_iac(open_floor, (0, 0), (11, 8), heading=0, turn_steps=2, seed=seed,
+                       straighten=straighten, **FAST)
+            assert not _turn_faults(open_floor, p, 0, 2, 4)
+            turns[straighten] += p.cost - 19   # 19 moves; the rest is turning
+        assert p.cost >= 19
+    assert turns[True] == 6 * 2 < turns[False]     # one corner each, and the colony zig-zags
+    for seed in range(3):   # no turning: nothing to straighten, the same plans
+        a = pp_iac(open_floor, (0, 0), (11, 8), seed=seed, straighten=True, **FAST)
+        b = pp_iac(open_floor, (0, 0), (11, 8), seed=seed, straighten=False, **FAST)
+        assert a.cells == b.cells
+    with pytest.raises(ParameterError, match="straighten"):
+        pp_iac(open_floor, (0, 0), (1, 1), straighten="yes")
