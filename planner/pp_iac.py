@@ -26,7 +26,7 @@ must lie inside the turn cell's safe interval.
 *Straightening* (``straighten=True``, the default; only with ``turn_steps > 0`` on a
 4-connected grid). The colony chooses its route by length alone (the paper's Algorithm 2:
 eta and the pheromone deposit are per cell and move, the tour length is the fitness), and
-on open floor many routes share the shortest length: the colony's is usually a staircase.
+on open floor many routes share the shortest length: the colony's is often a staircase.
 The paper says so and smooths its routes with a B-spline (Section 4.1: "the path ... is too
 tortuous"). On this grid every corner is a quarter turn in place, so the staircase costs
 time: on factory_20 (8 h, 5 seeds) the colony's routes turned 42 % longer than SIPP's
@@ -48,7 +48,8 @@ decides how many corners it takes there. Straightening changes no choice of the 
 ``straighten=False`` keeps the paper's loop to the letter. It is not done in the colony
 itself, whose ants would then need (cell, heading, move) states: a different colony,
 and no longer the paper's. With ``turn_steps == 0`` a corner costs nothing and the route is
-left as it is.
+left as it is. Measured with it (the same 5 seeds): 23 440 s of turning, lead time p95 288 s,
+inside pp-sipp's interval (267-293 s); the kernel's own cost is not measurable.
 
 The cheapest timed plan found is returned; it is conflict-free by construction (SIPP checks
 every step against the table; the validator confirms it in the tests) but not optimal: the
