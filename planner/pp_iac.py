@@ -561,22 +561,14 @@ def _straighten(flat, blocked, width, head0, turns):
         dy = ys[k] - ys[k - 1]
         if abs(dx) + abs(dy) != 1:
             return out
-        if dx != 0:
-            if sx == 0:
-                sx = dx
-            elif sx != dx:
-                bounds[nb] = k - 1
-                nb += 1
-                sx = dx
-                sy = 0
+        if (dx != 0 and sx != 0 and dx != sx) or (dy != 0 and sy != 0 and dy != sy):
+            bounds[nb] = k - 1   # a reversal: the new stretch starts with this move
+            nb += 1
+            sx = dx
+            sy = dy
         else:
-            if sy == 0:
-                sy = dy
-            elif sy != dy:
-                bounds[nb] = k - 1
-                nb += 1
-                sy = dy
-                sx = 0
+            sx = dx if dx != 0 else sx
+            sy = dy if dy != 0 else sy
     bounds[nb] = n - 1
     nb += 1
     # 2. one dynamic programme over the stretches' boxes: state (cell, heading of the move
@@ -593,6 +585,7 @@ def _straighten(flat, blocked, width, head0, turns):
     pred = np.full(offset[nb - 1], -1, dtype=np.int8)
     entry = np.full(2 * (nb - 1), 8, dtype=np.int64)   # heading entering each stretch's moves
     heads = np.empty(2 * (nb - 1), dtype=np.int64)      # per stretch: its x and y headings
+    box = np.empty((nb - 1, 4), dtype=np.int64)         # per stretch: gx, gy, its sides
     cost_in = np.full(9, inf, dtype=np.int64)
     cost_in[head0] = 0
     for s in range(nb - 1):
@@ -602,6 +595,7 @@ def _straighten(flat, blocked, width, head0, turns):
         gy = np.sign(ys[q] - y0)
         a_n = abs(xs[q] - x0)
         b_n = abs(ys[q] - y0)
+        box[s, 0], box[s, 1], box[s, 2], box[s, 3] = gx, gy, a_n, b_n
         hx = 0 if gx > 0 else 2      # MOVES_4 order: (1, 0), (0, 1), (-1, 0), (0, -1)
         hy = 1 if gy > 0 else 3
         heads[2 * s] = hx
@@ -655,12 +649,9 @@ def _straighten(flat, blocked, width, head0, turns):
     e = offset[s] + 2 * (size[s] - 1)
     d = 0 if cost[e] <= cost[e + 1] else 1
     while s >= 0:
-        p, q = bounds[s], bounds[s + 1]
+        p = bounds[s]
         x0, y0 = xs[p], ys[p]
-        gx = np.sign(xs[q] - x0)
-        gy = np.sign(ys[q] - y0)
-        a = abs(xs[q] - x0)
-        b = abs(ys[q] - y0)
+        gx, gy, a, b = box[s, 0], box[s, 1], box[s, 2], box[s, 3]
         b_n = b
         while a + b > 0:
             out[p + a + b] = (x0 + a * gx) + (y0 + b * gy) * width
