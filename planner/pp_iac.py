@@ -573,33 +573,27 @@ def _straighten(flat, blocked, width, head0, turns):
     nb += 1
     # 2. one dynamic programme over the stretches' boxes: state (cell, heading of the move
     # that entered it: 0 along x, 1 along y), cost the turn steps so far
-    size = np.empty(nb - 1, dtype=np.int64)
-    offset = np.zeros(nb, dtype=np.int64)
+    box = np.empty((nb - 1, 4), dtype=np.int64)   # per stretch: gx, gy and its box's sides
+    offset = np.zeros(nb, dtype=np.int64)         # per stretch: its first state
     for s in range(nb - 1):
-        a_n = abs(xs[bounds[s + 1]] - xs[bounds[s]])
-        b_n = abs(ys[bounds[s + 1]] - ys[bounds[s]])
-        size[s] = (a_n + 1) * (b_n + 1)
-        offset[s + 1] = offset[s] + 2 * size[s]
+        p, q = bounds[s], bounds[s + 1]
+        box[s, 0] = np.sign(xs[q] - xs[p])
+        box[s, 1] = np.sign(ys[q] - ys[p])
+        box[s, 2] = abs(xs[q] - xs[p])
+        box[s, 3] = abs(ys[q] - ys[p])
+        offset[s + 1] = offset[s] + 2 * (box[s, 2] + 1) * (box[s, 3] + 1)
     inf = np.int64(1) << 60
     cost = np.full(offset[nb - 1], inf, dtype=np.int64)
     pred = np.full(offset[nb - 1], -1, dtype=np.int8)
     entry = np.full(2 * (nb - 1), 8, dtype=np.int64)   # heading entering each stretch's moves
-    heads = np.empty(2 * (nb - 1), dtype=np.int64)      # per stretch: its x and y headings
-    box = np.empty((nb - 1, 4), dtype=np.int64)         # per stretch: gx, gy, its sides
     cost_in = np.full(9, inf, dtype=np.int64)
     cost_in[head0] = 0
     for s in range(nb - 1):
-        p, q = bounds[s], bounds[s + 1]
-        x0, y0 = xs[p], ys[p]
-        gx = np.sign(xs[q] - x0)
-        gy = np.sign(ys[q] - y0)
-        a_n = abs(xs[q] - x0)
-        b_n = abs(ys[q] - y0)
-        box[s, 0], box[s, 1], box[s, 2], box[s, 3] = gx, gy, a_n, b_n
-        hx = 0 if gx > 0 else 2      # MOVES_4 order: (1, 0), (0, 1), (-1, 0), (0, -1)
+        x0, y0 = xs[bounds[s]], ys[bounds[s]]
+        gx, gy, a_n, b_n = box[s, 0], box[s, 1], box[s, 2], box[s, 3]
+        # MOVES_4 order (1, 0), (0, 1), (-1, 0), (0, -1): x headings are even, y headings odd
+        hx = 0 if gx > 0 else 2
         hy = 1 if gy > 0 else 3
-        heads[2 * s] = hx
-        heads[2 * s + 1] = hy
         start = np.full(2, inf, dtype=np.int64)
         for d in range(2):
             if (d == 0 and a_n == 0) or (d == 1 and b_n == 0):
@@ -638,37 +632,33 @@ def _straighten(flat, blocked, width, head0, turns):
                             cost[i + 1], pred[i + 1] = cost[j + 1], 1
                         else:
                             cost[i + 1], pred[i + 1] = cost[j] + t_xy, 0
-        e = base + 2 * (a_n * (b_n + 1) + b_n)
-        cost_in[:] = inf
-        cost_in[hx] = min(cost_in[hx], cost[e])
-        cost_in[hy] = min(cost_in[hy], cost[e + 1])
+        e = offset[s + 1] - 2   # the box's far corner
         if cost[e] >= inf and cost[e + 1] >= inf:
             return out   # cannot happen: the route itself runs through the box
+        cost_in[:] = inf
+        cost_in[hx] = cost[e]
+        cost_in[hy] = cost[e + 1]
     # 3. back from the goal: each stretch's cells, then the heading it was entered with
     s = nb - 2
-    e = offset[s] + 2 * (size[s] - 1)
+    e = offset[nb - 1] - 2
     d = 0 if cost[e] <= cost[e + 1] else 1
     while s >= 0:
         p = bounds[s]
         x0, y0 = xs[p], ys[p]
         gx, gy, a, b = box[s, 0], box[s, 1], box[s, 2], box[s, 3]
         b_n = b
-        while a + b > 0:
+        while True:
             out[p + a + b] = (x0 + a * gx) + (y0 + b * gy) * width
-            i = offset[s] + 2 * (a * (b_n + 1) + b) + d
-            first = (a + b == 1)
-            nd = pred[i]
+            if a + b == 1:   # the stretch's first move: d is its heading's axis
+                break
+            nd = pred[offset[s] + 2 * (a * (b_n + 1) + b) + d]
             if d == 0:
                 a -= 1
             else:
                 b -= 1
-            if first:
-                break
             d = nd
-        h = entry[2 * s + d]
+        d = entry[2 * s + d] % 2   # the axis of the previous stretch's last move
         s -= 1
-        if s >= 0:
-            d = 0 if h == heads[2 * s] else 1
     return out
 
 
