@@ -49,7 +49,11 @@ decides how many corners it takes there. Straightening changes no choice of the 
 itself, whose ants would then need (cell, heading, move) states: a different colony,
 and no longer the paper's. With ``turn_steps == 0`` a corner costs nothing and the route is
 left as it is. Measured with it (the same 5 seeds): 23 440 s of turning, lead time p95 288 s,
-inside pp-sipp's interval (267-293 s); the kernel's own cost is not measurable.
+inside pp-sipp's interval (267-293 s); the kernel's own cost is not measurable. What turning
+remains above pp-sipp's (11 % on warehouse_100) comes from step 3, not from the routes: a
+plan that would wait is routed again around the conflict point, and those detours carry the
+extra corners (README, *Straightening the colony's routes*). Step 3 is the paper's rule, so it
+stays as it is.
 
 The cheapest timed plan found is returned; it is conflict-free by construction (SIPP checks
 every step against the table; the validator confirms it in the tests) but not optimal: the
