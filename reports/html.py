@@ -69,6 +69,7 @@ _LABELS = {
     "lead_time_mean_s": "Lead time mean", "lead_time_p50_s": "Lead time p50",
     "lead_time_p95_s": "Lead time p95", "lead_time_max_s": "Lead time max",
     "queue_wait_mean_s": "Queue wait mean", "queue_wait_p95_s": "Queue wait p95",
+    "line_wait_mean_s": "Asked to slot mean",
     "approach_mean_s": "Approach mean", "transport_mean_s": "Transport mean",
     "utilisation_pct": "Utilisation", "distance_m": "Distance",
     "distance_loaded_m": "Distance loaded", "distance_empty_m": "Distance empty",

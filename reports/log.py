@@ -34,7 +34,7 @@ STATES: tuple[str, ...] = (
     "to_drop",          # travelling loaded to the drop station
     "unloading",
     "to_charger",
-    "waiting_charger",  # queued for a charging point
+    "waiting_charger",  # queued for a charging point (on its queue cells or a parking place)
     "charging",
     "parking",          # travelling empty to its depot
     "waiting_traffic",  # held in place: no conflict-free route yet (planning retry)

@@ -403,7 +403,10 @@ class Agv:
                         continue  # the line moved on the way: read it again
                 if t.slot is not None:
                     break
-                self.set_state("waiting_queue" if spot in server.queue else away_state)
+                # a station's queue cell is the station queue; a charger's is waiting for
+                # the charger, as beyond its queue cells (charging_events.csv counts both)
+                self.set_state("waiting_queue" if server.kind == "station"
+                               and spot in server.queue else away_state)
                 yield from self._standby(server.changed(t), self.state)
             self.held.append(_Hold(t.cell, lambda: server.release(t)))
             yield from self.go(t.cell, travel)

@@ -12,6 +12,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from agv_des import ScenarioError, load_scenario, run_shift, summary_row
+from reports.energy import charging_event_rows
+from reports.states import spans_by_agv
 
 FLEET = """[fleet]
 count = {count}
@@ -279,6 +281,12 @@ def test_a_charger_queue_spills_to_waiting_points(tmp_path):
     assert sorted({c.agv for c in log.charges}) == [1, 2, 3, 4]
     assert state_seconds(log, "waiting_charger") > 0
     assert delivered(log) == 1
+    # standing on the charger's queue cell is waiting for the charger, not a station queue
+    # (no station here has queue cells), and the charging sessions' queue waits count it
+    assert state_seconds(log, "waiting_queue") == 0
+    events = charging_event_rows(log, spans_by_agv(log))
+    assert sum(e["queue_wait_s"] for e in events) == pytest.approx(
+        state_seconds(log, "waiting_charger"))
 
 
 # -- random layouts: complete, or refused at load time; never the watchdog -------------------
