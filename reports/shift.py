@@ -375,7 +375,7 @@ def build_tables(log: RunLog, *, chargers: Mapping[str, Sequence[object]] | None
         summary=_summary(log, vehicles, events, charger_tab, hourly, times),
         tasks=task_rows(log), vehicles=vehicles, soc=soc_rows(series),
         charging_events=events, chargers=charger_tab, conflicts=conflict_rows(log),
-        congestion=congestion_rows(log), hourly=hourly, stations=station_rows(log),
+        congestion=congestion_rows(log), hourly=hourly, stations=station_rows(log, spans),
         times=times, series=series, shift_start_s=log.shift_start_s)
     if log.shift_start_s is not None:
         for name, cols in CLOCK_COLUMNS.items():

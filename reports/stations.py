@@ -60,7 +60,10 @@ def _standing(spans: list[StateSpan], starts: list[float], t0: float,
     return out
 
 
-def station_rows(log: RunLog) -> list[dict[str, object]]:
+def station_rows(log: RunLog, spans: dict[int, list[StateSpan]] | None = None
+                 ) -> list[dict[str, object]]:
+    """The rows of ``stations.csv`` (module docstring); ``spans``: the log's
+    :func:`~reports.states.spans_by_agv`, when the caller has them already."""
     lo = log.warmup_hours * 3600.0
     hi = log.shift_hours * 3600.0
     span = max(hi - lo, 1e-9)
@@ -68,9 +71,9 @@ def station_rows(log: RunLog) -> list[dict[str, object]]:
     for v in log.station_visits:
         if v.kind == "station":
             by_station.setdefault(v.station, []).append(v)
-    spans = {agv: [s for s in lst if s.state in LINE_STATES]
-             for agv, lst in spans_by_agv(log).items()}
-    starts = {agv: [s.start_s for s in lst] for agv, lst in spans.items()}
+    line = {agv: [s for s in lst if s.state in LINE_STATES]
+            for agv, lst in (spans_by_agv(log) if spans is None else spans).items()}
+    starts = {agv: [s.start_s for s in lst] for agv, lst in line.items()}
     names = list(log.stations) or sorted(by_station)
     rows = []
     for name in names:
@@ -82,7 +85,7 @@ def station_rows(log: RunLog) -> list[dict[str, object]]:
         waits, lines = [], []
         for v in visits:
             end = hi if v.slot_s is None else v.slot_s
-            stood = _standing(spans.get(v.agv, []), starts.get(v.agv, []), v.joined_s, end)
+            stood = _standing(line.get(v.agv, []), starts.get(v.agv, []), v.joined_s, end)
             for a, b in stood:
                 queued += _overlap(a, b, lo, hi)
                 events += [(a, 1), (b, -1)]

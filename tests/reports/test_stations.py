@@ -7,6 +7,7 @@ import pytest
 
 from reports import RunLog, StateSpan
 from reports.log import StationVisit
+from reports.states import spans_by_agv
 from reports.stations import STATION_COLUMNS, station_rows
 
 END = 3600.0
@@ -59,6 +60,8 @@ def test_station_rows_count_the_time_standing_in_line_not_the_drive_there():
     assert math.isnan(s2["queue_wait_mean_s"])        # no visit got its slot
     assert rows["S3"]["queue_max"] == 0 and rows["S3"]["queue_mean"] == 0
     assert set(STATION_COLUMNS) == set(s1)
+    log = toy()
+    assert station_rows(log, spans_by_agv(log)) == station_rows(log)   # as build_tables calls it
 
 
 def test_station_rows_clip_to_the_measured_period():
