@@ -28,21 +28,21 @@ The resource model
   the line and returns to its queue cell when it is free again.
 
 Booking at departure (a limitation, measured 2026-12-17)
--------------------------------------------------------
+--------------------------------------------------------
 An AGV asks for a station's slot when it sets off towards it, and a free slot is granted at
-once: its route must end on the slot, and the planner reserves a route's goal from the
-arrival on, so no second plan may end there. The slot is therefore held during the drive:
-on factory_20 (2 h, seed 1) a visit holds it 56.6 s on average, 35.8 s of them while its AGV
+once: its route must end on the slot, and the planner reserves a route's goal from the arrival
+on, so no second plan may end there. The slot is therefore held during the drive: on
+factory_20 (2 h, seed 1) a visit holds it 56.6 s on average, 35.8 s of them while its AGV
 drives there and 20.8 s on the station (2.7 x the time on the station); on warehouse_100 (1 h)
-79.5 s, 58.7 s of them driving (3.8 x). An AGV that asks later waits in the line
-even when it would arrive, be served and leave before the holder arrives, where a floor that
-serves the first to arrive (AnyLogic's stations; openTCS allocates a destination a few
-segments ahead) would let it in. Measured: AGVs stood in a line 6.0 s a visit on factory_20
-(24 % of the visits) and 6.5 s on warehouse_100 (20 %). So near a station's capacity the
-simulator is pessimistic: a station saturates at about one visit per drive there plus
-service, not per service. At the shipped demands the answers move little (station waits are
-3.7 % of AGV time on factory_20). Mending it needs the last leg asked for and planned when the
-AGV is a few cells away and driven on without a stop, which the one-route-per-leg execution
+79.5 s, 58.7 s of them driving (3.8 x). An AGV that asks later waits in the line even when it
+would arrive, be served and leave before the holder arrives, where a floor that serves the
+first to arrive (AnyLogic's stations; openTCS allocates a destination a few segments ahead)
+would let it in. Measured: AGVs stood in a line 6.0 s a visit on factory_20 (24 % of the
+visits) and 6.5 s on warehouse_100 (20 %). So near a station's capacity the simulator is
+pessimistic: a station saturates at about one visit per drive there plus service, not per
+service. At the shipped demands the answers move little (station waits are 3.7 % of AGV time
+on factory_20). Mending it needs the last leg asked for and planned when the AGV is a few
+cells away and driven on without a stop, which the one-route-per-leg execution
 (:mod:`agv_des.sumo.executor`) does not offer yet.
 
 Deadlock freedom
