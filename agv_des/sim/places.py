@@ -40,10 +40,12 @@ first to arrive (AnyLogic's stations; openTCS allocates a destination a few segm
 would let it in. Measured: AGVs stood in a line 6.0 s a visit on factory_20 (24 % of the
 visits) and 6.5 s on warehouse_100 (20 %). So near a station's capacity the simulator is
 pessimistic: a station saturates at about one visit per drive there plus service, not per
-service. At the shipped demands the answers move little (station waits are 3.7 % of AGV time
-on factory_20). Mending it needs the last leg asked for and planned when the AGV is a few
-cells away and driven on without a stop, which the one-route-per-leg execution
-(:mod:`agv_des.sumo.executor`) does not offer yet.
+service. At the shipped demands the answers move little: of those 6.0 s, 2.2 s fell while the
+holder was still driving there (3.8 of 6.5 s on warehouse_100), an upper bound of what serving
+the first to arrive would save, some 2-3 % of the lead time at two visits a task (station
+waits are 3.7 % of AGV time on factory_20). Mending it needs the last leg asked for and
+planned when the AGV is a few cells away and driven on without a stop, which the
+one-route-per-leg execution (:mod:`agv_des.sumo.executor`) does not offer yet.
 
 Deadlock freedom
 ----------------
