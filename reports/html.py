@@ -337,7 +337,10 @@ def report_html(summary: Mapping[str, object], *, vehicles: Sequence[Mapping[str
     parts += ["<h2>Chargers</h2>",
               _grid(chargers, charger_columns) if chargers else "<p>No chargers.</p>"]
     if stations:
-        parts += ["<h2>Stations</h2>", _grid(stations, list(station_columns or stations[0]))]
+        parts += ["<h2>Stations</h2>", _grid(stations, list(station_columns or stations[0])),
+                  '<p class="sub">Queue: AGVs standing in the station\'s line, on its queue '
+                  "cells or at a waiting point. Asked to slot: from setting off towards the "
+                  "station to being granted it, the drive included.</p>"]
     parts += ["<h2>Files</h2>", '<p class="files">'
               + "".join(f'<a href="{escape(f)}">{escape(f)}</a>' for f in files) + "</p>",
               "</main>", _footer(summary), "</body></html>", ""]

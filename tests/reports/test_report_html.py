@@ -76,6 +76,7 @@ def test_stations_table_only_with_station_rows():
     page = _page(stations=rows)
     table = page[page.index("<h2>Stations</h2>"):]
     assert ">S1<" in table and ">12<" in table and "Queue wait mean (s)" in table
+    assert "AGVs standing in the station's line" in table   # what the queue columns count
 
 
 def test_thresholds_are_listed_under_charging(tmp_path):
