@@ -45,7 +45,9 @@ holder was still driving there (3.8 of 6.5 s on warehouse_100), an upper bound o
 the first to arrive would save, some 2-3 % of the lead time at two visits a task (station
 waits are 3.7 % of AGV time on factory_20). Mending it needs the last leg asked for and
 planned when the AGV is a few cells away and driven on without a stop, which the
-one-route-per-leg execution (:mod:`agv_des.sumo.executor`) does not offer yet.
+one-route-per-leg execution (:mod:`agv_des.sumo.executor`) does not offer yet. A charging
+point is booked the same way (chargers have several points and long sessions, so it weighs
+less there).
 
 Deadlock freedom
 ----------------
