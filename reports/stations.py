@@ -92,7 +92,8 @@ def station_rows(log: RunLog, spans: dict[int, list[StateSpan]] | None = None
             if v.slot_s is not None and lo <= v.joined_s < hi:
                 waits.append(sum(b - a for a, b in stood))
                 lines.append(v.slot_s - v.joined_s)
-        events.sort(key=lambda e: (e[0], e[1]))  # a grant before a join at the same instant
+        # at one instant, an AGV that stops standing before one that starts
+        events.sort(key=lambda e: (e[0], e[1]))
         depth = peak = 0
         for t, d in events:
             if t >= hi:
