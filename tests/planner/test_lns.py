@@ -125,11 +125,15 @@ def test_time_limit_is_honoured_within_ten_percent():
     g, agents = _movingai("random-32-32-10", 200)
     pp = _pp(g, agents, priority="distance", restarts=100, seed=0)
     for limit in (0.3, 1.0):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         r = improve(g, agents, pp.plans, time_limit=limit, seed=0)
-        wall = time.perf_counter() - t
+        wall, cpu = time.perf_counter() - t, time.process_time() - c
         assert r.sum_of_costs > r.lower_bound            # the clock, not the optimum, stopped it
-        assert wall <= 1.1 * limit and r.seconds <= wall and r.seconds >= 0.9 * limit
+        assert r.seconds <= wall and r.seconds >= 0.9 * limit
+        # the overrun is bounded on the CPU time the call used: on this shared machine the
+        # wall time also holds time the process did not run (a clean-clone run once took
+        # 0.98 s of wall for a 0.3 s limit); a call that works past its deadline fails here
+        assert cpu <= 1.1 * limit
         validate(g, r.plans, agents=agents)
     # lns_plan on 100 agents, which prioritized planning solves without restarts (200 need
     # several, and on a loaded machine they can eat the whole second)
