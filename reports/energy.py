@@ -20,6 +20,7 @@ import numpy as np
 
 from reports.log import RunLog, StateSpan
 from reports.stats import mean, percentile
+from reports.states import time_within
 
 __all__ = ["SOC_COLUMNS", "CHARGE_COLUMNS", "CHARGER_COLUMNS", "soc_rows",
            "charging_event_rows", "charger_rows", "energy_between", "soc_series"]
@@ -74,14 +75,6 @@ def energy_between(series: Mapping[int, np.ndarray], edges: Sequence[float]) -> 
     return np.diff(consumed), np.diff(charged)
 
 
-def _queue_wait(spans: Sequence[StateSpan], t0: float, t1: float) -> float:
-    total = 0.0
-    for s in spans:
-        if s.state == "waiting_charger" and s.end_s > t0 and s.start_s < t1:
-            total += min(s.end_s, t1) - max(s.start_s, t0)
-    return total
-
-
 def charging_event_rows(log: RunLog, spans: Mapping[int, Sequence[StateSpan]]) -> list[dict[str, object]]:
     """Rows of ``charging_events.csv``, by plug-in time, then AGV."""
     end = log.shift_hours * 3600.0
@@ -91,7 +84,8 @@ def charging_event_rows(log: RunLog, spans: Mapping[int, Sequence[StateSpan]]) -
         rows.append({
             "agv": c.agv, "charger": c.charger, "point": c.point,
             "queued_s": float(c.queued_s), "start_s": float(c.start_s), "end_s": float(c.end_s),
-            "queue_wait_s": _queue_wait(waiting.get(c.agv, ()), c.queued_s, c.start_s),
+            "queue_wait_s": sum(b - a for a, b in time_within(waiting.get(c.agv, ()),
+                                                               c.queued_s, c.start_s)),
             "charge_s": float(c.end_s - c.start_s), "soc_in_pct": float(c.soc_in_pct),
             "soc_out_pct": float(c.soc_out_pct), "wh": float(c.wh),
             "cut_by_shift_end": c.end_s >= end - 1e-9,

@@ -34,11 +34,12 @@ from __future__ import annotations
 from bisect import bisect_right
 from collections import defaultdict
 from dataclasses import dataclass, field
+from typing import Sequence
 
 from reports.errors import ReportError
 from reports.log import STATES, RunLog, StateSpan
 
-__all__ = ["CATEGORIES", "STATE_CATEGORY", "AgvTime", "agv_times", "spans_by_agv"]
+__all__ = ["CATEGORIES", "STATE_CATEGORY", "AgvTime", "agv_times", "spans_by_agv", "time_within"]
 
 CATEGORIES: tuple[str, ...] = (
     "travel_loaded", "travel_empty", "loading", "unloading", "waiting_traffic",
@@ -76,6 +77,22 @@ def spans_by_agv(log: RunLog) -> dict[int, list[StateSpan]]:
         out.setdefault(span.agv, []).append(span)
     for spans in out.values():
         spans.sort(key=lambda s: (s.start_s, s.end_s))
+    return out
+
+
+def time_within(spans: Sequence[StateSpan], t0: float, t1: float,
+                starts: Sequence[float] | None = None) -> list[tuple[float, float]]:
+    """The parts of ``spans`` (one AGV's, sorted by start, not overlapping) that lie inside
+    ``[t0, t1]``, as ``(start, end)``; ``starts``: their start times, to begin at the first
+    span that can reach ``t0`` instead of the first of all."""
+    out = []
+    for k in range(0 if starts is None else max(bisect_right(starts, t0) - 1, 0), len(spans)):
+        s = spans[k]
+        if s.start_s >= t1:
+            break
+        a, b = max(s.start_s, t0), min(s.end_s, t1)
+        if b > a:
+            out.append((a, b))
     return out
 
 

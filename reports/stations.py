@@ -26,11 +26,9 @@ stations, the anchor) is what stands there; the time to the grant stays beside i
 
 from __future__ import annotations
 
-from bisect import bisect_right
-
 from reports.log import RunLog, StateSpan
 from reports.stats import mean, percentile
-from reports.states import spans_by_agv
+from reports.states import spans_by_agv, time_within
 
 __all__ = ["STATION_COLUMNS", "station_rows"]
 
@@ -43,21 +41,6 @@ LINE_STATES = frozenset({"waiting_queue", "waiting_station"})
 
 def _overlap(a: float, b: float, lo: float, hi: float) -> float:
     return max(0.0, min(b, hi) - max(a, lo))
-
-
-def _standing(spans: list[StateSpan], starts: list[float], t0: float,
-              t1: float) -> list[tuple[float, float]]:
-    """The intervals within ``[t0, t1]`` in which the AGV of ``spans`` (sorted by start,
-    ``starts`` their start times) stood in a station's line."""
-    out = []
-    for k in range(max(bisect_right(starts, t0) - 1, 0), len(spans)):
-        s = spans[k]
-        if s.start_s >= t1:
-            break
-        a, b = max(s.start_s, t0), min(s.end_s, t1)
-        if s.state in LINE_STATES and b > a:
-            out.append((a, b))
-    return out
 
 
 def station_rows(log: RunLog, spans: dict[int, list[StateSpan]] | None = None
@@ -85,7 +68,7 @@ def station_rows(log: RunLog, spans: dict[int, list[StateSpan]] | None = None
         waits, lines = [], []
         for v in visits:
             end = hi if v.slot_s is None else v.slot_s
-            stood = _standing(line.get(v.agv, []), starts.get(v.agv, []), v.joined_s, end)
+            stood = time_within(line.get(v.agv, []), v.joined_s, end, starts.get(v.agv))
             for a, b in stood:
                 queued += _overlap(a, b, lo, hi)
                 events += [(a, 1), (b, -1)]

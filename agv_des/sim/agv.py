@@ -367,7 +367,8 @@ class Agv:
         """Get the station's slot (its line), drive there, work ``seconds``; returns the
         arrival time."""
         w = self.world
-        yield from self._enter(w.station_servers[station], travel, "waiting_station")
+        yield from self._enter(w.station_servers[station], travel, "waiting_queue",
+                               "waiting_station")
         arrived = self.env.now
         yield from self._checkpoint(task)
         self.set_state(work)
@@ -375,10 +376,12 @@ class Agv:
         w.note_progress()
         return arrived
 
-    def _enter(self, server, travel: str, away_state: str) -> Generator:
-        """Join ``server``'s line, wait on its queue cells or a parking place as the line
-        advances, then drive onto the granted slot; returns the ticket (the slot is released
-        when the route away from it is committed)."""
+    def _enter(self, server, travel: str, queue_state: str, away_state: str) -> Generator:
+        """Join ``server``'s line, wait on its queue cells (in ``queue_state``) or a parking
+        place (``away_state``) as the line advances, then drive onto the granted slot;
+        returns the ticket (the slot is released when the route away from it is committed).
+        A charger's queue cell is waiting for the charger, as beyond it: both states are
+        ``waiting_charger``, which ``charging_events.csv`` counts."""
         w = self.world
         t = server.join(self.idx)
         self.ticket = t
@@ -403,10 +406,7 @@ class Agv:
                         continue  # the line moved on the way: read it again
                 if t.slot is not None:
                     break
-                # a station's queue cell is the station queue; a charger's is waiting for
-                # the charger, as beyond its queue cells (charging_events.csv counts both)
-                self.set_state("waiting_queue" if server.kind == "station"
-                               and spot in server.queue else away_state)
+                self.set_state(queue_state if spot in server.queue else away_state)
                 yield from self._standby(server.changed(t), self.state)
             self.held.append(_Hold(t.cell, lambda: server.release(t)))
             yield from self.go(t.cell, travel)
@@ -438,7 +438,8 @@ class Agv:
         w = self.world
         queued = self.env.now
         charger = w.choose_charger(self)
-        t = yield from self._enter(w.charger_servers[charger], "to_charger", "waiting_charger")
+        t = yield from self._enter(w.charger_servers[charger], "to_charger", "waiting_charger",
+                                   "waiting_charger")
         point_idx = t.slot
         self.set_state("charging")
         ch = w.chargers[charger]
