@@ -27,27 +27,39 @@ The resource model
   is a ``move_aside`` record in ``conflicts.csv``. An AGV waiting in a line keeps its place in
   the line and returns to its queue cell when it is free again.
 
-Booking at departure (a limitation, measured 2026-12-17)
+Booking at departure (measured 2026-12-17 and 2026-12-18)
 --------------------------------------------------------
 An AGV asks for a station's slot when it sets off towards it, and a free slot is granted at
 once: its route must end on the slot, and the planner reserves a route's goal from the arrival
-on, so no second plan may end there. The slot is therefore held during the drive: on
+on, so no second plan may end there (the fleet managers that reserve a destination station
+when they dispatch an order do the same). The slot is therefore held during the drive: on
 factory_20 (2 h, seed 1) a visit holds it 56.6 s on average, 35.8 s of them while its AGV
-drives there and 20.8 s on the station (2.7 x the time on the station); on warehouse_100 (1 h)
-79.5 s, 58.7 s of them driving (3.8 x). An AGV that asks later waits in the line even when it
-would arrive, be served and leave before the holder arrives, where a floor that serves the
-first to arrive (AnyLogic's stations; openTCS allocates a destination a few segments ahead)
-would let it in. Measured: AGVs stood in a line 6.0 s a visit on factory_20 (24 % of the
-visits) and 6.5 s on warehouse_100 (20 %). So near a station's capacity the simulator is
-pessimistic: a station saturates at about one visit per drive there plus service, not per
-service. At the shipped demands the answers move little: of those 6.0 s, 2.2 s fell while the
-holder was still driving there (3.8 of 6.5 s on warehouse_100), an upper bound of what serving
-the first to arrive would save, some 2-3 % of the lead time at two visits a task (station
-waits are 3.7 % of AGV time on factory_20). Mending it needs the last leg asked for and
-planned when the AGV is a few cells away and driven on without a stop, which the
-one-route-per-leg execution (:mod:`agv_des.sumo.executor`) does not offer yet. A charging
-point is booked the same way (chargers have several points and long sessions, so it weighs
-less there).
+drives there and 20.8 s on the station; on warehouse_100 (1 h) 79.5 s, 58.7 s of them
+driving. An AGV that asks later waits in the line even when it would arrive first, where a
+station that serves the first to arrive (AnyLogic's) would let it in. What that costs,
+measured as the time AGVs stand in a line while the slot's holder is still driving there:
+2.2 of 6.0 s a visit on factory_20, 3.8 of 6.5 s on warehouse_100, and near a station's
+capacity (factory_20 with 45 s loads and unloads, 3 h: the busiest station 62 % occupied)
+2.5 of 24.2 s, 10 %. So the booking does not make a station saturate early: once a line
+forms, the next AGV waits on the queue cell next to the slot and its drive is a cell or two;
+the slot idles during a long drive only when it was free with nobody in line.
+
+Serving the first to arrive was built and measured (git branch ``booking-on-arrival``,
+commit 0c6c30b): a route to a free station committed up to the cell before the slot, the
+slot asked for three plan steps before that cell, and the last leg (onto the slot, or to the
+AGV's place in the line when another arrived first) planned as a continuation that SUMO drives
+on without a stop. It hardly shortened the standing in line (factory_20, 5 seeds, 2 h: 5.9 /
+6.7 / 5.0 / 4.8 / 7.8 s a visit booked at departure, 6.3 / 6.1 / 4.1 / 4.5 / 7.6 s on
+arrival) and lengthened the mean lead time on every seed, by 1-5 % (174.3 against 178.7 s
+over the five): 23 % of the approaches lost the station to an AGV that came nearer first and
+then had to drive round the served station to its queue cells (the fleet turned 5-6 % longer,
+6401 against 6043 s on seed 1), where an AGV booked at departure goes to the queue cells
+directly. Its last legs were driven on without a stop unless they turned at the cell before
+the slot, where a route booked at departure turns too (9 of 413 waited longer). On
+warehouse_100 (1 h) it was worse (lead time 266 against 246 s, p95 455 against 360 s, 121
+unresolved deadlocks): an approach holds, in the plan, the one-lane aisle cell in front of a
+pocket station until its last leg is planned, and plans made meanwhile go round it or fail.
+Booking at departure stays; a charging point is booked the same way.
 
 Deadlock freedom
 ----------------
