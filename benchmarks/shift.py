@@ -176,6 +176,7 @@ def summarise_report(runs: dict[str, list[dict]]) -> dict:
 def child_replay(scenario: str, trace_file: str, measure: bool) -> dict:
     from agv_des.config import load_scenario
     from agv_des.sumo.start import start_sumo
+    from agv_des.errors import SimulationError
 
     sc = load_scenario(_scenario_path(scenario))
     with open(trace_file, "rb") as fh:
@@ -185,16 +186,23 @@ def child_replay(scenario: str, trace_file: str, measure: bool) -> dict:
         bridge = start_sumo(sc, out, seed=sc.seed, measure=measure)
         try:
             t0 = time.perf_counter()
+            skipped = 0
             for i, name in enumerate(sc.start_depots):
                 bridge.add_agv(i + 1, sc.depots[name])
-            for t, agv, cells, times in data["trace"]:
+            for t, agv, cells, times, *kind in data["trace"]:
                 bridge.advance(t)
-                bridge.drive(agv, cells, times)
+                if kind:   # ("redirect", node): a branch off the plan under way
+                    try:
+                        bridge.redirect(agv, kind[1], cells, times)
+                    except SimulationError:   # its plan was a late AGV's re-planned one,
+                        skipped += 1          # which the trace does not hold
+                else:
+                    bridge.drive(agv, cells, times)
             bridge.advance(data["hours"] * 3600.0)
             wall = time.perf_counter() - t0
         finally:
             bridge.close()
-    return {"wall_s": wall, "rss_mb": _rss_mb()}
+    return {"wall_s": wall, "rss_mb": _rss_mb(), "redirects_skipped": skipped}
 
 
 def _scenario_path(scenario: str) -> pathlib.Path:

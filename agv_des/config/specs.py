@@ -275,7 +275,10 @@ class PolicySpec(_Spec):
     """``[policy]``: dispatch rule, charging thresholds, task reserve, parking, urgent AGVs.
 
     ``urgent_agvs`` (1-based AGV numbers) are always planned first, ahead of the battery
-    order (the explicit override of Section 4.2).
+    order (the explicit override of Section 4.2). ``redirect_parking``: an AGV on its way to
+    a parking place may be given a task, and turns towards the pickup from its route
+    (openTCS's dispensable parking orders; :mod:`agv_des.sim.agv`); ``false``: it parks
+    first.
     """
 
     dispatch: str = _f(_Choice(DISPATCH_RULES), "nearest")
@@ -283,6 +286,7 @@ class PolicySpec(_Spec):
     resume_above_pct: float = _f(_Num(0, 100, lo_open=True, hi_open=True, unit="%"), 80.0)
     reserve_pct: float = _f(_Num(0, 100, hi_open=True, unit="%"), 10.0)
     park: str = _f(_Choice(PARK_RULES), "nearest")
+    redirect_parking: bool = _f(_Bool(), True)
     rescue_min: float = _f(_Num(0, 1440, lo_open=True, unit="min"), 30.0)
     urgent_agvs: tuple[int, ...] = _f(_AgvNumbers(), ())
 

@@ -14,6 +14,29 @@ Open tasks wait in one first-come-first-served queue. Two moments assign work:
 * an AGV becomes free: it takes the oldest open task it can afford; if there are open tasks
   but it can afford none, it goes to charge.
 
+A task on the way to park (``policy.redirect_parking``, on by default): openTCS gives an idle
+vehicle a *dispensable* parking order, withdrawn as soon as the vehicle is wanted for a
+transport order. So an AGV driving to its parking place counts as free for the dispatcher,
+which sees it at the first node of its plan it reaches
+:data:`agv_des.sim.agv.BRANCH_LEAD_STEPS` plan steps from now, the metres it drives at top
+speed until then added to its path to the pickup (:meth:`agv_des.sim.agv.Agv.dispatch_cell`).
+Given a task, it asks for the pickup's slot as any AGV setting off does, and its route from
+that node (to the slot, or to its place in the line) is planned at the next step boundary as
+a branch off the plan it drives (:meth:`agv_des.sim.traffic.Traffic.request`, ``branch``)
+and handed to SUMO (:meth:`agv_des.sumo.branches.PlanBranches.redirect`): it drives on
+through that node, or stops there when it turns or waits there. When no such route is found
+it parks first and sets off from the parking place.
+
+Measured on factory_20 (5 seeds, 2 h, against parking first): a nearer AGV on its way to
+park had been passed over for 122 of 288 tasks, by 21 m each (seed 1). With the branch,
+empty travel fell from 23.1 % to 21.0 % of AGV time, the distance driven by 8 % (41.7
+against 45.2 km on seed 1) and utilisation from 46.1 % to 45.3 % (means over the seeds);
+deliveries and lead times stayed (mean 173.2 against 174.3 s; p95 within 12 s either way,
+24 s shorter on one seed). Of 128 tasks given on the way (seed 1), 103 left the route and 25
+parked first; most branches stop at their node, since an AGV on its way to park usually has
+to turn round for a pickup behind it. Without the drive to the branch node counted in, the
+dispatcher chose such AGVs too eagerly and the lead time rose by 2 % (measured).
+
 Decisions iterate over lists in task and AGV order, never over sets, so a run is
 reproducible.
 """
@@ -22,12 +45,14 @@ from __future__ import annotations
 
 from collections import deque
 
+import numpy as np
+
 from agv_des.config.specs import DISPATCH_RULES as RULES
 from agv_des.sim.services import DispatchedAgv as Agv
 from agv_des.sim.services import DispatchServices
 from reports.log import TaskRecord
 
-__all__ = ["Dispatcher", "RULES"]
+__all__ = ["Dispatcher", "RULES", "affordable"]
 
 
 class Dispatcher:
@@ -38,6 +63,7 @@ class Dispatcher:
         self.rule = rule
         self.open: deque[TaskRecord] = deque()
         self.idle: list[Agv] = []
+        self.parking: list[Agv] = []   # on their way to a parking place, open to a task
 
     def add_task(self, task: TaskRecord) -> None:
         self.open.append(task)
@@ -45,6 +71,11 @@ class Dispatcher:
 
     def agv_idle(self, agv: Agv) -> None:
         self.idle.append(agv)
+        self._assign()
+
+    def agv_parking(self, agv: Agv) -> None:
+        """``agv`` drives to a parking place and may be given a task on the way."""
+        self.parking.append(agv)
         self._assign()
 
     def task_for(self, agv: Agv) -> TaskRecord | str | None:
@@ -63,19 +94,30 @@ class Dispatcher:
     def withdraw(self, agv: Agv) -> None:
         if agv in self.idle:
             self.idle.remove(agv)
+        if agv in self.parking:
+            self.parking.remove(agv)
+
+    def _free(self) -> list[Agv]:
+        """Who may take a task now: the idle AGVs, then those on their way to park (not
+        broken down on the way)."""
+        return self.idle + [a for a in self.parking if a.state == "parking"]
 
     def _assign(self) -> None:
-        if not self.idle:
+        free = self._free()
+        if not free:
             return
         for task in list(self.open):
-            able = self.world.affordable(task, self.idle)
+            able = self.world.affordable(task, free)
             if not able:
                 continue
             agv = self._choose(able)
             self.open.remove(task)
             self._wake(agv, task)
-            if not self.idle:
+            free.remove(agv)
+            if not free:
                 return
+        if not self.idle:
+            return
         # idle AGVs that cannot afford the oldest waiting task go and charge
         if self.open:
             able = {id(a) for a, _ in self.world.affordable(self.open[0], self.idle)}
@@ -92,7 +134,50 @@ class Dispatcher:
         return min(able, key=lambda ad: (-ad[0].soc, ad[0].idx))[0]
 
     def _wake(self, agv: Agv, what: TaskRecord | str) -> None:
-        self.idle.remove(agv)
         if isinstance(what, TaskRecord):
             what.assigned_s = self.world.env.now
+        if agv in self.parking:   # a task for an AGV on its way to park
+            self.parking.remove(agv)
+            agv.offer.succeed(what)
+            return
+        self.idle.remove(agv)
         agv.wake.succeed(what)
+
+
+def _task_pct(w, task: TaskRecord, to_pickup_m, capacity_wh):
+    """SoC % that ``task`` costs an AGV ``to_pickup_m`` metres from its pickup, the way from
+    the drop station to the nearest charger included. ``to_pickup_m`` and ``capacity_wh``
+    are floats or numpy arrays: the same IEEE operations in the same order either way, so
+    :func:`affordable` and :meth:`agv_des.sim.agv.Agv.can_afford` agree to the bit."""
+    fleet = w.fleet
+    pickup, drop = w.stations[task.origin], w.stations[task.destination]
+    d_empty = to_pickup_m + w.nearest_charger_m(drop)
+    d_loaded = w.distance_m(pickup, drop)
+    wh = d_empty * fleet.wh_per_m_empty + d_loaded * fleet.wh_per_m_loaded
+    seconds = (d_empty + d_loaded) / fleet.speed_mps + w.load_s + w.unload_s
+    wh += fleet.idle_w * seconds / 3600.0
+    return 100.0 * wh / capacity_wh
+
+
+def affordable(agvs: list, task: TaskRecord) -> list[tuple[object, float]]:
+    """The AGVs of ``agvs`` that can afford ``task`` (:meth:`agv_des.sim.agv.Agv.can_afford`), in order, each
+    with its path length to the pickup (what the ``nearest`` rule compares).
+
+    One numpy pass over the idle fleet instead of a method call chain per AGV: at 500 AGVs
+    every task arrival asked some 400 idle AGVs, 566 000 calls an hour (3.7 s profiled).
+    """
+    if not agvs:
+        return []
+    w = agvs[0].world
+    now = agvs[0].env.now
+    soc = []
+    for a in agvs:
+        a.battery.idle_until(now)
+        soc.append(a.battery.soc)
+    field = w.distance_field(w.stations[task.origin])
+    at = [a.dispatch_cell() for a in agvs]
+    xy = np.array([c for c, _ in at], dtype=np.int64)
+    to_pickup = field[xy[:, 1], xy[:, 0]] * w.grid.pitch + np.array([m for _, m in at])
+    need = _task_pct(w, task, to_pickup, np.array([a.battery.capacity_wh for a in agvs]))
+    ok = (np.array(soc) - need >= w.policy.reserve_pct).tolist()
+    return [(a, d) for a, d, k in zip(agvs, to_pickup.tolist(), ok) if k]

@@ -70,8 +70,10 @@ slot, in a line; (2) for a route; (3) idle, for work. The argument that every wa
 1. An AGV never waits for anything while it holds a slot: a slot holder works (load, unload,
    charge, repair) for a finite time and then takes its next place without waiting for it: a
    slot if one is free, else the next queue cell, else a free parking place, which always
-   exists (there are at least as many depots as AGVs, and every AGV claims at most one
-   parking place, none while it holds a slot). So every slot is released in finite time,
+   exists (there are at least as many depots as AGVs, every AGV claims at most one parking
+   place, and one leaving a slot claims none: an AGV given a task on its way to park keeps
+   its claim only until it leaves that route, ``policy.redirect_parking``, or, when it
+   parks first, until it leaves the parking place). So every slot is released in finite time,
    provided its holder gets a route away (point 3).
 2. Lines are first come first served and never skip: the head gets the next released slot.
    By point 1 every line moves; an AGV in a line reaches a slot after finitely many services.

@@ -131,6 +131,9 @@ class _Request:
     battery: float
     urgent: bool
     event: simpy.Event
+    #: a branch off the AGV's plan under way: (cell, step, heading there, node index)
+    branch: tuple[Cell, int, int | None, int] | None = None
+    keep: tuple | None = None    # what the branch replaces, put back when it fails
 
 
 class Traffic:
@@ -196,12 +199,23 @@ class Traffic:
         """The first planner step at or after simulated time ``t``."""
         return int(math.ceil(t / self.step_s - 1e-9))
 
-    def request(self, agv: int, goal: Cell, *, battery: float, urgent: bool = False) -> simpy.Event:
+    def request(self, agv: int, goal: Cell, *, battery: float, urgent: bool = False,
+                branch: tuple[Cell, int, int | None, int] | None = None) -> simpy.Event:
         """Ask for a route from the AGV's cell to ``goal``; the event's value is a
-        :class:`Route`, or ``None`` when no conflict-free route was found this time."""
+        :class:`Route`, or ``None`` when no conflict-free route was found this time.
+
+        ``branch = (cell, step, heading, node)``: the AGV is under way, and the route is to
+        leave its plan at ``cell``, reached at ``step`` with ``heading`` (node ``node`` of the
+        executor's plan, :meth:`agv_des.sumo.bridge.SumoBridge.branch_point`): planned from
+        there against the others, its own reservations from that step on given up. When no
+        route is found, or the step has passed by the batch's boundary, the event gets
+        ``None``, the plan under way keeps its reservations, and no deadlock is counted."""
         ev = self.env.event()
         self.batteries[agv] = float(battery)
-        self._pending.append(_Request(agv, tuple(goal), float(battery), bool(urgent), ev))
+        self._pending.append(_Request(agv, tuple(goal), float(battery), bool(urgent), ev,
+                                      branch=None if branch is None else
+                                      (tuple(branch[0]), int(branch[1]), branch[2],
+                                       int(branch[3]))))
         if self._batch_step is None:
             self._batch_step = self.step_at(self.env.now)
             self.env.process(self._plan_batch(self._batch_step))
@@ -215,21 +229,35 @@ class Traffic:
         self._batch_step = None
         now = self.env.now
         self.table.prune(before=k0 - 2 * self.table.dt_steps - 2)
+        results: dict[int, Route | None] = {}
+        for r in [r for r in batch if r.branch is not None]:
+            if r.branch[1] <= k0:   # planned too late: it has reached the cell by now
+                results[r.agv] = None
+                batch.remove(r)
+                r.event.succeed(None)
+                continue
+            r.keep = (self.table.snapshot([r.agv]), self.cells[r.agv],
+                      self.headings.get(r.agv))
+            self.cells[r.agv], self.headings[r.agv] = r.branch[0], r.branch[2]
+        starts = {r.agv: k0 if r.branch is None else r.branch[1] for r in batch}
+        branching = frozenset(r.agv for r in batch if r.branch is not None)
+        cuts = {r.agv: r.branch[3] for r in batch if r.branch is not None}
         todo = sorted(batch, key=lambda r: r.agv)
         self._retime(k0, {r.agv for r in batch})
-        results: dict[int, Route | None] = {}
         while todo:
             agents = [Agent(id=r.agv, start=self.cells[r.agv], goal=r.goal, battery=r.battery,
-                            start_time=k0, heading=self.headings.get(r.agv)) for r in todo]
+                            start_time=starts[r.agv], heading=self.headings.get(r.agv))
+                      for r in todo]
             urgent = tuple(r.agv for r in todo if r.urgent)
-            self.table.release_many({r.agv: k0 for r in todo})
+            self.table.release_many({r.agv: starts[r.agv] for r in todo})
             res = self._plan(agents, now, urgent=urgent)
-            rejected = self._rejected(res) if res.solved and self.accept else None
+            rejected = (self._rejected(res, extending=branching, cutting=cuts)
+                        if res.solved and self.accept else None)
             if rejected is not None:
                 # executing this batch could deadlock the dependency graph: the AGV whose
                 # route closes the cycle waits for its next try, the others are re-planned
                 for r in todo:
-                    self.table.park(r.agv, self.cells[r.agv], from_time=k0)
+                    self._back(r, k0)
                 if self._on_conflict is not None:
                     self._on_conflict("plan_rejected", rejected,
                                       "its route would close a cycle in the dependency graph")
@@ -247,15 +275,20 @@ class Traffic:
             failed = res.failed_agent
             log.debug("t=%.1f: planning failed for AGV %s: %s", now, failed, res.reason)
             for r in todo:  # nothing was committed: everyone is back where they stand
-                self.table.park(r.agv, self.cells[r.agv], from_time=k0)
+                self._back(r, k0)
             if failed is None or all(r.agv != failed for r in todo):
                 for r in todo:
                     results[r.agv] = None
                 break
             results[failed] = None
             todo = [r for r in todo if r.agv != failed]
-        failed = [r for r in batch if results.get(r.agv) is None]
+        for r in batch:   # a branch not taken: the plan under way goes on as it was
+            if r.branch is not None and results.get(r.agv) is None:
+                _, self.cells[r.agv], self.headings[r.agv] = r.keep
+        failed = [r for r in batch if results.get(r.agv) is None and r.branch is None]
         for r in batch:
+            if r.branch is not None:
+                continue
             if results.get(r.agv) is not None:
                 self._unstuck(r.agv)
             else:
@@ -269,6 +302,13 @@ class Traffic:
             results.update(self._resolve([r], k0, now, kind="move_aside"))
         for r in batch:
             r.event.succeed(results.get(r.agv))
+
+    def _back(self, r: _Request, k0: int) -> None:
+        """Nothing of ``r``'s batch was committed: its AGV holds again what it held."""
+        if r.branch is None:
+            self.table.park(r.agv, self.cells[r.agv], from_time=k0)
+        else:
+            self.table.restore(r.keep[0])
 
     def _plan(self, agents: list[Agent], now: float, *, urgent: tuple[int, ...] = ()):
         """One batch of prioritized planning against the table, committed when solved."""
@@ -354,18 +394,21 @@ class Traffic:
         cells = plan.cells   # a Plan's cells are (int, int) tuples already
         return cells, tuple((plan.start_time + i) * self.step_s for i in range(len(cells)))
 
-    def _rejected(self, res, *, trust_order: bool = True) -> int | None:
+    def _rejected(self, res, *, trust_order: bool = True, extending: frozenset[int] = frozenset(),
+                  cutting: dict[int, int] | None = None) -> int | None:
         """The first AGV, in priority order, whose route added to those before it would close
         a cycle in the dependency graph (``accept``); None when the batch may run. Plans
         made against re-timed reservations are checked in full (``trust_order`` off)."""
         trust = trust_order and not self.retimed
         plans = [(agv, *self._timed(res.plans[agv])) for agv in res.order]
-        if self.accept(plans, trust_order=trust):   # the common case: one check
+        # branches off plans under way (``request(branch=...)``)
+        kw = {"extending": extending, "cutting": cutting} if extending else {}
+        if self.accept(plans, trust_order=trust, **kw):   # the common case: one check
             return None
         # name one: the first whose route, with those before it, cannot run (a route may
         # also wait for a later one to move out of its way, so the whole batch comes last)
         for i in range(1, len(plans)):
-            if not self.accept(plans[:i], trust_order=trust):
+            if not self.accept(plans[:i], trust_order=trust, **kw):
                 return plans[i - 1][0]
         return plans[-1][0]
 

@@ -24,10 +24,10 @@ import numpy as np
 import simpy
 
 from agv_des.errors import RunStopped, SimulationError
-from agv_des.sim.agv import Agv, affordable
+from agv_des.sim.agv import Agv
 from agv_des.sim.arrivals import task_stream
 from agv_des.sim.battery import Battery
-from agv_des.sim.dispatch import Dispatcher
+from agv_des.sim.dispatch import Dispatcher, affordable
 from agv_des.sim.places import Parking, Server
 from agv_des.sim.stop import StopRequest
 from agv_des.sim.traffic import Route, Traffic
@@ -80,7 +80,8 @@ class World:
         self.retry_s = max(5.0, 2 * scenario.plan_step_s)
         self.max_charge_s = 24 * 3600.0
         self._progress = progress
-        #: when a list: every route handed to SUMO, as (t, agv, cells, times) (benchmarks; a
+        #: when a list: every route handed to SUMO, as (t, agv, cells, times), and a branch
+        #: off the plan under way as (t, agv, cells, times, "redirect", node) (benchmarks; a
         #: late AGV's re-planned route replaces one under way and is not in it: the replay
         #: of benchmarks/shift.py is the SUMO cost of runs without execution delays)
         self.trace = trace
@@ -176,7 +177,7 @@ class World:
 
     def affordable(self, task: TaskRecord, agvs: list) -> list[tuple[Agv, float]]:
         """The AGVs of ``agvs`` that can afford ``task``, each with its metres to the pickup
-        (:func:`agv_des.sim.agv.affordable`)."""
+        (:func:`agv_des.sim.dispatch.affordable`)."""
         return affordable(agvs, task)
 
     def show_state(self, agv: int, state: str) -> None:
@@ -222,6 +223,16 @@ class World:
             self.trace.append((self.env.now, agv, route.cells, route.times))
         if not self._motion.triggered:
             self._motion.succeed()
+
+    def redirect(self, agv: int, node: int, route: Route) -> None:
+        """Hand SUMO a branch off the plan AGV ``agv`` drives: cut at its node ``node`` and
+        continued along ``route`` (``Traffic.request``'s ``branch``), driven on without a
+        stop where it can be."""
+        for done in self.mover.advance(self.env.now):  # catch SUMO up first
+            self._arrived(done)
+        self.mover.redirect(agv, node, route.cells, route.times)
+        if self.trace is not None:
+            self.trace.append((self.env.now, agv, route.cells, route.times, "redirect", node))
 
     def halt(self, agv: int, until_s: float) -> str:
         """A breakdown of a driving AGV: SUMO stops it at once until ``until_s``; returns

@@ -6,7 +6,8 @@ that reached the end of their route during those steps, read from SUMO's own sto
 (``getStopStartingVehiclesIDList``) rather than by polling every vehicle.
 
 How a planned path is executed (stops, releases, turning in place, delays, breakdowns and the
-action dependency graph) is the business of :class:`agv_des.sumo.executor.PlanExecutor`, which
+action dependency graph) is the business of :class:`agv_des.sumo.executor.PlanExecutor`
+(and changing plans under way of :class:`agv_des.sumo.branches.PlanBranches`), which
 this class extends: the bridge owns SUMO, its clock and the measurements.
 
 Measured every SUMO step while any AGV moves (direct getters on the steps that can change
@@ -37,7 +38,8 @@ import numpy as np
 
 from agv_des.errors import RunStopped, SimulationError
 from agv_des.sumo.execution import Dependencies
-from agv_des.sumo.executor import PARK_S, PlanExecutor, _collapse, _Vehicle
+from agv_des.sumo.branches import PlanBranches
+from agv_des.sumo.executor import PARK_S, _collapse, _Vehicle
 from agv_des.sumo.separation import (_all_pairs, _closest, _smallest, closest_involving,
                                      dist, within)
 from networks.build import sumo_binary
@@ -89,6 +91,9 @@ class Mover(Protocol):
     def step_index(self) -> int: ...
     def add_agv(self, agv: int, cell: Cell) -> None: ...
     def drive(self, agv: int, cells: Sequence[Cell], times: Sequence[float]) -> None: ...
+    def extend(self, agv: int, cells: Sequence[Cell], times: Sequence[float]) -> bool: ...
+    def branch_point(self, agv: int, not_before_s: float) -> tuple | None: ...
+    def redirect(self, agv: int, j: int, cells: Sequence[Cell], times: Sequence[float]) -> bool: ...
     def advance(self, t: float, *, until_arrival: bool = False) -> list[int]: ...
     def distance_m(self, agv: int) -> float: ...
     def moving_count(self) -> int: ...
@@ -98,11 +103,12 @@ class Mover(Protocol):
     def execution_times(self, agv: int) -> dict[str, float]: ...
     def close_stalls(self, now: float) -> None: ...
     def accepts(self, plans: list[tuple[int, Sequence[Cell], Sequence[float]]], *,
-                trust_order: bool = True) -> bool: ...
+                trust_order: bool = True, extending: frozenset[int] = frozenset(),
+                cutting: dict[int, int] | None = None) -> bool: ...
     def close(self) -> None: ...
 
 
-class SumoBridge(PlanExecutor):
+class SumoBridge(PlanBranches):
     """Runs one SUMO simulation (libsumo: one per process) for the AGVs of a shift.
 
     ``edges`` maps ``(cell_a, cell_b)`` to SUMO edge ids (``networks.ids``); ``into`` maps a
@@ -205,6 +211,12 @@ class SumoBridge(PlanExecutor):
         #: plans split where SUMO's stops would be ambiguous but the plan does not wait (the
         #: vehicle halts there and leaves at the planned time: a little late)
         self.forced_halts = 0
+        #: plans continued while driven (:meth:`extend`): driven on through the old goal, and
+        #: stopped there first
+        #: plans re-directed while driven (:meth:`redirect`)
+        self.redirects = 0
+        self.continued_through = 0
+        self.continued_stopped = 0
         self._traci = None
         self._gui = False
         self._start(net_file, add_file, gui, seed, extra_args)

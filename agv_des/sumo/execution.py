@@ -118,6 +118,29 @@ class Dependencies:
             visits.append(v)
         self._mine[agv] = visits
 
+    def extend(self, agv: int, cells: list[Cell], t_in: list[float]) -> None:
+        """``agv``'s plan goes on past its goal: ``cells[0]`` is the plan's last cell (its
+        visit goes on, no longer a goal), ``cells[k]`` is entered at ``t_in[k]`` after it. The
+        new visits take the node indexes after the old plan's (the executor's nodes)."""
+        visits = list(self._mine[agv])   # a new list: a trial copy shares the old one
+        if not visits or visits[-1] is None or visits[-1].cell != tuple(cells[0]):
+            raise ValueError(f"AGV {agv}: extended from {tuple(cells[0])}, which is not the "
+                             "goal of its plan")
+        for c, t in zip(cells[1:], t_in[1:]):
+            v = self._new(agv, c, t)
+            self._insert(v)
+            visits.append(v)
+        self._mine[agv] = visits
+
+    def cut(self, agv: int, k: int) -> None:
+        """``agv``'s plan ends at its node ``k`` now: its visits after it, none let in yet,
+        are dropped (a continuation from node ``k`` follows, :meth:`extend`)."""
+        visits = list(self._mine[agv])   # a new list: a trial copy shares the old one
+        for v in visits[k + 1:]:
+            if v is not None:
+                self._remove(v)
+        self._mine[agv] = visits[:k + 1]
+
     def may_enter(self, agv: int, k: int) -> bool:
         """May ``agv`` start the move into node ``k`` of its plan (every earlier visit of that
         cell has ended)?"""
@@ -297,10 +320,14 @@ class Dependencies:
 
     def would_accept(self, plans: list[tuple[int, list[Cell], list[float]]], *,
                      trust_order: bool = True,
-                     retimes: dict[int, dict[int, float]] | None = None) -> bool:
+                     retimes: dict[int, dict[int, float]] | None = None,
+                     extending: frozenset[int] = frozenset(),
+                     cutting: dict[int, int] | None = None) -> bool:
         """Could every pending event still happen with these new plans (``(agv, cells,
-        t_in)`` as for :meth:`plan`, applied in order), followed by ``retimes`` (AGV ->
-        ``t_in`` of :meth:`retime`)? Nothing is changed.
+        t_in)`` as for :meth:`plan`, applied in order; for the AGVs in ``extending`` as for
+        :meth:`extend`, after a :meth:`cut` at their node in ``cutting`` if given), followed
+        by ``retimes`` (AGV -> ``t_in`` of :meth:`retime`)?
+        Nothing is changed.
 
         With ``trust_order`` (plans made against reservations of these very planned times)
         and every queue in planned-time order, the module docstring's argument answers yes
@@ -317,8 +344,15 @@ class Dependencies:
         trial._cow = set()
         starts: list[tuple[int, int]] = []
         for agv, cells, t_in in plans:
-            trial.plan(agv, cells, t_in)
-            starts += [(agv, k) for k in range(1, len(cells) + 1)]
+            if agv in extending:
+                if cutting and agv in cutting:
+                    trial.cut(agv, cutting[agv])
+                first = len(trial._mine[agv])
+                trial.extend(agv, cells, t_in)
+                starts += [(agv, k) for k in range(first, first + len(cells))]
+            else:
+                trial.plan(agv, cells, t_in)
+                starts += [(agv, k) for k in range(1, len(cells) + 1)]
         for agv, t_in in (retimes or {}).items():
             trial._mine[agv] = list(trial._mine.get(agv, []))
             starts += [(agv, k) for k, _, _ in trial._retime(agv, t_in)[1]]

@@ -185,11 +185,13 @@ class PlanExecutor:
             self.graph.plan(agv, [n.cell for n in nodes], [n.t_in for n in nodes])
 
     def accepts(self, plans: list[tuple[int, Sequence[Cell], Sequence[float]]], *,
-                trust_order: bool = True) -> bool:
-        """Would executing these plans (``(agv, cells, times)`` as for :meth:`drive`) keep
-        the dependency graph free of cycles? Always true with ``robust`` off.
-        ``trust_order=False``: the plans were not made against reservations of the graph's
-        planned times (re-timed or re-planned AGVs): check them in full."""
+                trust_order: bool = True, extending: frozenset[int] = frozenset(),
+                cutting: dict[int, int] | None = None) -> bool:
+        """Would executing these plans (``(agv, cells, times)`` as for :meth:`drive`, or as
+        for :meth:`extend` for the AGVs in ``extending``) keep the dependency graph free of
+        cycles? Always true with ``robust`` off. ``trust_order=False``: the plans were not
+        made against reservations of the graph's planned times (re-timed or re-planned
+        AGVs): check them in full."""
         if not self.robust:
             return True
         nodes = []
@@ -200,7 +202,8 @@ class PlanExecutor:
         if not nodes:
             return True
         return self.graph.would_accept(nodes, trust_order=trust_order,
-                                       retimes=self._retime_after)
+                                       retimes=self._retime_after, extending=extending,
+                                       cutting=cutting)
 
     def halt(self, agv: int, until_s: float) -> None:
         """A breakdown: AGV ``agv`` stops where it is, at once (braking at its deceleration,

@@ -96,14 +96,14 @@ def test_a_pp_astar_shift(tmp_path, capsys):
 
 
 def test_the_fleet_wide_check_agrees_with_each_agvs_own_to_the_bit(tmp_path):
-    """:func:`agv_des.sim.agv.affordable` (one numpy pass over the idle AGVs) takes exactly
+    """:func:`agv_des.sim.dispatch.affordable` (one numpy pass over the idle AGVs) takes exactly
     the AGVs whose own :meth:`can_afford` says yes, with the path lengths the ``nearest``
     rule compares, on factory_20's stations and charges from empty to full, the ones at the
     reserve's edge included."""
     import random
 
     from agv_des.sim import World
-    from agv_des.sim.agv import affordable
+    from agv_des.sim.dispatch import affordable
     from reports.log import TaskRecord
 
     scenario = load_scenario(SCEN / "factory_20.toml")

@@ -472,3 +472,130 @@ def test_an_agv_held_behind_a_broken_one_is_replanned_round_it(tmp_path, replan)
     else:
         assert not reroutes
         assert task2.arrived_pickup_s > repaired
+
+
+# -- a plan continued while it is driven (station booking on arrival) --------------------------
+def _until(bridge, t_end, agv=1):
+    """Advance ``bridge`` in 0.1 s steps up to ``t_end``; returns the arrival time or None."""
+    while bridge.time < t_end - 1e-9:
+        if agv in bridge.advance(bridge.time + 0.1, until_arrival=True):
+            return bridge.time
+    return None
+
+
+def _arrive(bridge, agv=1):
+    at = _until(bridge, 600.0, agv)
+    assert at is not None, "the AGV never arrived"
+    return at
+
+
+def _straight(x0, x1, step, k0=0):
+    cells = [(x, 1) for x in range(x0, x1 + 1)]
+    return cells, [(k0 + i) * step for i in range(len(cells))]
+
+
+@pytest.mark.parametrize("turn_s", [0.0, 1.575])
+def test_a_plan_extended_in_time_is_driven_through_its_old_goal(tmp_path, turn_s):
+    """Along the corridor's row: a plan to (4, 1) extended to (8, 1) while the AGV is two cells
+    away arrives when the plan made in one piece does (the AGV does not stop at (4, 1)); the
+    graph and the separation see one plan."""
+    from agv_des.sumo.start import start_sumo
+
+    s = _scenario(tmp_path, **{"fleet.turn_s": turn_s})
+    step = s.plan_step_s
+    whole_c, whole_t = _straight(1, 8, step)
+    whole, b0 = _drive(s, tmp_path / "a", whole_c, whole_t)
+    b0.close()
+    bridge = start_sumo(s, str(tmp_path / "b"), seed=1)
+    try:
+        bridge.add_agv(1, (1, 1))
+        c1, t1 = _straight(1, 4, step)
+        bridge.drive(1, c1, t1)
+        assert _until(bridge, t1[-1] - 2 * step) is None
+        c2, t2 = _straight(4, 8, step, k0=3)
+        assert bridge.accepts([(1, c2, t2)], trust_order=False, extending=frozenset({1}))
+        assert bridge.extend(1, c2, t2) is True
+        at = _arrive(bridge)
+        assert bridge.where(1) == "at (8, 1)"
+        assert bridge.collisions == 0 and bridge.execution_times(1)["turning_s"] == 0.0
+    finally:
+        bridge.close()
+    assert at == pytest.approx(whole, abs=2 * s.sumo.step_s)
+
+
+def test_a_plan_extended_too_late_to_pass_stops_at_the_old_goal_and_goes_on(tmp_path):
+    """The same extension given when the AGV is about to stop at (4, 1) (inside the
+    distance it brakes in): it stops there, leaves at once and arrives a stop later; an
+    extension that waits at the old goal, or turns there, stops there too."""
+    from agv_des.sumo.start import start_sumo
+
+    s = _scenario(tmp_path, **{"fleet.turn_s": 0})
+    step = s.plan_step_s
+    f = s.fleet
+    stop_s = f.speed_mps / (2 * f.decel_mps2) + f.speed_mps / (2 * f.accel_mps2)
+    whole_c, whole_t = _straight(1, 8, step)
+    whole, b0 = _drive(s, tmp_path / "a", whole_c, whole_t)
+    b0.close()
+    c1, t1 = _straight(1, 4, step)
+    for name, when, c2, t2 in [
+            # braking for the stop at (4, 1), which it reaches 1.6 s after the plan's time
+            ("late", t1[-1] + 0.8, *_straight(4, 8, step, k0=3)),
+            ("wait", t1[-1] - 2 * step, [(4, 1)] + _straight(4, 8, step, k0=4)[0],
+             [3 * step] + _straight(4, 8, step, k0=4)[1])]:
+        bridge = start_sumo(s, str(tmp_path / name), seed=1)
+        try:
+            bridge.add_agv(1, (1, 1))
+            bridge.drive(1, c1, t1)
+            assert _until(bridge, when) is None
+            assert bridge.extend(1, c2, t2) is False
+            at = _arrive(bridge)
+            assert bridge.where(1) == "at (8, 1)"
+        finally:
+            bridge.close()
+        extra = step if name == "wait" else 0.0
+        assert whole + extra < at <= whole + extra + stop_s + 3 * s.sumo.step_s, (name, at, whole)
+
+
+def test_a_plan_redirected_at_a_node_ahead_is_driven_on_or_turns_there(tmp_path):
+    """Along the corridor's row from (1, 1) to (8, 1): three steps ahead the AGV's plan is cut
+    at the node :meth:`branch_point` names and continued to (6, 1), straight on: it arrives
+    when a plan made to (6, 1) in one piece does. Continued back west instead, it stops at
+    that node, turns round (two quarter turns) and arrives at (0, 1)."""
+    from agv_des.sumo.start import start_sumo
+
+    s = _scenario(tmp_path, **{"fleet.turn_s": 1.575})
+    step = s.plan_step_s
+    short_c, short_t = _straight(1, 6, step)
+    short, b0 = _drive(s, tmp_path / "a", short_c, short_t)
+    b0.close()
+    for name in ("on", "back"):
+        bridge = start_sumo(s, str(tmp_path / name), seed=1)
+        try:
+            bridge.add_agv(1, (1, 1))
+            c1, t1 = _straight(1, 8, step)
+            bridge.drive(1, c1, t1)
+            assert _until(bridge, 2 * step) is None
+            j, cell, t_in, h = bridge.branch_point(1, bridge.time + 3 * step)
+            assert cell == (j + 1, 1) and t_in >= bridge.time + 3 * step - 1e-9 and h == 0
+            k = round(t_in / step)
+            if name == "on":
+                c2, t2 = _straight(cell[0], 6, step, k0=k)
+            else:   # the planner waits two steps a quarter turn
+                c2 = [cell] * 5 + [(x, 1) for x in range(cell[0] - 1, -1, -1)]
+                t2 = [(k + i) * step for i in range(len(c2))]
+            assert bridge.accepts([(1, c2, t2)], trust_order=False,
+                                  extending=frozenset({1}), cutting={1: j})
+            through = bridge.redirect(1, j, c2, t2)
+            at = _arrive(bridge)
+            here = bridge.where(1)
+            turned = bridge.execution_times(1)["turning_s"]
+            assert bridge.collisions == 0 and bridge.redirects == 1
+        finally:
+            bridge.close()
+        if name == "on":
+            assert through is True and here == "at (6, 1)"
+            assert at == pytest.approx(short, abs=2 * s.sumo.step_s) and turned == 0.0
+        else:
+            assert through is False and here == "at (0, 1)"
+            assert turned == pytest.approx(2 * 1.575)
+            assert at >= t2[-1]

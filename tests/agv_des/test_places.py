@@ -439,3 +439,85 @@ def test_recorded_routes_are_kept_as_pieces_bounded_by_the_map():
     assert np.array_equal(spline_pieces(held), spline_pieces(routes), equal_nan=True)
     assert held.ends() == {r[0] for r in routes} | {r[-1] for r in routes}
 
+
+
+# -- a task for an AGV on its way to park (policy.redirect_parking) ----------------------------
+PARK_LINE_SITES = """\
+    [stations]
+    S1 = [4, 3]
+    S2 = [26, 3]
+    [chargers.C1]
+    cells = [[15, 5]]
+    [depots]
+    D1 = [1, 1]
+    """
+
+
+def _park_line(tmp: pathlib.Path, schedule: str, redirect: bool):
+    tmp.mkdir(parents=True, exist_ok=True)
+    (tmp / "tasks.csv").write_text("time_s,from,to\n" + schedule)
+    path = write_case(tmp, map_rows=LINE, sites=PARK_LINE_SITES, count=1, hours=0.1,
+                      tasks="[tasks]\nschedule = \"tasks.csv\"\n",
+                      extra=f"[policy]\nredirect_parking = {str(redirect).lower()}\n")
+    return run(path, tmp)
+
+
+@pytest.mark.parametrize("redirect", [True, False])
+def test_an_agv_on_its_way_to_park_turns_back_for_a_task(tmp_path, redirect):
+    """One AGV delivers S1 -> S2 and sets off for its depot at the far west end; 8 s later a
+    task from S2 comes. With ``redirect_parking`` it takes the task at once and turns back
+    from its route (openTCS's parking orders are dispensable); without, it drives to the
+    depot first and all the way back (measured: at S2 101.6 s after the task came)."""
+    _, first = _park_line(tmp_path / "first", "0,S1,S2\n", redirect=False)
+    done = first.tasks[0].delivered_s
+    scenario, log = _park_line(tmp_path / "case", f"0,S1,S2\n{done + 8:.1f},S2,S1\n", redirect)
+    assert log.complete, log.reason
+    assert delivered(log) == 2 and log.collisions == 0
+    task = log.tasks[1]
+    to_pickup = task.arrived_pickup_s - task.created_s
+    parking = [s for s in log.spans if s.state == "parking" and s.start_s >= done]
+    if redirect:
+        assert task.assigned_s == task.created_s
+        # the branch: the first node three plan steps ahead, planned at the next boundary
+        assert parking[0].end_s <= task.created_s + scenario.plan_step_s + 1e-6
+        assert to_pickup < 40.0
+    else:
+        assert task.assigned_s > task.created_s + 30.0   # when it stood at the depot
+        assert to_pickup > 90.0
+
+
+@pytest.mark.slow
+def test_no_agv_keeps_two_parking_places_for_long(tmp_path):
+    """factory_20 (1 h) with AGVs given tasks on their way to park: an AGV holds two parking
+    places only for the drive from one to the other. An AGV that left its route for a station
+    whose queue cells were full had claimed a place beyond them, parked first and kept that
+    claim (measured before the fix: 630 s here, 24 AGVs holding two places after 7.5 h on
+    warehouse_100)."""
+    from agv_des.sim import World
+
+    scenario = load_scenario(pathlib.Path(__file__).resolve().parents[2]
+                             / "scenarios" / "factory_20.toml")
+    world = World(scenario, seed=1, hours=1.0, out_dir=str(tmp_path))
+    since: dict[tuple[int, tuple[int, int]], float] = {}
+    longest = [0.0]
+
+    def probe():
+        while True:
+            yield world.env.timeout(10.0)
+            now = world.env.now
+            double = {(a.idx, h.cell) for a in world.agvs
+                      if sum(h.cell in world.parking.names for h in a.held) > 1
+                      for h in a.held if h.cell in world.parking.names}
+            for key in list(since):
+                if key not in double:
+                    del since[key]
+            for key in double:
+                longest[0] = max(longest[0], now - since.setdefault(key, now))
+
+    world.env.process(probe())
+    try:
+        log = world.run()
+    finally:
+        world.close()
+    assert log.complete and scenario.policy.redirect_parking
+    assert longest[0] <= 120.0, longest[0]

@@ -112,7 +112,7 @@ def test_avoidance_scenario_agv2_yields_at_the_centre(tmp_path):
     # the loaded legs were planned together, urgent AGV 1 first
     loaded = [b for b in world.traffic.batches if len(b[2]) == 2 and b[0] > 0]
     assert loaded and loaded[0][2] == (1, 2)
-    legs = {agv: (cells, times) for t, agv, cells, times in trace if t == loaded[0][0]}
+    legs = {agv: (cells, times) for t, agv, cells, times, *_ in trace if t == loaded[0][0]}
     centre = (7, 7)
     shortest = {a: world.distance_m(legs[a][0][0], legs[a][0][-1]) / scenario.pitch_m for a in (1, 2)}
     assert centre in legs[1][0] and len(legs[1][0]) - 1 == pytest.approx(shortest[1])  # AGV 1 straight
@@ -231,7 +231,7 @@ def test_reinserted_vehicles_keep_the_invariants_and_their_odometer(tmp_path, mo
     # every move of every leg planned (log.routes holds distinct routes only: a route driven
     # twice counts once there, so it is no measure of the distance)
     planned: dict[int, int] = {}
-    for _, agv, cells, _ in trace:
+    for _, agv, cells, *_ in trace:   # drives, and branches off them (redirects)
         planned[agv] = planned.get(agv, 0) + sum(1 for a, b in zip(cells, cells[1:]) if a != b)
     ref = {v.agv: v.distance_m for v in reference.vehicles}
     for v in log.vehicles:
