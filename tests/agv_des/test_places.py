@@ -440,7 +440,6 @@ def test_recorded_routes_are_kept_as_pieces_bounded_by_the_map():
     assert held.ends() == {r[0] for r in routes} | {r[-1] for r in routes}
 
 
-
 # -- a task for an AGV on its way to park (policy.redirect_parking) ----------------------------
 PARK_LINE_SITES = """\
     [stations]
