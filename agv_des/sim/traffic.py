@@ -240,7 +240,6 @@ class Traffic:
                       self.headings.get(r.agv))
             self.cells[r.agv], self.headings[r.agv] = r.branch[0], r.branch[2]
         starts = {r.agv: k0 if r.branch is None else r.branch[1] for r in batch}
-        branching = frozenset(r.agv for r in batch if r.branch is not None)
         cuts = {r.agv: r.branch[3] for r in batch if r.branch is not None}
         todo = sorted(batch, key=lambda r: r.agv)
         self._retime(k0, {r.agv for r in batch})
@@ -251,8 +250,7 @@ class Traffic:
             urgent = tuple(r.agv for r in todo if r.urgent)
             self.table.release_many({r.agv: starts[r.agv] for r in todo})
             res = self._plan(agents, now, urgent=urgent)
-            rejected = (self._rejected(res, extending=branching, cutting=cuts)
-                        if res.solved and self.accept else None)
+            rejected = self._rejected(res, cutting=cuts) if res.solved and self.accept else None
             if rejected is not None:
                 # executing this batch could deadlock the dependency graph: the AGV whose
                 # route closes the cycle waits for its next try, the others are re-planned
@@ -394,7 +392,7 @@ class Traffic:
         cells = plan.cells   # a Plan's cells are (int, int) tuples already
         return cells, tuple((plan.start_time + i) * self.step_s for i in range(len(cells)))
 
-    def _rejected(self, res, *, trust_order: bool = True, extending: frozenset[int] = frozenset(),
+    def _rejected(self, res, *, trust_order: bool = True,
                   cutting: dict[int, int] | None = None) -> int | None:
         """The first AGV, in priority order, whose route added to those before it would close
         a cycle in the dependency graph (``accept``); None when the batch may run. Plans
@@ -402,7 +400,7 @@ class Traffic:
         trust = trust_order and not self.retimed
         plans = [(agv, *self._timed(res.plans[agv])) for agv in res.order]
         # branches off plans under way (``request(branch=...)``)
-        kw = {"extending": extending, "cutting": cutting} if extending else {}
+        kw = {"cutting": cutting} if cutting else {}
         if self.accept(plans, trust_order=trust, **kw):   # the common case: one check
             return None
         # name one: the first whose route, with those before it, cannot run (a route may

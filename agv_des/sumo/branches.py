@@ -24,9 +24,7 @@ from __future__ import annotations
 from typing import Sequence
 
 from agv_des.errors import SimulationError
-from agv_des.sumo.executor import (PARK_S, PlanExecutor, _collapse, _Node, _quarter_turns,
-                                   _segments, _Vehicle)
-from planner.grid import heading
+from agv_des.sumo.executor import PARK_S, PlanExecutor, _collapse, _Node, _segments, _Vehicle
 
 __all__ = ["PlanBranches"]
 
@@ -57,28 +55,13 @@ class PlanBranches(PlanExecutor):
         legs = _collapse(cells, times)
         if len(legs) == 1:
             return True
-        edges = [v.nodes[last].edge]
-        for (a, _, _), (b, _, _) in zip(legs, legs[1:]):
-            try:
-                edges.append(self._edges[(a, b)])
-            except KeyError:
-                raise SimulationError(f"AGV {agv}: no SUMO edge for the move {a} -> {b}") from None
-        rng = self._rng(agv) if self.delay_prob > 0.0 else None
+        edges = self._route_edges(agv, v.nodes[last].edge, legs)
         goal = v.nodes[last]
         goal.t_out = float(legs[0][2])
-        h = v.heading
-        new: list[_Node] = []
-        for k, (c, t_in, t_out) in enumerate(legs):
-            node = goal if k == 0 else _Node(c, edges[k], float(t_in), float(t_out))
-            if k + 1 < len(legs):
-                out = heading(c, legs[k + 1][0])
-                node.turn_s = _quarter_turns(h, out) * self.turn_s
-                h = out
-                if rng is not None and rng.random() < self.delay_prob:
-                    node.delay_s = float(rng.exponential(self.delay_mean_s))
-            if k:
-                new.append(node)
-        v.heading = h
+        new = [_Node(c, edges[k], float(t_in), float(t_out))
+               for k, (c, t_in, t_out) in enumerate(legs) if k]
+        rng = self._rng(agv) if self.delay_prob > 0.0 else None
+        v.heading = self._time_nodes([goal] + new, legs, v.heading, rng)
         v.nodes.extend(new)
         v.cell = legs[-1][0]
         v.edge_in = edges[-1]
@@ -97,10 +80,8 @@ class PlanBranches(PlanExecutor):
         if through:
             v.legs[-1] = (a, more[0][1])
             v.legs += more[1:]
-            self.continued_through += 1
         else:
             v.legs += more
-            self.continued_stopped += 1
         return through
 
     def branch_point(self, agv: int, not_before_s: float) -> tuple[int, Cell, float, int | None] | None:
@@ -143,11 +124,12 @@ class PlanBranches(PlanExecutor):
         if self.robust:
             self.graph.cut(agv, j)
         if cut_sumo:   # the leg SUMO drives ends at node j now: its stop moves there
-            a = v.legs[v.leg][0]
+            # (first, even when the continuation lifts it again: left to the continuation,
+            # the vehicle kept its old route and stop in the branch test, cause not traced)
             t = self._traci
             stops = self._call(t.vehicle.getStops, v.vid)
             self._call(t.vehicle.replaceStop, v.vid, len(stops) - 1, "")
-            v.route = v.route[:j - a + 1]
+            v.route = v.route[:j - v.legs[v.leg][0] + 1]
             self._call(t.vehicle.setStop, v.vid, n.edge, pos=self._stop_pos(n.edge),
                        laneIndex=0, duration=PARK_S)
             v.poll_step = self._step + 1

@@ -103,8 +103,7 @@ class Mover(Protocol):
     def execution_times(self, agv: int) -> dict[str, float]: ...
     def close_stalls(self, now: float) -> None: ...
     def accepts(self, plans: list[tuple[int, Sequence[Cell], Sequence[float]]], *,
-                trust_order: bool = True, extending: frozenset[int] = frozenset(),
-                cutting: dict[int, int] | None = None) -> bool: ...
+                trust_order: bool = True, cutting: dict[int, int] | None = None) -> bool: ...
     def close(self) -> None: ...
 
 
@@ -211,12 +210,8 @@ class SumoBridge(PlanBranches):
         #: plans split where SUMO's stops would be ambiguous but the plan does not wait (the
         #: vehicle halts there and leaves at the planned time: a little late)
         self.forced_halts = 0
-        #: plans continued while driven (:meth:`extend`): driven on through the old goal, and
-        #: stopped there first
         #: plans re-directed while driven (:meth:`redirect`)
         self.redirects = 0
-        self.continued_through = 0
-        self.continued_stopped = 0
         self._traci = None
         self._gui = False
         self._start(net_file, add_file, gui, seed, extra_args)
@@ -346,12 +341,7 @@ class SumoBridge(PlanBranches):
         legs = _collapse(cells, times)   # runs of equal cells: [cell, arrival, departure]
         if len(legs) == 1:
             return
-        route = [v.edge_in]
-        for (a, _, _), (b, _, _) in zip(legs, legs[1:]):
-            try:
-                route.append(self._edges[(a, b)])
-            except KeyError:
-                raise SimulationError(f"AGV {agv}: no SUMO edge for the move {a} -> {b}") from None
+        route = self._route_edges(agv, v.edge_in, legs)
         self._set_plan(v, legs, route, float(times[0]))
         v.cell = legs[-1][0]
         v.edge_in = route[-1]

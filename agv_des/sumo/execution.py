@@ -321,11 +321,10 @@ class Dependencies:
     def would_accept(self, plans: list[tuple[int, list[Cell], list[float]]], *,
                      trust_order: bool = True,
                      retimes: dict[int, dict[int, float]] | None = None,
-                     extending: frozenset[int] = frozenset(),
                      cutting: dict[int, int] | None = None) -> bool:
         """Could every pending event still happen with these new plans (``(agv, cells,
-        t_in)`` as for :meth:`plan`, applied in order; for the AGVs in ``extending`` as for
-        :meth:`extend`, after a :meth:`cut` at their node in ``cutting`` if given), followed
+        t_in)`` as for :meth:`plan`, applied in order; for the AGVs in ``cutting`` a
+        :meth:`cut` at their node there, then :meth:`extend` from it), followed
         by ``retimes`` (AGV -> ``t_in`` of :meth:`retime`)?
         Nothing is changed.
 
@@ -344,9 +343,8 @@ class Dependencies:
         trial._cow = set()
         starts: list[tuple[int, int]] = []
         for agv, cells, t_in in plans:
-            if agv in extending:
-                if cutting and agv in cutting:
-                    trial.cut(agv, cutting[agv])
+            if cutting and agv in cutting:
+                trial.cut(agv, cutting[agv])
                 first = len(trial._mine[agv])
                 trial.extend(agv, cells, t_in)
                 starts += [(agv, k) for k in range(first, first + len(cells))]

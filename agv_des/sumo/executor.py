@@ -158,18 +158,10 @@ class PlanExecutor:
                                      if legs[k][2] > legs[k][1] + 1e-9])
         agv = v.agv
         rng = self._rng(agv) if (self.delay_prob > 0.0 or self.speed_factor) else None
-        nodes: list[_Node] = []
-        h = v.start_heading = v.heading
-        for k, (c, t_in, t_out) in enumerate(legs):
-            node = _Node(c, route[k], float(t_in), float(t_out))
-            if k + 1 < len(legs):
-                out = heading(c, legs[k + 1][0])
-                node.turn_s = _quarter_turns(h, out) * self.turn_s
-                h = out
-                if self.delay_prob > 0.0 and rng.random() < self.delay_prob:
-                    node.delay_s = float(rng.exponential(self.delay_mean_s))
-            nodes.append(node)
-        v.heading = h
+        nodes = [_Node(c, route[k], float(t_in), float(t_out))
+                 for k, (c, t_in, t_out) in enumerate(legs)]
+        v.start_heading = v.heading
+        v.heading = self._time_nodes(nodes, legs, v.heading, rng)
         v.nodes = nodes
         v.legs = [(a, b) for a, b, _, _ in segments]
         self.forced_halts += sum(f for _, _, _, f in segments)
@@ -184,11 +176,35 @@ class PlanExecutor:
         if self.robust:
             self.graph.plan(agv, [n.cell for n in nodes], [n.t_in for n in nodes])
 
+    def _route_edges(self, agv: int, first: str, legs: list[list]) -> list[str]:
+        """``first`` (the edge into the plan's first cell) and the SUMO edge of each move of
+        ``legs`` (:func:`_collapse`)."""
+        route = [first]
+        for (a, _, _), (b, _, _) in zip(legs, legs[1:]):
+            try:
+                route.append(self._edges[(a, b)])
+            except KeyError:
+                raise SimulationError(f"AGV {agv}: no SUMO edge for the move {a} -> {b}") from None
+        return route
+
+    def _time_nodes(self, nodes: list[_Node], legs: list[list], h: int | None,
+                    rng: np.random.Generator | None) -> int | None:
+        """Give each node of ``nodes`` (one per run of ``legs``) the turn in place before its
+        move out, from heading ``h`` on arrival at the first, and its execution delay drawn
+        from ``rng``; returns the heading at the last."""
+        for k in range(len(legs) - 1):
+            out = heading(legs[k][0], legs[k + 1][0])
+            nodes[k].turn_s = _quarter_turns(h, out) * self.turn_s
+            h = out
+            if self.delay_prob > 0.0 and rng.random() < self.delay_prob:
+                nodes[k].delay_s = float(rng.exponential(self.delay_mean_s))
+        return h
+
     def accepts(self, plans: list[tuple[int, Sequence[Cell], Sequence[float]]], *,
-                trust_order: bool = True, extending: frozenset[int] = frozenset(),
-                cutting: dict[int, int] | None = None) -> bool:
-        """Would executing these plans (``(agv, cells, times)`` as for :meth:`drive`, or as
-        for :meth:`extend` for the AGVs in ``extending``) keep the dependency graph free of
+                trust_order: bool = True, cutting: dict[int, int] | None = None) -> bool:
+        """Would executing these plans (``(agv, cells, times)`` as for :meth:`drive`, or for
+        the AGVs in ``cutting`` as a branch off their plans at that node, as
+        :meth:`~agv_des.sumo.branches.PlanBranches.redirect` runs it) keep the graph free of
         cycles? Always true with ``robust`` off. ``trust_order=False``: the plans were not
         made against reservations of the graph's planned times (re-timed or re-planned
         AGVs): check them in full."""
@@ -202,8 +218,7 @@ class PlanExecutor:
         if not nodes:
             return True
         return self.graph.would_accept(nodes, trust_order=trust_order,
-                                       retimes=self._retime_after, extending=extending,
-                                       cutting=cutting)
+                                       retimes=self._retime_after, cutting=cutting)
 
     def halt(self, agv: int, until_s: float) -> None:
         """A breakdown: AGV ``agv`` stops where it is, at once (braking at its deceleration,

@@ -513,7 +513,7 @@ def test_a_plan_extended_in_time_is_driven_through_its_old_goal(tmp_path, turn_s
         bridge.drive(1, c1, t1)
         assert _until(bridge, t1[-1] - 2 * step) is None
         c2, t2 = _straight(4, 8, step, k0=3)
-        assert bridge.accepts([(1, c2, t2)], trust_order=False, extending=frozenset({1}))
+        assert bridge.accepts([(1, c2, t2)], trust_order=False, cutting={1: 3})   # its end
         assert bridge.extend(1, c2, t2) is True
         at = _arrive(bridge)
         assert bridge.where(1) == "at (8, 1)"
@@ -583,8 +583,7 @@ def test_a_plan_redirected_at_a_node_ahead_is_driven_on_or_turns_there(tmp_path)
             else:   # the planner waits two steps a quarter turn
                 c2 = [cell] * 5 + [(x, 1) for x in range(cell[0] - 1, -1, -1)]
                 t2 = [(k + i) * step for i in range(len(c2))]
-            assert bridge.accepts([(1, c2, t2)], trust_order=False,
-                                  extending=frozenset({1}), cutting={1: j})
+            assert bridge.accepts([(1, c2, t2)], trust_order=False, cutting={1: j})
             through = bridge.redirect(1, j, c2, t2)
             at = _arrive(bridge)
             here = bridge.where(1)
