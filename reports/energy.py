@@ -6,7 +6,11 @@
 * A charging session's *queue wait* is the time its AGV spent in ``waiting_charger`` between
   deciding to charge (``queued_s``) and plugging in (``start_s``); the rest of that stretch
   was driving (to the depot or to the point).
-* Charger *occupancy* = plugged-in seconds / (points x shift seconds).
+* A session's ``reason``: ``low`` (below ``charge_below_pct``), ``task`` (it could not
+  afford the oldest open task) or ``idle`` (an opportunity session,
+  ``policy.idle_charge_below_pct``). Queue waits are those of the needed sessions: an
+  opportunity session only starts at a free point, and its zero wait would dilute them.
+* Charger *occupancy* = plugged-in seconds / (points x shift seconds), all sessions.
 * Energies are those of the log: ``wh`` of a session is what the charger delivered into the
   AGV (after its efficiency; the idle draw during charging included), which is also what the
   AGV books as charged.
@@ -27,7 +31,7 @@ __all__ = ["SOC_COLUMNS", "CHARGE_COLUMNS", "CHARGER_COLUMNS", "soc_rows",
 
 SOC_COLUMNS = ("t_s", "agv", "soc_pct", "consumed_wh", "charged_wh")
 CHARGE_COLUMNS = ("agv", "charger", "point", "queued_s", "start_s", "end_s", "queue_wait_s",
-                  "charge_s", "soc_in_pct", "soc_out_pct", "wh", "cut_by_shift_end")
+                  "charge_s", "soc_in_pct", "soc_out_pct", "wh", "cut_by_shift_end", "reason")
 CHARGER_COLUMNS = ("charger", "points", "sessions", "charge_s", "occupancy_pct",
                    "queue_wait_mean_s", "queue_wait_p95_s", "queue_wait_max_s", "wh_delivered")
 
@@ -88,7 +92,7 @@ def charging_event_rows(log: RunLog, spans: Mapping[int, Sequence[StateSpan]]) -
                                                                c.queued_s, c.start_s)),
             "charge_s": float(c.end_s - c.start_s), "soc_in_pct": float(c.soc_in_pct),
             "soc_out_pct": float(c.soc_out_pct), "wh": float(c.wh),
-            "cut_by_shift_end": c.end_s >= end - 1e-9,
+            "cut_by_shift_end": c.end_s >= end - 1e-9, "reason": c.reason,
         })
     return rows
 
@@ -109,7 +113,7 @@ def charger_rows(log: RunLog, events: Sequence[dict[str, object]],
             points = len(chargers[name])
         else:  # not given: as many points as the log shows
             points = max((int(e["point"]) for e in evs), default=0) + 1
-        waits = [float(e["queue_wait_s"]) for e in evs]
+        waits = [float(e["queue_wait_s"]) for e in evs if e.get("reason") != "idle"]
         charge_s = float(sum(float(e["charge_s"]) for e in evs))
         rows.append({
             "charger": name, "points": points, "sessions": len(evs), "charge_s": charge_s,

@@ -126,7 +126,7 @@ _VEHICLE_HEADS = {
     "unloading_pct": "Unload %", "waiting_traffic_pct": "Traffic %",
     "waiting_queue_pct": "Queue %", "waiting_station_pct": "Wait stat. %",
     "to_charger_pct": "To chg. %", "waiting_charger_pct": "Wait chg. %", "charging_pct": "Chg. %",
-    "idle_pct": "Idle %",
+    "idle_pct": "Idle %", "idle_charging_pct": "Idle chg. %",
     "broken_pct": "Broken %", "stranded_pct": "Flat %", "distance_m": "Dist. m", "distance_loaded_m": "Dist. loaded m",
     "distance_empty_m": "Dist. empty m", "energy_consumed_wh": "Used Wh",
     "energy_charged_wh": "Charged Wh", "wh_per_task": "Wh / task", "soc_start_pct": "SoC in %",

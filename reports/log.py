@@ -36,6 +36,7 @@ STATES: tuple[str, ...] = (
     "to_charger",
     "waiting_charger",  # queued for a charging point (on its queue cells or a parking place)
     "charging",
+    "idle_charging",    # charging at a point while free for work (policy.idle_charge_below_pct)
     "parking",          # travelling empty to its depot
     "waiting_traffic",  # held in place: no conflict-free route yet (planning retry)
     "waiting_queue",    # on a queue cell of the next station (pickup or drop), in its line
@@ -85,6 +86,7 @@ class ChargeRecord:
     soc_in_pct: float
     soc_out_pct: float
     wh: float
+    reason: str = "low"  # "low" (below charge_below_pct), "task" (could not afford a task), "idle"
 
 
 @dataclass(frozen=True, slots=True)

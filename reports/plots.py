@@ -47,7 +47,7 @@ CATEGORY_COLOURS = {
     "travel_loaded": "#1f77b4", "travel_empty": "#aec7e8", "loading": "#2ca02c",
     "unloading": "#98df8a", "waiting_traffic": "#d62728", "waiting_queue": "#f7b6d2", "stranded": "#000000", "waiting_station": "#ff9896",
     "to_charger": "#c5b0d5", "waiting_charger": "#ff7f0e", "charging": "#9467bd",
-    "idle": "#c7c7c7", "broken": "#000000",
+    "idle": "#c7c7c7", "broken": "#000000", "idle_charging": "#c5a5e0",
 }
 
 

@@ -54,8 +54,9 @@ REPORT_FILES = (*CSV_FILES, *PLOT_FILES, "report.html")
 _HTML_VEHICLE_COLUMNS = (("agv", "tasks_done", "utilisation_pct")
                          + tuple(f"{c}_pct" for c in CATEGORIES)
                          + ("distance_loaded_m", "distance_empty_m", "energy_consumed_wh",
-                            "wh_per_task", "soc_min_pct", "charge_sessions"))
-# (charged energy per AGV stays in vehicles.csv: the page's table must fit 1280 px)
+                            "soc_min_pct", "charge_sessions"))
+# (charged energy and Wh per task of each AGV stay in vehicles.csv, the fleet's Wh per task
+# is on the page: its table must fit 1280 px)
 
 
 def _cell(value: object, what: str) -> Cell:

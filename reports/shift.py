@@ -268,7 +268,7 @@ def _summary(log: RunLog, vehicles: list[dict[str, object]], events: list[dict[s
     loaded = float(sum(v.distance_loaded_m for v in log.vehicles))
     fleet_s = max(len(times), 1) * max(end, 1e-9)
     full_hours = [r for r in hourly if float(r["end_s"]) - float(r["start_s"]) >= 3600.0 - 1e-6]
-    waits = [float(e["queue_wait_s"]) for e in events]
+    waits = [float(e["queue_wait_s"]) for e in events if e["reason"] != "idle"]
     points = sum(int(c["points"]) for c in chargers)
     row: dict[str, object] = {
         "scenario": log.scenario,

@@ -17,10 +17,11 @@ waiting_queue       ``waiting_queue`` (on a queue cell of the next station, in i
 waiting_station     ``waiting_station`` (in a station's line away from its queue cells)
 to_charger          ``to_charger`` minus its planned waits
 waiting_charger     ``waiting_charger`` (queued for a charging point)
-charging            ``charging``
+charging            ``charging`` (a needed session: uninterrupted, out of service)
 idle                ``idle`` (at a parking place with nothing to do)
 broken              ``broken`` (fault model)
 stranded            ``stranded`` (ran flat where it stands, until its rescue)
+idle_charging       ``idle_charging`` (an opportunity session: on a point, free for work)
 ==================  =====================================================================
 
 A planned wait is booked on the span of that AGV that holds the wait's time ``t_s`` (the
@@ -44,7 +45,7 @@ __all__ = ["CATEGORIES", "STATE_CATEGORY", "AgvTime", "agv_times", "spans_by_agv
 CATEGORIES: tuple[str, ...] = (
     "travel_loaded", "travel_empty", "loading", "unloading", "waiting_traffic",
     "waiting_queue", "waiting_station", "to_charger", "waiting_charger", "charging", "idle", "broken",
-    "stranded",
+    "stranded", "idle_charging",
 )
 
 STATE_CATEGORY: dict[str, str] = {
@@ -53,7 +54,7 @@ STATE_CATEGORY: dict[str, str] = {
     "waiting_charger": "waiting_charger", "charging": "charging", "parking": "travel_empty",
     "waiting_traffic": "waiting_traffic", "waiting_queue": "waiting_queue",
     "waiting_station": "waiting_station",
-    "broken": "broken", "stranded": "stranded",
+    "broken": "broken", "stranded": "stranded", "idle_charging": "idle_charging",
 }
 if set(STATE_CATEGORY) != set(STATES):  # pragma: no cover - caught by the tests
     raise ImportError("reports.states: STATE_CATEGORY must map exactly reports.log.STATES")

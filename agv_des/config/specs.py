@@ -278,13 +278,16 @@ class PolicySpec(_Spec):
     order (the explicit override of Section 4.2). ``redirect_parking``: an AGV on its way to
     a parking place may be given a task, and turns towards the pickup from its route
     (openTCS's dispensable parking orders; :mod:`agv_des.sim.agv`); ``false``: it parks
-    first.
+    first. ``idle_charge_below_pct`` (0: off): an AGV without work below this SoC charges
+    at a free point instead of parking, free for work all the while (opportunity charging,
+    openTCS's "recharge idle vehicles"; :mod:`agv_des.sim.charging`).
     """
 
     dispatch: str = _f(_Choice(DISPATCH_RULES), "nearest")
     charge_below_pct: float = _f(_Num(0, 100, hi_open=True, unit="%"), 20.0)
     resume_above_pct: float = _f(_Num(0, 100, lo_open=True, hi_open=True, unit="%"), 80.0)
     reserve_pct: float = _f(_Num(0, 100, hi_open=True, unit="%"), 10.0)
+    idle_charge_below_pct: float = _f(_Num(0, 100, unit="%"), 0.0)
     park: str = _f(_Choice(PARK_RULES), "nearest")
     redirect_parking: bool = _f(_Bool(), True)
     rescue_min: float = _f(_Num(0, 1440, lo_open=True, unit="min"), 30.0)
@@ -295,6 +298,13 @@ class PolicySpec(_Spec):
             raise self._bad("resume_above_pct", f"expected more than charge_below_pct "
                                                 f"({_fmt(self.charge_below_pct)} %), got "
                                                 f"{_fmt(self.resume_above_pct)}")
+        below = self.idle_charge_below_pct
+        if below and not self.charge_below_pct < below <= self.resume_above_pct:
+            raise self._bad("idle_charge_below_pct", f"expected 0 (off) or more than "
+                                                     f"charge_below_pct ({_fmt(self.charge_below_pct)} %) "
+                                                     f"and at most resume_above_pct "
+                                                     f"({_fmt(self.resume_above_pct)} %), got "
+                                                     f"{_fmt(below)}")
         if self.reserve_pct >= self.resume_above_pct:
             raise self._bad("reserve_pct", f"expected less than resume_above_pct "
                                            f"({_fmt(self.resume_above_pct)} %), got "

@@ -13,10 +13,11 @@ A task on the way to park (``policy.redirect_parking``): an AGV driving to its p
 may be given a task and leaves its route for the pickup at a node ahead (:meth:`Agv._branch`;
 the model and its measurements: :mod:`agv_des.sim.dispatch`).
 
-Charging: below ``charge_below_pct`` (checked whenever the AGV is free), or when it cannot
-afford the oldest open task, the AGV goes to the charger where it expects to start soonest
-(:meth:`agv_des.sim.world.World.choose_charger`), charges to ``resume_above_pct`` without
-interruption, then is free again.
+Charging (:mod:`agv_des.sim.charging`): below ``charge_below_pct`` (checked whenever the AGV
+is free), or when it cannot afford the oldest open task, the AGV goes to the charger where it
+expects to start soonest, charges to ``resume_above_pct`` without interruption, then is free
+again. With ``policy.idle_charge_below_pct`` an AGV without work below that SoC charges at a
+free point instead of parking, free for work all the while (opportunity charging).
 
 Energy: driving is booked from SUMO's odometer at every leg end and SoC sample, at the empty
 or loaded rate; the idle draw runs all the time (:mod:`agv_des.sim.battery`).
@@ -48,9 +49,10 @@ import simpy
 
 from agv_des.errors import SimulationError
 from agv_des.sim.battery import Battery
+from agv_des.sim.charging import ChargeSession, Charging
 from agv_des.sim.dispatch import _task_pct
 from agv_des.sim.services import AgvServices
-from reports.log import ChargeRecord, ConflictRecord, StateSpan, TaskRecord
+from reports.log import ConflictRecord, StateSpan, TaskRecord
 
 __all__ = ["Agv"]
 
@@ -68,18 +70,6 @@ class _Hold:
     release: Callable[[], None]
 
 
-@dataclass
-class _Charging:
-    charger: str
-    point: int
-    queued_s: float
-    start_s: float
-    soc_in: float
-    power_w: float           # into the AGV: charger power times efficiency
-    taper_above_pct: float
-    wh: float = 0.0
-
-
 #: A rescued AGV is topped up to this many % above ``charge_below_pct``.
 RESCUE_MARGIN_PCT = 5.0
 
@@ -87,8 +77,6 @@ RESCUE_MARGIN_PCT = 5.0
 #: reaches this many plan steps from now (its new route is planned at the next step boundary,
 #: at least two steps before that node: the vehicle is still a cell or more away from it).
 BRANCH_LEAD_STEPS = 3
-#: Longest stretch of charging booked at once (s): the SoC trace sees charging progress.
-CHARGE_CHUNK_S = 60.0
 
 #: Routes recorded before they are folded into the AGV's route pieces (``record_route``).
 ROUTE_FOLD = 64
@@ -98,7 +86,7 @@ class _TaskAbandoned(Exception):
     """Unwinds :meth:`Agv.do_task` after a breakdown before loading (the task is requeued)."""
 
 
-class Agv:
+class Agv(Charging):
     """State and behaviour of AGV ``idx`` (numbered from 1, as in the paper)."""
 
     def __init__(self, world: AgvServices, idx: int, depot: str, depot_cell: Cell, battery: Battery) -> None:
@@ -124,7 +112,8 @@ class Agv:
         self._new_routes: list[np.ndarray] = []   # driven, not yet in the world's route book
         self.held: list[_Hold] = []
         self.arrival: simpy.Event | None = None
-        self.charging: _Charging | None = None
+        self.charging: ChargeSession | None = None
+        self.open_goal: Cell | None = None   # where it drives open to a task (offer)
         self.broken_pending = False
         self.breakdowns = 0
         self.movable = False
@@ -171,11 +160,11 @@ class Agv:
         return _task_pct(w, task, w.distance_m(self.cell, pickup), self.battery.capacity_wh)
 
     def can_afford(self, task: TaskRecord) -> bool:
-        self.battery.idle_until(self.env.now)
+        self.book_now()
         return self.soc - self.energy_needed_pct(task) >= self.world.policy.reserve_pct
 
     def needs_charge(self) -> bool:
-        self.battery.idle_until(self.env.now)
+        self.book_now()
         return self.soc < self.world.policy.charge_below_pct
 
     # -- the process ----------------------------------------------------------------------
@@ -186,19 +175,22 @@ class Agv:
                 yield from self.strand()
                 continue
             if self.needs_charge():
-                yield from self.charge()
+                yield from self.charge("low")
                 continue
             if self.broken_pending:
                 yield from self._repair()
                 continue
             task = w.dispatcher.task_for(self)
             if task == "charge":
-                yield from self.charge()
+                yield from self.charge("task")
                 continue
             if task is None:
-                if not self._parked():
-                    offer = yield from self._park()
-                    if offer is not None:   # a task given on the way to park
+                charger = self.idle_charger()
+                if charger is not None or not self._parked():
+                    # an opportunity charge, or to a parking place: a task may come meanwhile
+                    offer = yield from (self.idle_charge(charger) if charger is not None
+                                        else self._park())
+                    if isinstance(offer, tuple):
                         try:
                             yield from self.do_task(*offer)
                         except _TaskAbandoned:
@@ -210,10 +202,10 @@ class Agv:
                 w.dispatcher.agv_idle(self)
                 task = yield from self._standby(self.wake, "idle")
                 self.wake = None
-                if task is None or task == "broken":
+                if task is None or task in ("broken", "idle_charge"):
                     continue
-                if task == "charge":
-                    yield from self.charge()
+                if task == "charge":  # its idle draw took it low, or it cannot afford a task
+                    yield from self.charge("low" if self.needs_charge() else "task")
                     continue
             try:
                 yield from self.do_task(task)
@@ -239,11 +231,18 @@ class Agv:
         if not w.policy.redirect_parking or place == self.cell:
             yield from self.go(place, "parking")
             return None
-        self.set_state("parking")
-        route = yield from self._plan_to(place, "parking")
-        self._set_off(route, "parking")
-        # on the way it may be given a task (``policy.redirect_parking``, the dispatcher)
+        return (yield from self._drive_open(place, "parking"))
+
+    def _drive_open(self, goal: Cell, state: str) -> Generator:
+        """Drive to ``goal`` (a parking place, a point for an opportunity charge) open to a
+        task on the way (``policy.redirect_parking``, the dispatcher): returns ``(task,
+        route)`` when one is given, ``None`` once it has arrived."""
+        w = self.world
+        self.set_state(state)
+        route = yield from self._plan_to(goal, state)
+        self._set_off(route, state)
         self.offer = self.env.event()
+        self.open_goal = goal
         self.idle_since = self.env.now
         w.dispatcher.agv_parking(self)
         yield self.arrival | self.offer
@@ -258,8 +257,7 @@ class Agv:
         """Where the dispatcher sees this AGV, with the metres it drives before it can set off
         from there: where it stands (0 m); on its way to park, the cell at which it can still
         leave its route (``policy.redirect_parking``), and the metres it drives there at top
-        speed in the time it takes; else the parking place it drives to (its time there as
-        well)."""
+        speed in the time it takes; else the place it drives to (its time there as well)."""
         if self.offer is None or self.offer.triggered:
             return self.cell, 0.0
         w = self.world
@@ -267,11 +265,7 @@ class Agv:
         bp = w.mover.branch_point(self.idx, now + BRANCH_LEAD_STEPS * w.traffic.step_s)
         if bp is not None:
             return bp[1], (bp[2] - now) * w.fleet.speed_mps
-        return self._park_place, 0.0
-
-    @property
-    def _park_place(self) -> Cell:
-        return next(h.cell for h in reversed(self.held) if h.cell in self.world.parking.names)
+        return self.open_goal, 0.0
 
     def take_place(self, place: Cell) -> None:
         """Hold the parking place ``place`` (claimed in the registry) until it drives away."""
@@ -339,7 +333,8 @@ class Agv:
     def fail(self) -> None:
         """A breakdown happens now (see the module docstring for when it takes effect)."""
         self.broken_pending = True
-        if self.wake is not None and not self.wake.triggered and self.movable:  # idle: at once
+        if self.wake is not None and not self.wake.triggered and (
+                self.movable or self.state == "idle_charging"):  # idle: at once
             self.world.dispatcher.withdraw(self)
             self.wake.succeed("broken")
         elif self.ticket is not None and self.movable and self.ticket.changed is not None \
@@ -550,50 +545,6 @@ class Agv:
         if best is None:  # pragma: no cover - there are at least as many depots as AGVs
             raise SimulationError(f"AGV {self.idx}: no free parking place")
         return best
-
-    def charge(self) -> Generator:
-        w = self.world
-        queued = self.env.now
-        charger = w.choose_charger(self)
-        t = yield from self._enter(w.charger_servers[charger], "to_charger", "waiting_charger",
-                                   "waiting_charger")
-        point_idx = t.slot
-        self.set_state("charging")
-        ch = w.chargers[charger]
-        self.battery.idle_until(self.env.now)
-        self.charging = _Charging(charger, point_idx, queued, self.env.now, self.soc,
-                                  ch.power_kw * 1000.0 * ch.efficiency, ch.taper_above_pct)
-        # in chunks, so that SoC samples see the charge rise; the CC/CV curve composes exactly
-        while True:
-            left = self.battery.time_to_charge_s(w.policy.resume_above_pct,
-                                                 power_w=self.charging.power_w,
-                                                 taper_above_pct=self.charging.taper_above_pct)
-            left = min(left, w.max_charge_s - (self.env.now - self.charging.start_s))
-            if left <= 1e-6:
-                break
-            chunk = min(left, CHARGE_CHUNK_S)
-            yield self.env.timeout(chunk)
-            self.charge_until(self.env.now)
-            w.note_progress()
-        self.end_charging(self.env.now)
-
-    def charge_until(self, t: float) -> None:
-        """Book charging from the last booking up to ``t``."""
-        c = self.charging
-        if c is not None and t > self.battery.last_t:
-            c.wh += self.battery.charge(self.battery.last_t, t, power_w=c.power_w,
-                                        taper_above_pct=c.taper_above_pct)
-
-    def end_charging(self, t: float) -> None:
-        """Close the charging session (at its end, or at the end of the shift)."""
-        c = self.charging
-        if c is None:
-            return
-        self.charge_until(t)
-        self.world.log.charges.append(ChargeRecord(
-            agv=self.idx, charger=c.charger, point=c.point, queued_s=c.queued_s,
-            start_s=c.start_s, end_s=t, soc_in_pct=c.soc_in, soc_out_pct=self.soc, wh=c.wh))
-        self.charging = None
 
     def go(self, goal: Cell, state: str) -> Generator:
         """Drive to ``goal`` along a planned route; frees what was held for the cell it leaves

@@ -98,9 +98,10 @@ class Dispatcher:
             self.parking.remove(agv)
 
     def _free(self) -> list[Agv]:
-        """Who may take a task now: the idle AGVs, then those on their way to park (not
-        broken down on the way)."""
-        return self.idle + [a for a in self.parking if a.state == "parking"]
+        """Who may take a task now: the idle AGVs (parked, or on a point in an opportunity
+        charge), then those on their way to park or to such a point (not broken down on the
+        way)."""
+        return self.idle + [a for a in self.parking if a.state in ("parking", "to_charger")]
 
     def _assign(self) -> None:
         free = self._free()
@@ -122,7 +123,8 @@ class Dispatcher:
         if self.open:
             able = {id(a) for a, _ in self.world.affordable(self.open[0], self.idle)}
             for agv in list(self.idle):
-                if id(agv) not in able and agv.soc < self.world.policy.resume_above_pct:
+                if id(agv) not in able and agv.soc < self.world.policy.resume_above_pct \
+                        and agv.charging is None:  # (one charging already charges on)
                     self._wake(agv, "charge")
 
     def _choose(self, able: list[tuple[Agv, float]]) -> Agv:
@@ -172,7 +174,7 @@ def affordable(agvs: list, task: TaskRecord) -> list[tuple[object, float]]:
     now = agvs[0].env.now
     soc = []
     for a in agvs:
-        a.battery.idle_until(now)
+        a.book_now()   # a charging AGV's charge, the idle draw of the others
         soc.append(a.battery.soc)
     field = w.distance_field(w.stations[task.origin])
     at = [a.dispatch_cell() for a in agvs]

@@ -29,6 +29,9 @@ class DispatchedAgv(Protocol):
     wake: simpy.Event | None
     offer: simpy.Event | None    # on its way to a parking place, open to a task
     state: str
+    charging: Any                # its charging session, or None
+
+    def book_now(self) -> None: ...
 
     def dispatch_cell(self) -> Cell: ...
 

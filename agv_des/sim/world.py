@@ -27,6 +27,7 @@ from agv_des.errors import RunStopped, SimulationError
 from agv_des.sim.agv import Agv
 from agv_des.sim.arrivals import task_stream
 from agv_des.sim.battery import Battery
+from agv_des.sim.charging import idle_sessions
 from agv_des.sim.dispatch import Dispatcher, affordable
 from agv_des.sim.places import Parking, Server
 from agv_des.sim.stop import StopRequest
@@ -206,11 +207,12 @@ class World:
         One rule: the fewest AGVs ahead of it per charging point (``(line - free points) /
         points``: negative while points are free, so a charger with a free point always
         wins over one without), then the shortest path to the charger's nearest point, then
-        the name.
+        the name. A point in an opportunity session counts as free: that session yields
+        (:mod:`agv_des.sim.charging`).
         """
         def key(name: str):
             server = self.charger_servers[name]
-            ahead = server.ahead() / len(server.slots)
+            ahead = (server.ahead() - len(idle_sessions(server, self.agvs))) / len(server.slots)
             return (ahead, min(self.distance_m(agv.cell, p) for p in server.slots), name)
         return min(self.chargers, key=key)
 
@@ -394,6 +396,11 @@ class World:
                     # an idle AGV whose idle draw took it below the threshold goes to charge
                     self.dispatcher.withdraw(a)
                     a.wake.succeed("charge")
+                elif a.movable and a.state == "idle" and a.wake is not None \
+                        and not a.wake.triggered and a.idle_charger() is not None:
+                    # a parked AGV below idle_charge_below_pct: a point is free now
+                    self.dispatcher.withdraw(a)
+                    a.wake.succeed("idle_charge")
                 b = a.battery
                 self.log.soc_samples.append(SocSample(self.env.now, a.idx, round(a.soc, 6),
                                                       round(b.consumed_wh, 6), round(b.charged_wh, 6)))

@@ -35,6 +35,7 @@ STATE_COLOURS: dict[str, tuple[int, int, int, int]] = {
     "waiting_queue": (240, 98, 146, 255),
     "stranded": (0, 0, 0, 255),
     "charging": (253, 216, 53, 255),
+    "idle_charging": (255, 238, 150, 255),
     "waiting_traffic": (229, 57, 53, 255),
     "waiting_station": (171, 71, 188, 255),
     "broken": (33, 33, 33, 255),

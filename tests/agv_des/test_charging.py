@@ -1,0 +1,149 @@
+"""Opportunity charging (``policy.idle_charge_below_pct``, agv_des/sim/charging.py), run with
+the real SUMO: an AGV without work charges at a free point instead of parking and stays free
+for work; one that needs a charge takes the point from it; nobody queues for an opportunity
+charge; a parked AGV goes once a point frees."""
+
+from __future__ import annotations
+
+import pathlib
+
+import pytest
+
+from agv_des import ScenarioError, load_scenario, run_shift
+from reports.energy import charging_event_rows
+from reports.states import spans_by_agv
+from tests.agv_des.test_places import LINE, delivered, run, write_case
+
+SITES = """\
+    [stations]
+    S1 = [4, 3]
+    S2 = [26, 3]
+    [chargers.C1]
+    cells = [[15, 5]]
+    [depots]
+    D1 = [1, 1]
+    D2 = [29, 1]
+    """
+CAPACITY = 200.0   # Wh: a small pack, so that sessions take minutes
+NONE = "100000,S1,S2\n"   # no work: the one row comes after the end of the shift
+
+
+def _case(tmp: pathlib.Path, *, soc, schedule: str, below: float, count: int = 1,
+          hours: float = 0.1):
+    tmp.mkdir(parents=True, exist_ok=True)
+    (tmp / "tasks.csv").write_text("time_s,from,to\n" + schedule)
+    path = write_case(tmp, map_rows=LINE, sites=SITES, count=count, hours=hours, soc=soc,
+                      capacity=CAPACITY, tasks="[tasks]\nschedule = \"tasks.csv\"\n",
+                      extra=f"[policy]\nidle_charge_below_pct = {below}\n")
+    return run(path, tmp)
+
+
+def _seconds(log, agv: int, state: str, until: float = float("inf")) -> float:
+    return sum(min(s.end_s, until) - s.start_s for s in log.spans
+               if s.agv == agv and s.state == state and s.start_s < until)
+
+
+@pytest.mark.parametrize("below", [70, 0])
+def test_an_idle_agv_charges_at_a_free_point_until_a_task_comes(tmp_path, below):
+    """One AGV at 50 % with nothing to do: below 70 % it drives to the charger instead of its
+    depot and charges, free for work (``idle_charging``); the task at 200 s ends the session
+    at once and is taken from the point. Off (0), it parks and never charges (50 % is above
+    ``charge_below_pct``)."""
+    scenario, log = _case(tmp_path, soc=50, schedule="200,S1,S2\n", below=below)
+    assert log.complete, log.reason
+    assert delivered(log) == 1 and log.collisions == 0
+    task = log.tasks[0]
+    assert task.assigned_s == task.created_s
+    if below == 0:
+        assert log.charges == [] and _seconds(log, 1, "idle_charging") == 0
+        return
+    c = log.charges[0]   # (after the task, still below 70 %, it charges again)
+    assert {c.reason for c in log.charges} == {"idle"}
+    assert c.start_s < 60.0
+    assert c.end_s == pytest.approx(task.created_s)   # the task ended the session at once
+    assert 50.0 < c.soc_out_pct < scenario.policy.resume_above_pct
+    assert _seconds(log, 1, "idle_charging") == pytest.approx(
+        sum(c.end_s - c.start_s for c in log.charges))
+    assert _seconds(log, 1, "charging") == 0 and _seconds(log, 1, "parking") == 0
+    (v,) = log.vehicles   # the energy balance holds with the session cut short
+    assert v.soc_end_pct == pytest.approx(
+        v.soc_start_pct + 100.0 * (v.energy_charged_wh - v.energy_consumed_wh) / CAPACITY)
+
+
+def test_an_opportunity_session_ends_at_the_resume_level_and_the_agv_parks(tmp_path):
+    """Nothing to do: it charges from 70 % up to ``resume_above_pct`` (80 %), then leaves
+    the point and parks."""
+    scenario, log = _case(tmp_path, soc=70, schedule=NONE, below=75, hours=0.2)
+    assert log.complete, log.reason
+    (c,) = log.charges
+    assert c.reason == "idle"
+    assert c.soc_out_pct == pytest.approx(scenario.policy.resume_above_pct, abs=1e-6)
+    parked = [s for s in log.spans if s.state == "parking" and s.start_s >= c.end_s - 1e-6]
+    assert parked, "it stayed on the point after the session"
+
+
+def test_an_agv_that_needs_a_charge_takes_the_point_and_nobody_queues_idle(tmp_path):
+    """One charging point. AGV 1 (30 %) and AGV 2 (21 %) have no work and are below 70 %.
+    AGV 1 takes the point for an opportunity session; AGV 2 finds it taken and parks (no AGV
+    queues for an opportunity charge). Its idle draw takes it below ``charge_below_pct``
+    (20 %) after about 3.5 min: it needs a charge, AGV 1 yields the point at once, and AGV 2
+    charges. Once AGV 2 is done and the point is free, AGV 1, parked below 70 %, comes back
+    (checked every minute)."""
+    scenario, log = _case(tmp_path, soc=[30, 21], schedule=NONE, below=70, count=2, hours=0.5)
+    assert log.complete, log.reason
+    one = [c for c in log.charges if c.agv == 1]
+    two = [c for c in log.charges if c.agv == 2]
+    assert [c.reason for c in two] == ["low"]
+    assert [c.reason for c in one[:2]] == ["idle", "idle"]
+    low = two[0]
+    assert low.soc_in_pct < scenario.policy.charge_below_pct
+    # AGV 1 gave way as soon as AGV 2 needed the point, and AGV 2 waited only for it to leave
+    assert one[0].end_s == pytest.approx(low.queued_s)
+    assert one[0].soc_out_pct < scenario.policy.resume_above_pct
+    events = charging_event_rows(log, spans_by_agv(log))
+    wait = next(e["queue_wait_s"] for e in events if e["agv"] == 2)
+    assert wait < 5.0   # (the rest of its 35 s was the drive from its depot)
+    # before it needed a charge AGV 2 never waited for the point: it parked
+    assert _seconds(log, 2, "waiting_charger", until=low.queued_s) == 0
+    assert _seconds(log, 1, "waiting_charger") == 0
+    # AGV 1 came back within a minute (and a drive) of the point freeing
+    assert low.end_s <= one[1].start_s < low.end_s + 60.0 + 30.0
+    # a point holds one session at a time
+    sessions = sorted(log.charges, key=lambda c: c.start_s)
+    assert all(a.end_s <= b.start_s + 1e-6 for a, b in zip(sessions, sessions[1:]))
+
+
+def test_idle_charge_below_pct_is_checked_against_the_thresholds(tmp_path):
+    path = write_case(tmp_path, map_rows=LINE, sites=SITES, count=1, soc=50,
+                      tasks="[tasks]\n[[tasks.flow]]\nfrom = \"S1\"\nto = \"S2\"\nrate_per_h = 5\n",
+                      extra="[policy]\nidle_charge_below_pct = 90\n")
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    msg = str(info.value)
+    assert msg.endswith("policy.idle_charge_below_pct: expected 0 (off) or more than "
+                        "charge_below_pct (20 %) and at most resume_above_pct (80 %), got 90")
+    assert msg.startswith(str(path)) and "\n" not in msg
+
+
+@pytest.mark.slow
+def test_factory_20_with_opportunity_charging_keeps_the_invariants(tmp_path):
+    """factory_20 for an hour with ``idle_charge_below_pct = 70``: the shift's invariants (the
+    energy balance of every AGV among them, with sessions cut short by tasks), many opportunity
+    sessions, none of them queued for, and one session at a time on each point."""
+    from tests.agv_des.test_simulation import SCEN, check_invariants
+
+    scenario = load_scenario(SCEN / "factory_20.toml").with_overrides(
+        hours=1.0, params={"policy.idle_charge_below_pct": 70})
+    log = run_shift(scenario, out_dir=str(tmp_path))
+    check_invariants(log, scenario)
+    idle = [c for c in log.charges if c.reason == "idle"]
+    assert len(idle) >= 20
+    assert any(c.soc_out_pct < scenario.policy.resume_above_pct - 1 for c in idle)  # cut by tasks
+    events = charging_event_rows(log, spans_by_agv(log))
+    assert all(e["queue_wait_s"] == 0 for e in events if e["reason"] == "idle")
+    by_point: dict[tuple[str, int], list] = {}
+    for c in log.charges:
+        by_point.setdefault((c.charger, c.point), []).append(c)
+    for sessions in by_point.values():
+        sessions.sort(key=lambda c: c.start_s)
+        assert all(a.end_s <= b.start_s + 1e-6 for a, b in zip(sessions, sessions[1:]))
