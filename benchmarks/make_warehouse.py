@@ -240,6 +240,8 @@ def scenario_toml(agvs: int, name: str, map_rel: str, sites_rel: str | None,
         "charge_below_pct = 25",
         "resume_above_pct = 80",
         "reserve_pct = 10",
+        "idle_charge_below_pct = 0          # opportunity charging off; 70 = charge when idle "
+        "below 70 % (README, Charging)",
         'park = "nearest"',
         "",
         "[planner]",

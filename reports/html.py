@@ -78,6 +78,7 @@ _LABELS = {
     "charging_events": "Charging sessions", "charger_occupancy_pct": "Charger occupancy",
     "charge_queue_wait_mean_s": "Charger queue mean", "charge_queue_wait_p95_s": "Charger queue p95",
     "charge_below_pct": "Charge below", "resume_above_pct": "Resume above",
+    "idle_charge_below_pct": "Charge when idle below",
     "collisions": "Collisions", "min_separation_m": "Min separation", "teleports": "Teleports",
     "replans": "Replans", "waits": "Routes with planned waits", "wait_s": "Planned waits",
     "plans_failed": "Failed plans", "plan_retry_s": "Retry delays", "deadlocks": "Deadlocks",
@@ -103,7 +104,8 @@ _GROUPS: tuple[tuple[str, tuple[str, ...]], ...] = (
                              "energy_consumed_wh", "energy_charged_wh", "wh_per_task",
                              "min_soc_pct", "depletions")),
     ("Charging", ("charging_events", "charger_occupancy_pct", "charge_queue_wait_mean_s",
-                  "charge_queue_wait_p95_s", "charge_below_pct", "resume_above_pct")),
+                  "charge_queue_wait_p95_s", "charge_below_pct", "resume_above_pct",
+                  "idle_charge_below_pct")),
     ("Traffic and safety", ("collisions", "min_separation_m", "teleports", "replans", "waits",
                             "wait_s", "plans_failed", "plan_retry_s", "deadlocks",
                             "watchdogs", "breakdowns", "breakdown_s", "execution_waits",
@@ -303,7 +305,8 @@ def report_html(summary: Mapping[str, object], *, vehicles: Sequence[Mapping[str
     """The page. ``images``: ``(file name, caption)``; ``files``: the CSV names to link;
     ``stations``: rows of a stations table (shown when given and not empty, with
     ``station_columns`` or the first row's keys); ``policy``: the charging thresholds
-    (``charge_below_pct``, ``resume_above_pct``), listed under Charging when given."""
+    (``charge_below_pct``, ``resume_above_pct``, ``idle_charge_below_pct``), listed under
+    Charging when given."""
     name = f"{summary.get('scenario', '')} seed {summary.get('seed', '')}"
     sub = (f"{human('', summary.get('fleet_size'))} AGVs, "
            f"{human('shift_hours', summary.get('shift_hours'))} h shift"

@@ -47,7 +47,7 @@ CATEGORY_COLOURS = {
     "travel_loaded": "#1f77b4", "travel_empty": "#aec7e8", "loading": "#2ca02c",
     "unloading": "#98df8a", "waiting_traffic": "#d62728", "waiting_queue": "#f7b6d2", "stranded": "#000000", "waiting_station": "#ff9896",
     "to_charger": "#c5b0d5", "waiting_charger": "#ff7f0e", "charging": "#9467bd",
-    "idle": "#c7c7c7", "broken": "#000000", "idle_charging": "#c5a5e0",
+    "idle": "#c7c7c7", "broken": "#000000", "idle_charging": "#dbdb8d",
 }
 
 
@@ -482,17 +482,19 @@ def _soc_build(title, wide, hours, thresholds) -> _Layout:
     return _Layout(fig, {"soc": ax}, [(ax, 2)])  # lines: z-order 2
 
 
-def soc_thresholds(charge_below_pct: float | None,
-                   resume_above_pct: float | None) -> tuple[tuple[float, str], ...]:
+def soc_thresholds(charge_below_pct: float | None, resume_above_pct: float | None,
+                   idle_charge_below_pct: float | None = None) -> tuple[tuple[float, str], ...]:
     """The charging thresholds given, as :func:`soc_layout` draws them."""
     return tuple((float(v), t) for v, t in ((charge_below_pct, "charge below"),
-                                            (resume_above_pct, "resume above"))
+                                            (resume_above_pct, "resume above"),
+                                            (idle_charge_below_pct, "charge idle below"))
                  if v is not None)
 
 
 def soc_png(path: str, series: Mapping[int, np.ndarray], *, title: str,
             hours: float | None = None, charge_below_pct: float | None = None,
-            resume_above_pct: float | None = None) -> str:
+            resume_above_pct: float | None = None,
+            idle_charge_below_pct: float | None = None) -> str:
     """SoC over the shift (``hours``: its length, the x range; default: the last sample),
     one line per AGV; the charging thresholds as dashed grey lines when given."""
     agvs = sorted(series)
@@ -500,7 +502,8 @@ def soc_png(path: str, series: Mapping[int, np.ndarray], *, title: str,
         hours = max((float(a[-1, 0]) for a in series.values() if len(a)), default=0.0) / 3600.0
     lay = _layout("soc_png", soc_layout(title=title, agvs=len(agvs), hours=hours,
                                         thresholds=soc_thresholds(charge_below_pct,
-                                                                  resume_above_pct)))
+                                                                  resume_above_pct,
+                                                                  idle_charge_below_pct)))
     ax = lay.axes["soc"]
     styles = agv_styles(agvs)
     for agv in agvs:

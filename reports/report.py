@@ -88,6 +88,7 @@ def write_report(log_: RunLog, out_dir: str | os.PathLike[str], *,
                  chargers: Mapping[str, Sequence[Cell] | Cell] | None = None,
                  depots: Mapping[str, Cell] | None = None,
                  charge_below_pct: float | None = None, resume_above_pct: float | None = None,
+                 idle_charge_below_pct: float | None = None,
                  plots: bool = True, workers: PlotWorkers | None = None) -> list[str]:
     """Write the report of one run into ``out_dir``; returns the paths written, in order
     (``shift_summary.csv`` last: see the module docstring).
@@ -96,8 +97,9 @@ def write_report(log_: RunLog, out_dir: str | os.PathLike[str], *,
     routes and congestion pictures); ``pitch_m``: the cell size, shown on the map pictures;
     ``stations`` / ``depots``: name -> cell; ``chargers``: name -> its charging points' cells
     in point order (also lists chargers that had no session in ``chargers.csv``);
-    ``charge_below_pct`` / ``resume_above_pct``: the charging policy's thresholds, drawn on
-    ``soc.png`` and shown on the page when given; ``plots=False`` writes the CSV files and the page only; ``workers``: warm plotting
+    ``charge_below_pct`` / ``resume_above_pct`` / ``idle_charge_below_pct``: the charging
+    policy's thresholds, drawn on ``soc.png`` and shown on the page when given (the last,
+    opportunity charging, only when above 0); ``plots=False`` writes the CSV files and the page only; ``workers``: warm plotting
     processes (:class:`reports.workers.PlotWorkers`, started when the run started) that draw
     the pictures while the CSV files are written; without them the pictures are drawn here.
     The files are the same either way.
@@ -109,8 +111,8 @@ def write_report(log_: RunLog, out_dir: str | os.PathLike[str], *,
     out_dir : path
         The run folder (created; an old report in it is removed first).
     blocked, pitch_m, stations, chargers, depots, charge_below_pct, resume_above_pct,
-    plots, workers
-        As above; ``Scenario.report_inputs()`` gives the first seven for a scenario.
+    idle_charge_below_pct, plots, workers
+        As above; ``Scenario.report_inputs()`` gives the first eight for a scenario.
 
     Returns
     -------
@@ -135,7 +137,8 @@ def write_report(log_: RunLog, out_dir: str | os.PathLike[str], *,
     with _caller_heap_frozen():
         return _write_report(log_, out_dir, blocked=blocked, pitch_m=pitch_m, stations=stations,
                              chargers=chargers, depots=depots,
-                             thresholds=_thresholds(charge_below_pct, resume_above_pct),
+                             thresholds=_thresholds(charge_below_pct, resume_above_pct,
+                                                    idle_charge_below_pct),
                              plots=plots, workers=workers or PlotWorkers(0))
 
 
@@ -241,12 +244,14 @@ def _clear_report(out_dir: str) -> None:
             pass
 
 
-def _thresholds(charge_below_pct: float | None,
-                resume_above_pct: float | None) -> dict[str, float | None]:
-    """The charging thresholds, checked (each ``None`` or a per cent)."""
+def _thresholds(charge_below_pct: float | None, resume_above_pct: float | None,
+                idle_charge_below_pct: float | None = None) -> dict[str, float | None]:
+    """The charging thresholds, checked (each ``None`` or a per cent; opportunity charging
+    only when on)."""
     out: dict[str, float | None] = {}
     for name, value in (("charge_below_pct", charge_below_pct),
-                        ("resume_above_pct", resume_above_pct)):
+                        ("resume_above_pct", resume_above_pct),
+                        ("idle_charge_below_pct", idle_charge_below_pct or None)):
         if value is not None:
             try:
                 value = float(value)
@@ -289,7 +294,8 @@ def prepare_report(workers: PlotWorkers, *, scenario: str, seed: int, agvs: Sequ
                    chargers: Mapping[str, Sequence[Cell] | Cell] | None = None,
                    depots: Mapping[str, Cell] | None = None,
                    charge_below_pct: float | None = None,
-                   resume_above_pct: float | None = None) -> None:
+                   resume_above_pct: float | None = None,
+                   idle_charge_below_pct: float | None = None) -> None:
     """Have the plot workers render the fixed parts of this run's pictures now (the map,
     the sites, the axes, the titles), while the run goes on; call it when the run starts,
     with what :func:`write_report` will get at its end (``agvs``: the AGV ids). A picture
@@ -312,8 +318,8 @@ def prepare_report(workers: PlotWorkers, *, scenario: str, seed: int, agvs: Sequ
                         mask, **sites, title=title["congestion.png"]))]
     layouts += [("soc_png", plots.soc_layout(
                     title=title["soc.png"], agvs=len(agvs), hours=hours,
-                    thresholds=plots.soc_thresholds(**_thresholds(charge_below_pct,
-                                                                   resume_above_pct)))),
+                    thresholds=plots.soc_thresholds(**_thresholds(
+                        charge_below_pct, resume_above_pct, idle_charge_below_pct)))),
                 ("states_png", plots.states_layout(agvs, title=title["states.png"]))]
     workers.prepare(layouts)
 

@@ -159,7 +159,8 @@ class Scenario:
                     stations=dict(self.stations), depots={**self.depots, **self.waiting},
                     chargers={n: tuple(map(tuple, c.cells)) for n, c in self.chargers.items()},
                     charge_below_pct=self.policy.charge_below_pct,
-                    resume_above_pct=self.policy.resume_above_pct)
+                    resume_above_pct=self.policy.resume_above_pct,
+                    idle_charge_below_pct=self.policy.idle_charge_below_pct)
 
     # -- what-ifs ---------------------------------------------------------------------
     def with_overrides(self, *, seed: int | None = None, hours: float | None = None,
