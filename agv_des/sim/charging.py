@@ -129,8 +129,8 @@ class Charging:
     def idle_charger(self) -> str | None:
         """Where an opportunity session would be now: below ``idle_charge_below_pct``, the
         charger with the nearest free point (path length; ties: file order) among those
-        nobody waits for; ``None`` when the rule is off, the SoC is high enough or no point
-        is free."""
+        nobody waits for and stronger than the idle draw; ``None`` when the rule is off, the
+        SoC is high enough or no point is free."""
         w = self.world
         below = w.policy.idle_charge_below_pct
         if below <= 0:
@@ -140,8 +140,9 @@ class Charging:
             return None
         best, best_d = None, float("inf")
         for name, server in w.charger_servers.items():
-            if server.line:
-                continue
+            ch = w.chargers[name]
+            if server.line or ch.power_kw * 1000.0 * ch.efficiency <= self.battery.idle_w:
+                continue   # (a charger weaker than the idle draw would only hold it there)
             for cell, holder in zip(server.slots, server.holder):
                 if holder is None:
                     d = w.distance_m(self.cell, cell)

@@ -12,18 +12,9 @@ import pytest
 from agv_des import ScenarioError, load_scenario, run_shift
 from reports.energy import charging_event_rows
 from reports.states import spans_by_agv
-from tests.agv_des.test_places import LINE, delivered, run, write_case
+from tests.agv_des.test_places import LINE, PARK_LINE_SITES, delivered, run, write_case
 
-SITES = """\
-    [stations]
-    S1 = [4, 3]
-    S2 = [26, 3]
-    [chargers.C1]
-    cells = [[15, 5]]
-    [depots]
-    D1 = [1, 1]
-    D2 = [29, 1]
-    """
+SITES = PARK_LINE_SITES + "    D2 = [29, 1]\n"   # the line hall, one charging point at [15, 5]
 CAPACITY = 200.0   # Wh: a small pack, so that sessions take minutes
 NONE = "100000,S1,S2\n"   # no work: the one row comes after the end of the shift
 
