@@ -27,7 +27,7 @@ from agv_des.config.scenario import Scenario, _State
 from agv_des.config.sites import _Sites
 from agv_des.config.source import _FileProblem, _join, _parse_toml, _read_text, _Source
 from agv_des.config.specs import (_TABLES, ChargerSpec, FleetSpec, LayoutSpec, PolicySpec,
-                                  TaskSpec, _Meta)
+                                  StationSpec, TaskSpec, _Meta)
 from agv_des.config.tomlpos import KeyPath, TomlPositions
 from agv_des.errors import AgvDesError, ScenarioError
 from planner.grid import parse_map
@@ -178,6 +178,14 @@ def _build(path: str, state: _State) -> Scenario:
         for k in table:
             if k not in ChargerSpec.toml_fields():
                 raise src.error(("chargers", cname, k), _unknown_key(k, ChargerSpec.toml_fields()))
+    own_stations = _table(raw, "stations", src)
+    station_times = {}
+    for sname, table in own_stations.items():
+        if not isinstance(table, dict):
+            raise src.error(("stations", sname), f"expected a table [stations.{sname}], "
+                                                 f"got {_show(table)}")
+        station_times[sname] = _spec(StationSpec, table, ("stations", sname), src,
+                                     extra={"name": sname})
     step_s = layout.pitch_m / fleet.speed_mps
     if specs["sumo"].step_s > step_s + 1e-12:
         raise src.error(("sumo", "step_s"), f"expected at most the planner step layout.pitch_m / "
@@ -227,6 +235,10 @@ def _build(path: str, state: _State) -> Scenario:
             raise src.error(("policy", "urgent_agvs", i), f"expected an AGV number from 1 to "
                                                           f"{fleet.count} (fleet.count), got {n}")
     station_names = list(sites.stations)
+    for sname in station_times:
+        if sname not in sites.stations:
+            raise src.error(("stations", sname),
+                            _unknown_name("station", sname, station_names, sites_path))
     for i, flow in enumerate(tasks.flows):
         for k, name in (("from", flow.from_), ("to", flow.to)):
             if name not in sites.stations:
@@ -255,7 +267,7 @@ def _build(path: str, state: _State) -> Scenario:
         sumo=specs["sumo"], breakdowns=specs.get("breakdowns"),
         execution=specs["execution"], start_depots=start_depots,
         station_queues=sites.station_queues, waiting=sites.waiting,
-        _state=state)
+        station_times=station_times, _state=state)
 
 
 def _start_depots(fleet: FleetSpec, sites: "_Sites", src: _Source) -> tuple[str, ...]:

@@ -14,8 +14,8 @@ import numpy as np
 
 from agv_des.config.checks import FrozenMap, InvalidField, _show
 from agv_des.config.specs import (BreakdownSpec, ChargerSpec, ExecutionSpec, FleetSpec,
-                                  LayoutSpec, PlannerSpec, PolicySpec, ShiftSpec, SumoSpec,
-                                  TaskSpec)
+                                  LayoutSpec, PlannerSpec, PolicySpec, ShiftSpec, StationSpec,
+                                  SumoSpec, TaskSpec, Triangular)
 from agv_des.config.tomlpos import TomlPositions
 from agv_des.errors import AgvDesError
 from planner.grid import Cell, Grid
@@ -76,11 +76,14 @@ class Scenario:
     station_queues: Mapping[str, tuple[Cell, ...]] = field(default_factory=dict)
     #: waiting points: where AGVs wait for a station, a charger or work, off the aisles
     waiting: Mapping[str, Cell] = field(default_factory=dict)
+    #: ``[stations.<name>]``: stations with handling times of their own
+    station_times: Mapping[str, StationSpec] = field(default_factory=dict)
     content_hash: str = ""
     _state: _State | None = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
-        for name in ("stations", "chargers", "depots", "station_queues", "waiting"):
+        for name in ("stations", "chargers", "depots", "station_queues", "waiting",
+                     "station_times"):
             object.__setattr__(self, name, FrozenMap(getattr(self, name)))
         object.__setattr__(self, "start_depots", tuple(self.start_depots))
         if len(self.start_depots) != self.fleet.count or \
@@ -95,6 +98,14 @@ class Scenario:
                 f"planner={self.planner.name!r}, seed={self.seed})")
 
     # -- derived ----------------------------------------------------------------------
+    def handling_s(self, station: str, kind: str) -> float | Triangular:
+        """The time an AGV spends at ``station`` to ``kind`` (``"load"`` or ``"unload"``):
+        the station's own (``[stations.<name>]``), else ``[tasks]``'s; a number, or a
+        :class:`Triangular` drawn per visit."""
+        own = self.station_times.get(station)
+        value = None if own is None else getattr(own, f"{kind}_s")
+        return getattr(self.tasks, f"{kind}_s") if value is None else value
+
     @property
     def pitch_m(self) -> float:
         return self.layout.pitch_m
@@ -208,6 +219,15 @@ def _shift_doc(shift) -> object:
     return doc
 
 
+def _policy_doc(policy) -> object:
+    """The policy's hashed values; ``idle_charge_below_pct`` only when on, so scenarios
+    without opportunity charging keep the hashes they had before it existed."""
+    doc = _plain(policy)
+    if isinstance(doc, dict) and not doc.get("idle_charge_below_pct"):
+        doc.pop("idle_charge_below_pct", None)
+    return doc
+
+
 def _content_hash(s: Scenario) -> str:
     blocked = np.ascontiguousarray(s.grid.blocked, dtype=bool)
     doc = {
@@ -220,9 +240,11 @@ def _content_hash(s: Scenario) -> str:
         "fleet": _plain(s.fleet),
         "tasks": [[k, _plain(getattr(s.tasks, k))] for k in
                   ("load_s", "unload_s", "flows", "due_s", "schedule")],
-        "policy": _plain(s.policy), "planner": _plain(s.planner), "shift": _shift_doc(s.shift),
+        "policy": _policy_doc(s.policy), "planner": _plain(s.planner), "shift": _shift_doc(s.shift),
         "sumo": {"step_s": s.sumo.step_s}, "breakdowns": _plain(s.breakdowns),
         "execution": _plain(s.execution),
     }
+    if s.station_times:  # (absent when empty: older scenarios keep their hash)
+        doc["station_times"] = _plain(s.station_times)
     text = json.dumps(doc, sort_keys=True, separators=(",", ":"), allow_nan=False)
     return hashlib.sha256(text.encode()).hexdigest()

@@ -20,7 +20,8 @@ from planner.registry import FLEET_PLANNERS, uses_colony
 
 __all__ = [
     "BreakdownSpec", "ChargerSpec", "ExecutionSpec", "FleetSpec", "FlowSpec", "LayoutSpec", "PlannerSpec",
-    "PolicySpec", "ScheduledTask", "ShiftSpec", "SumoSpec", "TaskSpec", "UniformSoc",
+    "PolicySpec", "ScheduledTask", "ShiftSpec", "StationSpec", "SumoSpec", "TaskSpec", "Triangular",
+    "UniformSoc", "mean_s",
     "DISPATCH_RULES", "PARK_RULES", "PLANNERS", "schema_keys",
 ]
 
@@ -216,15 +217,75 @@ class ScheduledTask(_Spec):
 
 
 @dataclass(frozen=True)
+class Triangular(_Spec):
+    """A handling time drawn afresh for every visit from the triangular distribution on
+    [``low``, ``high``] s with its peak at ``mode`` (AnyLogic's ``triangular(min, mode,
+    max)``): the spread of real loading, unloading and machine hand-over times, which a line
+    waits through. Mean (low + mode + high) / 3."""
+
+    low: float = _f(_Num(0, 86400, unit="s"))
+    mode: float = _f(_Num(0, 86400, unit="s"))
+    high: float = _f(_Num(0, 86400, unit="s"))
+
+    def _validate(self) -> None:
+        if self.mode < self.low:
+            raise self._bad("mode", f"expected at least low ({_fmt(self.low)} s), got "
+                                    f"{_fmt(self.mode)}")
+        if self.high < self.mode:
+            raise self._bad("high", f"expected at least mode ({_fmt(self.mode)} s), got "
+                                    f"{_fmt(self.high)}")
+
+    @property
+    def mean(self) -> float:
+        return (self.low + self.mode + self.high) / 3.0
+
+
+class _Duration(_Check):
+    expect = "a number from 0 to 86400 (s) or a table {low, mode, high} (s)"
+
+    def __call__(self, value: object) -> float | Triangular:
+        if isinstance(value, Triangular):
+            return value
+        if isinstance(value, Mapping):
+            return _from_mapping(Triangular, value)
+        if not _is_real(value):
+            raise self.fail(value)
+        try:
+            return _Num(0, 86400, unit="s")(value)
+        except InvalidField:
+            raise self.fail(value) from None
+
+
+def mean_s(time: float | Triangular) -> float:
+    """The mean of a handling time (a number is its own mean)."""
+    return time.mean if isinstance(time, Triangular) else float(time)
+
+
+@dataclass(frozen=True)
+class StationSpec(_Spec):
+    """``[stations.<name>]`` in a scenario: a station's own handling times, in place of
+    ``[tasks]``'s ``load_s`` / ``unload_s`` (a press that takes 45 s to hand a part over, a
+    rack that takes 10 s). Each is a number or a triangular table, as there."""
+
+    name: str = _f(_Str("a station name", NAME_RE), toml=False)
+    load_s: float | Triangular | None = _f(_Optional(_Duration()), None)
+    unload_s: float | Triangular | None = _f(_Optional(_Duration()), None)
+
+
+@dataclass(frozen=True)
 class TaskSpec(_Spec):
     """``[tasks]``: handling times and either Poisson ``flows`` or a schedule CSV.
+
+    ``load_s`` / ``unload_s``: seconds at the pickup / drop station, a number, or a table
+    ``{low, mode, high}`` drawn per visit (:class:`Triangular`); ``[stations.<name>]``
+    overrides them per station (:class:`StationSpec`).
 
     ``schedule_file`` is the CSV path as written (TOML key ``schedule``); the loader puts its
     checked rows in ``schedule``, in time order. With flows, ``schedule`` is empty.
     """
 
-    load_s: float = _f(_Num(0, 86400, unit="s"), 20.0)
-    unload_s: float = _f(_Num(0, 86400, unit="s"), 20.0)
+    load_s: float | Triangular = _f(_Duration(), 20.0)
+    unload_s: float | Triangular = _f(_Duration(), 20.0)
     flows: tuple[FlowSpec, ...] = _f(_SpecList(FlowSpec, "an array of tables [[tasks.flow]]"), (),
                                      key="flow")
     schedule_file: str | None = _f(_Optional(_Path("a CSV file with columns time_s,from,to")),
@@ -456,6 +517,7 @@ _TABLES: dict[str, type[_Spec] | None] = {
     "scenario": _Meta, "layout": LayoutSpec, "fleet": FleetSpec, "tasks": TaskSpec,
     "policy": PolicySpec, "planner": PlannerSpec, "shift": ShiftSpec, "sumo": SumoSpec,
     "breakdowns": BreakdownSpec, "execution": ExecutionSpec, "chargers": None,
+    "stations": None,
 }
 
 
@@ -464,7 +526,8 @@ def schema_keys() -> list[str]:
     out = []
     for table, cls in _TABLES.items():
         if cls is None:
-            out += [f"chargers.<name>.{k}" for k in ChargerSpec.toml_fields()]
+            per = ChargerSpec if table == "chargers" else StationSpec
+            out += [f"{table}.<name>.{k}" for k in per.toml_fields()]
             continue
         for k, f in cls.toml_fields().items():
             out.append(f"{table}.{k}")

@@ -391,18 +391,17 @@ class Agv(Charging):
     def do_task(self, task: TaskRecord, under_way=None) -> Generator:
         """Carry ``task``; ``under_way``: the route to a parking place it is driving, which
         it leaves for the pickup where it still can."""
-        w = self.world
         self.task = task
         task.agv = self.idx
         if task.assigned_s is None:
             task.assigned_s = self.env.now
         task.arrived_pickup_s = yield from self._visit(task, task.origin, "to_pickup",
-                                                       "loading", w.load_s, under_way)
+                                                       "loading", "load", under_way)
         self.loaded = True
         task.picked_s = self.env.now
         yield from self._checkpoint(task)
         task.arrived_drop_s = yield from self._visit(task, task.destination, "to_drop",
-                                                     "unloading", w.unload_s)
+                                                     "unloading", "unload")
         self.loaded = False
         task.delivered_s = self.env.now
         self.tasks_done += 1
@@ -410,16 +409,17 @@ class Agv(Charging):
         yield from self._checkpoint(task)
 
     def _visit(self, task: TaskRecord, station: str, travel: str, work: str,
-               seconds: float, under_way=None) -> Generator:
-        """Get the station's slot (its line), drive there, work ``seconds``; returns the
-        arrival time."""
+               kind: str, under_way=None) -> Generator:
+        """Get the station's slot (its line), drive there, do the work (``kind`` ``"load"``
+        or ``"unload"``, its time drawn as it starts: :mod:`agv_des.sim.handling`); returns
+        the arrival time."""
         w = self.world
         yield from self._enter(w.station_servers[station], travel, "waiting_queue",
                                "waiting_station", under_way)
         arrived = self.env.now
         yield from self._checkpoint(task)
         self.set_state(work)
-        yield self.env.timeout(seconds)
+        yield self.env.timeout(w.handling.draw(station, kind))
         w.note_progress()
         return arrived
 

@@ -156,7 +156,8 @@ def _task_pct(w, task: TaskRecord, to_pickup_m, capacity_wh):
     d_empty = to_pickup_m + w.nearest_charger_m(drop)
     d_loaded = w.distance_m(pickup, drop)
     wh = d_empty * fleet.wh_per_m_empty + d_loaded * fleet.wh_per_m_loaded
-    seconds = (d_empty + d_loaded) / fleet.speed_mps + w.load_s + w.unload_s
+    seconds = ((d_empty + d_loaded) / fleet.speed_mps + w.handling.mean(task.origin, "load")
+               + w.handling.mean(task.destination, "unload"))
     wh += fleet.idle_w * seconds / 3600.0
     return 100.0 * wh / capacity_wh
 

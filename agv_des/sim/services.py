@@ -87,8 +87,7 @@ class AgvServices(DispatchServices, Protocol):
     station_servers: dict[str, Any]
     charger_servers: dict[str, Any]
     parking: Any
-    load_s: float
-    unload_s: float
+    handling: Any                  # agv_des.sim.handling.Handling: draw(), mean()
     retry_s: float
     max_charge_s: float
     dispatcher: TaskSource

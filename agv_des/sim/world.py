@@ -7,7 +7,8 @@ arrivals, the SUMO stepper, the SoC sampler and the watchdog; every AGV is one
 :class:`~agv_des.sim.services.AgvServices`.
 
 Randomness: one ``numpy.random.SeedSequence(seed)`` is spawned into independent children
-for the task stream (one child per flow), initial SoC draws, and the planner. The task
+for the task stream (one child per flow), initial SoC draws, the planner, the breakdowns
+and the handling times at the stations (:mod:`agv_des.sim.handling`). The task
 stream depends only on the seed and the flows, never on the fleet: sweeps over fleet size
 use common random numbers.
 """
@@ -28,6 +29,7 @@ from agv_des.sim.agv import Agv
 from agv_des.sim.arrivals import task_stream
 from agv_des.sim.battery import Battery
 from agv_des.sim.charging import idle_sessions
+from agv_des.sim.handling import Handling
 from agv_des.sim.dispatch import Dispatcher, affordable
 from agv_des.sim.places import Parking, Server
 from agv_des.sim.stop import StopRequest
@@ -71,8 +73,6 @@ class World:
         self.grid = scenario.grid
         self.fleet = scenario.fleet
         self.policy = scenario.policy
-        self.load_s = float(scenario.tasks.load_s)
-        self.unload_s = float(scenario.tasks.unload_s)
         self.due_s = scenario.tasks.due_s
         self.stations: dict[str, Cell] = dict(scenario.stations)
         self.depots: dict[str, Cell] = dict(scenario.depots)
@@ -101,7 +101,8 @@ class World:
                           planner=self.planner_name, soc_sample_s=SOC_SAMPLE_S,
                           shift_start_s=scenario.shift.start_s)
         ss = np.random.SeedSequence([self.seed, 0])
-        soc_seq, plan_seq, fault_seq = ss.spawn(3)
+        soc_seq, plan_seq, fault_seq, handling_seq = ss.spawn(4)   # (more: append)
+        self.handling = Handling(scenario, handling_seq)
         # one failure stream per AGV: a fleet of 8 fails like the first 8 AGVs of a fleet of 20
         self._fault_rngs = [np.random.default_rng(c) for c in fault_seq.spawn(self.fleet.count)]
         self.breakdowns = scenario.breakdowns

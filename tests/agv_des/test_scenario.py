@@ -231,6 +231,25 @@ def test_unknown_keys_suggest_the_closest(tiny):
                                       'got "a/b"'),
     ("[tasks]", "[breakdowns]\nmtbf_h = 8\n[tasks]",
      "12: breakdowns.mttr_min: missing: expected a number in (0, 1000000] (min)"),
+    # handling times: a number or a triangular {low, mode, high}, also per station
+    ("[tasks]\n", "[tasks]\nload_s = \"x\"\n",
+     '13: tasks.load_s: expected a number from 0 to 86400 (s) or a table {low, mode, high} (s), '
+     'got "x"'),
+    ("[tasks]\n", "[tasks]\nunload_s = -1\n",
+     "13: tasks.unload_s: expected a number from 0 to 86400 (s) or a table {low, mode, high} (s), "
+     "got -1"),
+    ("[tasks]\n", "[tasks]\nload_s = { low = 10, mode = 5, high = 30 }\n",
+     "13: tasks.load_s.mode: expected at least low (10 s), got 5"),
+    ("[tasks]\n", "[tasks]\nload_s = { low = 10, mode = 20 }\n",
+     "13: tasks.load_s.high: missing: expected a number from 0 to 86400 (s)"),
+    ("[tasks]\n", "[tasks]\nload_s = { low = 10, mode = 20, high = 30, max = 40 }\n",
+     "13: tasks.load_s.max: unknown key (expected one of low, mode, high)"),
+    ("[tasks]", "[stations.A]\nunload_s = { low = 1, mode = 2, high = 1 }\n[tasks]",
+     "13: stations.A.unload_s.high: expected at least mode (2 s), got 1"),
+    ("[tasks]", "[stations.A]\nlod_s = 3\n[tasks]",
+     "13: stations.A.lod_s: unknown key (did you mean load_s?)"),
+    ("[tasks]", "[stations]\nA = 3\n[tasks]",
+     "13: stations.A: expected a table [stations.A], got 3"),
 ])
 def test_types_ranges_and_units(tiny, old, new, where):
     p = tiny / "s.toml"
@@ -1001,3 +1020,17 @@ def test_a_scenario_that_is_a_fifo_or_a_device_or_too_big_is_refused_at_once(tmp
     with open(big, "wb") as fh:
         fh.truncate(65 * 2**20)  # sparse: 65 MiB of zeros
     assert error(big) == f"{big}: expected a file of at most 64 MiB, got 65 MiB"
+
+
+def test_opportunity_charging_and_station_times_change_the_hash_only_when_used():
+    from agv_des.config import load_scenario
+
+    base = load_scenario(SCENARIOS / "paper_avoidance.toml")
+    off = base.with_overrides(params={"policy.idle_charge_below_pct": 0})
+    assert off.hash == base.hash and off.content_hash == base.content_hash
+    on = base.with_overrides(params={"policy.idle_charge_below_pct": 60})
+    assert on.content_hash != base.content_hash
+    station = next(iter(base.stations))
+    own = base.with_overrides(params={f"stations.{station}.load_s": 30})
+    assert own.content_hash != base.content_hash
+    assert own.handling_s(station, "load") == 30.0 and own.handling_s(station, "unload") == 20.0
