@@ -219,6 +219,16 @@ def _shift_doc(shift) -> object:
     return doc
 
 
+def _chargers_doc(chargers) -> object:
+    """The chargers' hashed values; ``dock_s`` only when set, so scenarios without it keep
+    the hashes they had before it existed."""
+    doc = _plain(chargers)
+    for _, c in doc:  # type: ignore[union-attr]
+        if isinstance(c, dict) and not c.get("dock_s"):
+            c.pop("dock_s", None)
+    return doc
+
+
 def _policy_doc(policy) -> object:
     """The policy's hashed values; ``idle_charge_below_pct`` only when on, so scenarios
     without opportunity charging keep the hashes they had before it existed."""
@@ -234,7 +244,7 @@ def _content_hash(s: Scenario) -> str:
         "format": HASH_FORMAT,
         "grid": [s.grid.width, s.grid.height, hashlib.sha256(np.packbits(blocked)).hexdigest()],
         "layout": {"pitch_m": s.layout.pitch_m, "connectivity": s.layout.connectivity},
-        "stations": _plain(s.stations), "chargers": _plain(s.chargers),
+        "stations": _plain(s.stations), "chargers": _chargers_doc(s.chargers),
         "depots": _plain(s.depots), "start_depots": list(s.start_depots),
         "station_queues": _plain(s.station_queues), "waiting": _plain(s.waiting),
         "fleet": _plain(s.fleet),

@@ -12,6 +12,7 @@
     power_kw = 0.6               # optional (kW)
     efficiency = 0.92            # optional
     taper_above_pct = 80         # optional (%)
+    dock_s = 15                  # optional (s): docking and undocking, once a session
 
     [depots]
     D1 = [2, 28]

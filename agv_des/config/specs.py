@@ -78,7 +78,9 @@ class ChargerSpec(_Spec):
 
     Charging power is ``power_kw`` up to ``taper_above_pct`` of SoC, then falls linearly to
     0 at 100 %; ``efficiency`` is the share of grid energy that reaches the battery.
-    ``queue`` are the cells where AGVs wait for a point, first in line first.
+    ``queue`` are the cells where AGVs wait for a point, first in line first. ``dock_s``:
+    the time to dock at a point and undock again, once a session, booked at its start (no
+    energy flows meanwhile; the AGV of an opportunity session is free for work all the same).
     """
 
     name: str = _f(_Str("a charger name", NAME_RE), toml=False)
@@ -87,6 +89,7 @@ class ChargerSpec(_Spec):
     efficiency: float = _f(_Num(0, 1, lo_open=True), 0.92)
     taper_above_pct: float = _f(_PCT, 80.0)
     queue: tuple[Cell, ...] = _f(_QUEUE, ())
+    dock_s: float = _f(_Num(0, 3600, unit="s"), 0.0)
 
     @property
     def points(self) -> int:

@@ -31,6 +31,10 @@ Two kinds of session (``charging_events.csv``, column ``reason``):
   A charge from 70 to 80 % takes about 17 minutes at 0.6 kW into a 960 Wh pack; sessions are
   many and short, and the time the fleet spends on needed sessions falls.
 
+Docking (``chargers.<name>.dock_s``, 0 by default): the time to dock at a point and undock
+again, once a session, booked at its start with the idle draw only. It matters for short
+opportunity sessions (measured in the README, *Charging policy*).
+
 Energy: charging is booked in chunks of at most :data:`CHARGE_CHUNK_S` seconds (the SoC
 trace sees it rise), through the CC/CV curve of :mod:`agv_des.sim.battery`; whoever reads the
 SoC of a charging AGV books the charge up to now first (:meth:`Charging.book_now`), never the
@@ -63,6 +67,7 @@ class ChargeSession:
     power_w: float           # into the AGV: charger power times efficiency
     taper_above_pct: float
     reason: str              # "low", "task" or "idle"
+    dock_until: float = 0.0  # docking and undocking: no energy flows before this (s)
     wh: float = 0.0
 
 
@@ -202,19 +207,24 @@ class Charging:
         self.battery.idle_until(self.env.now)
         self.charging = ChargeSession(charger, point, queued, self.env.now, self.soc,
                                       ch.power_kw * 1000.0 * ch.efficiency, ch.taper_above_pct,
-                                      reason)
+                                      reason, dock_until=self.env.now + ch.dock_s)
 
     def _charge_left_s(self) -> float:
         w = self.world
         c = self.charging
         left = self.battery.time_to_charge_s(w.policy.resume_above_pct, power_w=c.power_w,
                                              taper_above_pct=c.taper_above_pct)
+        left += max(c.dock_until - self.env.now, 0.0)
         return min(left, w.max_charge_s - (self.env.now - c.start_s))
 
     def charge_until(self, t: float) -> None:
         """Book charging from the last booking up to ``t``."""
         c = self.charging
-        if c is not None and t > self.battery.last_t:
+        if c is None:
+            return
+        if self.battery.last_t < c.dock_until:  # docking: the idle draw only
+            self.battery.idle_until(min(t, c.dock_until))
+        if t > self.battery.last_t:
             c.wh += self.battery.charge(self.battery.last_t, t, power_w=c.power_w,
                                         taper_above_pct=c.taper_above_pct)
 

@@ -20,12 +20,12 @@ NONE = "100000,S1,S2\n"   # no work: the one row comes after the end of the shif
 
 
 def _case(tmp: pathlib.Path, *, soc, schedule: str, below: float, count: int = 1,
-          hours: float = 0.1):
+          hours: float = 0.1, extra: str = ""):
     tmp.mkdir(parents=True, exist_ok=True)
     (tmp / "tasks.csv").write_text("time_s,from,to\n" + schedule)
     path = write_case(tmp, map_rows=LINE, sites=SITES, count=count, hours=hours, soc=soc,
                       capacity=CAPACITY, tasks="[tasks]\nschedule = \"tasks.csv\"\n",
-                      extra=f"[policy]\nidle_charge_below_pct = {below}\n")
+                      extra=f"[policy]\nidle_charge_below_pct = {below}\n" + extra)
     return run(path, tmp)
 
 
@@ -71,6 +71,26 @@ def test_an_opportunity_session_ends_at_the_resume_level_and_the_agv_parks(tmp_p
     assert c.soc_out_pct == pytest.approx(scenario.policy.resume_above_pct, abs=1e-6)
     parked = [s for s in log.spans if s.state == "parking" and s.start_s >= c.end_s - 1e-6]
     assert parked, "it stayed on the point after the session"
+
+
+@pytest.mark.parametrize("below", [75, 0])
+def test_docking_holds_back_the_energy_of_each_session(tmp_path, below):
+    """``dock_s = 30``: every session, needed (10 % < ``charge_below_pct``) or opportunity
+    (70 % < 75 %), reaches ``resume_above_pct`` 30 s later, plus the 2 s that make up for
+    the idle draw while docked (35 W of 552 W); the energy balance holds."""
+    ends = []
+    for dock in (0, 30):
+        scenario, log = _case(tmp_path / str(dock), soc=10 if below == 0 else 70, schedule=NONE,
+                              below=below, hours=0.5, extra=f"[chargers.C1]\ndock_s = {dock}\n")
+        assert log.complete, log.reason
+        c = log.charges[0]
+        assert c.reason == ("low" if below == 0 else "idle")
+        assert c.soc_out_pct == pytest.approx(scenario.policy.resume_above_pct, abs=1e-6)
+        (v,) = log.vehicles
+        assert v.soc_end_pct == pytest.approx(
+            v.soc_start_pct + 100.0 * (v.energy_charged_wh - v.energy_consumed_wh) / CAPACITY)
+        ends.append(c.end_s - c.start_s)
+    assert 30.0 < ends[1] - ends[0] < 33.0
 
 
 def test_an_agv_that_needs_a_charge_takes_the_point_and_nobody_queues_idle(tmp_path):
