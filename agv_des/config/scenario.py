@@ -216,6 +216,8 @@ def _shift_doc(shift) -> object:
     doc = _plain(shift)
     if isinstance(doc, dict) and doc.get("start") is None:
         doc.pop("start", None)
+    if isinstance(doc, dict) and not doc.get("breaks_h"):
+        doc.pop("breaks_h", None)   # (likewise: without breaks, the hash of before)
     return doc
 
 

@@ -422,16 +422,48 @@ class PlannerSpec(_Spec):
         return out
 
 
+class _Breaks(_Check):
+    expect = "an array of [start_h, end_h] pairs (h after the shift start)"
+
+    def __call__(self, value: object) -> tuple[tuple[float, float], ...]:
+        if not isinstance(value, (list, tuple)):
+            raise self.fail(value)
+        out = []
+        hours = _Num(0, 720, unit="h")
+        for i, pair in enumerate(value):
+            if not isinstance(pair, (list, tuple)) or len(pair) != 2:
+                raise InvalidField((i,), f"expected a pair [start_h, end_h], got {_show(pair)}")
+            ends = []
+            for j, v in enumerate(pair):
+                try:
+                    ends.append(hours(v))
+                except InvalidField as exc:
+                    raise exc.within(j).within(i) from None
+            a, b = ends
+            if b <= a:
+                raise InvalidField((i,), f"expected an end after the start ({_fmt(a)} h), got "
+                                         f"{_fmt(b)}")
+            if out and a < out[-1][1]:
+                raise InvalidField((i,), f"expected a start at or after the previous break's "
+                                         f"end ({_fmt(out[-1][1])} h), got {_fmt(a)}")
+            out.append((a, b))
+        return tuple(out)
+
+
 @dataclass(frozen=True)
 class ShiftSpec(_Spec):
     """``[shift]``: simulated hours (fractional allowed), the warm-up not counted in KPIs and,
     optionally, the clock time the shift starts at (``"06:00"``: the report's files get
-    clock-time columns beside the seconds)."""
+    clock-time columns beside the seconds). ``breaks_h``: the shift's breaks, ``[start_h,
+    end_h]`` pairs in hours after its start, in order: production stops, so the Poisson
+    flows run on a clock that stands still during a break (:mod:`agv_des.sim.arrivals`).
+    Breaks after the end of a (shortened, ``--hours``) shift do not happen."""
 
     hours: float = _f(_Num(0, 720, lo_open=True, unit="h"), 8.0)
     warmup_h: float = _f(_Num(0, 720, unit="h"), 0.0)
     start: str | None = _f(_Optional(_Str("a clock time \"HH:MM\" (00:00 to 23:59)",
                                           _CLOCK_RE)), None)
+    breaks_h: tuple[tuple[float, float], ...] = _f(_Breaks(), ())
 
     @property
     def start_s(self) -> float | None:

@@ -250,6 +250,16 @@ def test_unknown_keys_suggest_the_closest(tiny):
      "13: stations.A.lod_s: unknown key (did you mean load_s?)"),
     ("[tasks]", "[stations]\nA = 3\n[tasks]",
      "13: stations.A: expected a table [stations.A], got 3"),
+    # breaks: [start_h, end_h] pairs, in order
+    ("[tasks]", "[shift]\nbreaks_h = [[2, 1]]\n[tasks]",
+     "13: shift.breaks_h[0]: expected an end after the start (2 h), got 1"),
+    ("[tasks]", "[shift]\nbreaks_h = [[1, 2], [1.5, 3]]\n[tasks]",
+     "13: shift.breaks_h[1]: expected a start at or after the previous break's end (2 h), got 1.5"),
+    ("[tasks]", "[shift]\nbreaks_h = [[1, \"x\"]]\n[tasks]",
+     '13: shift.breaks_h[0][1]: expected a number from 0 to 720 (h), got "x"'),
+    ("[tasks]", "[shift]\nbreaks_h = 5\n[tasks]",
+     "13: shift.breaks_h: expected an array of [start_h, end_h] pairs (h after the shift start), "
+     "got 5"),
 ])
 def test_types_ranges_and_units(tiny, old, new, where):
     p = tiny / "s.toml"

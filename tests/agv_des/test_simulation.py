@@ -151,6 +151,28 @@ def test_task_stream_depends_on_seed_only(tmp_path):
     assert a != task_stream(sc, 4, 3600.0)
 
 
+def test_breaks_stop_the_flows_and_move_their_arrivals_on():
+    """``shift.breaks_h``: no task arrives during a break; the flows run on a production
+    clock, so the stream is the one without breaks, each arrival moved on by the breaks
+    before it (the same tasks per working hour)."""
+    sc = load_scenario(SCEN / "factory_20.toml")
+    br = sc.with_overrides(params={"shift.breaks_h": "[[2.0, 2.25], [4.0, 4.5]]"})
+    plain, paused = task_stream(sc, 1, 8 * 3600.0), task_stream(br, 1, 8 * 3600.0)
+    assert not [t for t, _, _ in paused if 7200 <= t < 8100 or 14400 <= t < 16200]
+
+    def moved(t):
+        return t + (900 if t >= 7200 else 0) + (1800 if t + 900 >= 14400 else 0)
+
+    expect = sorted((moved(t), a, b) for t, a, b in plain if moved(t) < 8 * 3600.0)
+    paused_sorted = sorted(paused)
+    assert [e[1:] for e in paused_sorted] == [e[1:] for e in expect] and len(paused) < len(plain)
+    assert [e[0] for e in paused_sorted] == pytest.approx([e[0] for e in expect])
+    assert paused[:10] == plain[:10]
+    # a break beyond a shortened shift does not happen; none changes no hash
+    assert task_stream(br, 1, 3600.0) == task_stream(sc, 1, 3600.0)
+    assert sc.with_overrides(params={"shift.breaks_h": "[]"}).content_hash == sc.content_hash
+
+
 def _rows(path):
     with open(path, newline="") as fh:
         return list(csv.DictReader(fh))
