@@ -27,6 +27,12 @@ __all__ = [
 
 #: The dispatch rules :class:`agv_des.sim.dispatch.Dispatcher` implements (the one table).
 DISPATCH_RULES = ("nearest", "fcfs", "battery")
+#: ``policy.idle_charge_below_pct`` stays this far below ``resume_above_pct``: an opportunity
+#: session that ends at ``resume_above_pct`` then gains at least this much, and the drive away
+#: cannot take the AGV straight back below the level. At the level itself (80 / 80 %) the fleet
+#: of factory_20 shuttled between chargers and parking places: in 2 h with a long break, 566
+#: sessions for 27 tasks, 534 of them under a minute, and 44 km driven against 2 km without.
+IDLE_CHARGE_GAP_PCT = 5.0
 #: where an AGV without work parks: the nearest free waiting point or depot, or its own depot
 PARK_RULES = ("nearest", "depot")
 #: Fleet planner names, from the one registry :data:`planner.registry.FLEET_PLANNERS`.
@@ -363,11 +369,12 @@ class PolicySpec(_Spec):
                                                 f"({_fmt(self.charge_below_pct)} %), got "
                                                 f"{_fmt(self.resume_above_pct)}")
         below = self.idle_charge_below_pct
-        if below and not self.charge_below_pct < below <= self.resume_above_pct:
+        top = self.resume_above_pct - IDLE_CHARGE_GAP_PCT
+        if below and not self.charge_below_pct < below <= top:
             raise self._bad("idle_charge_below_pct", f"expected 0 (off) or more than "
                                                      f"charge_below_pct ({_fmt(self.charge_below_pct)} %) "
-                                                     f"and at most resume_above_pct "
-                                                     f"({_fmt(self.resume_above_pct)} %), got "
+                                                     f"and at most resume_above_pct - "
+                                                     f"{_fmt(IDLE_CHARGE_GAP_PCT)} ({_fmt(top)} %), got "
                                                      f"{_fmt(below)}")
         if self.reserve_pct >= self.resume_above_pct:
             raise self._bad("reserve_pct", f"expected less than resume_above_pct "

@@ -149,7 +149,7 @@ class Charging:
             if server.line or ch.power_kw * 1000.0 * ch.efficiency <= self.battery.idle_w:
                 continue   # (a charger weaker than the idle draw would only hold it there)
             for cell, holder in zip(server.slots, server.holder):
-                if holder is None:
+                if holder is None or holder.agv == self.idx:   # (its own: after a repair)
                     d = w.distance_m(self.cell, cell)
                     if d < best_d:
                         best, best_d = name, d
@@ -164,7 +164,10 @@ class Charging:
         w = self.world
         queued = self.env.now
         server = w.charger_servers[charger]
-        t = server.join(self.idx)
+        # the point it still holds, standing on it (a breakdown ended its session there)
+        t = next((h for h in server.holder if h is not None and h.agv == self.idx), None)
+        if t is None:
+            t = server.join(self.idx)
         if t.slot is None:  # pragma: no cover - idle_charger picks a free point, nobody waits
             raise RuntimeError(f"AGV {self.idx}: charger {charger} has no free point")
         self._hold_slot(server, t)
@@ -178,6 +181,8 @@ class Charging:
         server.arrived(t)
         if server.line:  # an AGV that needs a charge asked while it drove here: it yields
             return None
+        if self.broken_pending:  # a breakdown due on the way (while it planned): now
+            return "broken"
         self._start_session(charger, t.slot, queued, "idle_charging", "idle")
         self.wake = self.env.event()
         self.idle_since = self.env.now

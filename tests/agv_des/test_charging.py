@@ -124,6 +124,26 @@ def test_an_agv_that_needs_a_charge_takes_the_point_and_nobody_queues_idle(tmp_p
     assert all(a.end_s <= b.start_s + 1e-6 for a, b in zip(sessions, sessions[1:]))
 
 
+def test_after_a_breakdown_on_the_point_the_session_goes_on_there(tmp_path):
+    """Frequent breakdowns (mean 5 min between, 1 min to repair) while an AGV without work
+    charges from 40 %: each one ends the session at once, and after the repair the AGV plugs
+    in again on the point it still holds, never driving off to park and back (found in
+    review: it had given its own point up and come back, docking again)."""
+    scenario, log = _case(tmp_path, soc=40, schedule=NONE, below=75, hours=0.2,
+                          extra="[breakdowns]\nmtbf_h = 0.08\nmttr_min = 1\n")
+    assert log.complete, log.reason
+    assert sum(1 for c in log.conflicts if c.kind == "breakdown") >= 2
+    assert len(log.charges) >= 3 and {c.reason for c in log.charges} == {"idle"}
+    assert {(c.charger, c.point) for c in log.charges} == {("C1", 0)}
+    first, last = log.charges[0].start_s, log.charges[-1].end_s
+    # it drove to the point once, and parked only when charged (if the shift lasted)
+    assert _seconds(log, 1, "to_charger") < first + 1e-6
+    assert all(sp.start_s >= last - 1e-6 for sp in log.spans if sp.state == "parking")
+    (v,) = log.vehicles
+    assert v.soc_end_pct == pytest.approx(
+        v.soc_start_pct + 100.0 * (v.energy_charged_wh - v.energy_consumed_wh) / CAPACITY)
+
+
 def test_idle_charge_below_pct_is_checked_against_the_thresholds(tmp_path):
     path = write_case(tmp_path, map_rows=LINE, sites=SITES, count=1, soc=50,
                       tasks="[tasks]\n[[tasks.flow]]\nfrom = \"S1\"\nto = \"S2\"\nrate_per_h = 5\n",
@@ -132,7 +152,7 @@ def test_idle_charge_below_pct_is_checked_against_the_thresholds(tmp_path):
         load_scenario(path)
     msg = str(info.value)
     assert msg.endswith("policy.idle_charge_below_pct: expected 0 (off) or more than "
-                        "charge_below_pct (20 %) and at most resume_above_pct (80 %), got 90")
+                        "charge_below_pct (20 %) and at most resume_above_pct - 5 (75 %), got 90")
     assert msg.startswith(str(path)) and "\n" not in msg
 
 
