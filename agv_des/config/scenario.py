@@ -210,33 +210,16 @@ def _plain(obj: object) -> object:
     return obj
 
 
-def _shift_doc(shift) -> object:
-    """The shift's hashed values; ``start`` only when given (it names the clock times of the
-    report's files), so scenarios without it keep the hashes they had before it existed."""
-    doc = _plain(shift)
-    if isinstance(doc, dict) and doc.get("start") is None:
-        doc.pop("start", None)
-    if isinstance(doc, dict) and not doc.get("breaks_h"):
-        doc.pop("breaks_h", None)   # (likewise: without breaks, the hash of before)
-    return doc
-
-
-def _chargers_doc(chargers) -> object:
-    """The chargers' hashed values; ``dock_s`` only when set, so scenarios without it keep
-    the hashes they had before it existed."""
-    doc = _plain(chargers)
-    for _, c in doc:  # type: ignore[union-attr]
-        if isinstance(c, dict) and not c.get("dock_s"):
-            c.pop("dock_s", None)
-    return doc
-
-
-def _policy_doc(policy) -> object:
-    """The policy's hashed values; ``idle_charge_below_pct`` only when on, so scenarios
-    without opportunity charging keep the hashes they had before it existed."""
-    doc = _plain(policy)
-    if isinstance(doc, dict) and not doc.get("idle_charge_below_pct"):
-        doc.pop("idle_charge_below_pct", None)
+def _hashed(spec, *later: str) -> object:
+    """``spec``'s hashed values without the keys in ``later`` while they are unset (``None``,
+    0, empty): keys added after the hash existed, so scenarios that do not use them keep the
+    hashes they had before (``shift.start`` names the clock times of the report's files;
+    ``shift.breaks_h``, ``policy.idle_charge_below_pct`` and ``chargers.<name>.dock_s``
+    change the runs)."""
+    doc = _plain(spec)
+    for key in later:
+        if not doc.get(key):  # type: ignore[union-attr]
+            doc.pop(key, None)  # type: ignore[union-attr]
     return doc
 
 
@@ -246,13 +229,15 @@ def _content_hash(s: Scenario) -> str:
         "format": HASH_FORMAT,
         "grid": [s.grid.width, s.grid.height, hashlib.sha256(np.packbits(blocked)).hexdigest()],
         "layout": {"pitch_m": s.layout.pitch_m, "connectivity": s.layout.connectivity},
-        "stations": _plain(s.stations), "chargers": _chargers_doc(s.chargers),
+        "stations": _plain(s.stations),
+        "chargers": [[n, _hashed(c, "dock_s")] for n, c in s.chargers.items()],
         "depots": _plain(s.depots), "start_depots": list(s.start_depots),
         "station_queues": _plain(s.station_queues), "waiting": _plain(s.waiting),
         "fleet": _plain(s.fleet),
         "tasks": [[k, _plain(getattr(s.tasks, k))] for k in
                   ("load_s", "unload_s", "flows", "due_s", "schedule")],
-        "policy": _policy_doc(s.policy), "planner": _plain(s.planner), "shift": _shift_doc(s.shift),
+        "policy": _hashed(s.policy, "idle_charge_below_pct"), "planner": _plain(s.planner),
+        "shift": _hashed(s.shift, "start", "breaks_h"),
         "sumo": {"step_s": s.sumo.step_s}, "breakdowns": _plain(s.breakdowns),
         "execution": _plain(s.execution),
     }

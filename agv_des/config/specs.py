@@ -225,6 +225,10 @@ class ScheduledTask(_Spec):
     destination = FlowSpec.destination
 
 
+#: a handling time (s), at most a day
+_SECONDS = _Num(0, 86400, unit="s")
+
+
 @dataclass(frozen=True)
 class Triangular(_Spec):
     """A handling time drawn afresh for every visit from the triangular distribution on
@@ -232,9 +236,9 @@ class Triangular(_Spec):
     max)``): the spread of real loading, unloading and machine hand-over times, which a line
     waits through. Mean (low + mode + high) / 3."""
 
-    low: float = _f(_Num(0, 86400, unit="s"))
-    mode: float = _f(_Num(0, 86400, unit="s"))
-    high: float = _f(_Num(0, 86400, unit="s"))
+    low: float = _f(_SECONDS)
+    mode: float = _f(_SECONDS)
+    high: float = _f(_SECONDS)
 
     def _validate(self) -> None:
         if self.mode < self.low:
@@ -260,7 +264,7 @@ class _Duration(_Check):
         if not _is_real(value):
             raise self.fail(value)
         try:
-            return _Num(0, 86400, unit="s")(value)
+            return _SECONDS(value)
         except InvalidField:
             raise self.fail(value) from None
 
@@ -429,6 +433,9 @@ class PlannerSpec(_Spec):
         return out
 
 
+_HOURS = _Num(0, 720, unit="h")
+
+
 class _Breaks(_Check):
     expect = "an array of [start_h, end_h] pairs (h after the shift start)"
 
@@ -436,14 +443,13 @@ class _Breaks(_Check):
         if not isinstance(value, (list, tuple)):
             raise self.fail(value)
         out = []
-        hours = _Num(0, 720, unit="h")
         for i, pair in enumerate(value):
             if not isinstance(pair, (list, tuple)) or len(pair) != 2:
                 raise InvalidField((i,), f"expected a pair [start_h, end_h], got {_show(pair)}")
             ends = []
             for j, v in enumerate(pair):
                 try:
-                    ends.append(hours(v))
+                    ends.append(_HOURS(v))
                 except InvalidField as exc:
                     raise exc.within(j).within(i) from None
             a, b = ends

@@ -85,6 +85,11 @@ def idle_sessions(server, agvs) -> list:
     return out
 
 
+def _power_w(charger) -> float:
+    """What a charger puts into an AGV (W): its power times its efficiency."""
+    return charger.power_kw * 1000.0 * charger.efficiency
+
+
 class Charging:
     """The charging behaviour of :class:`agv_des.sim.agv.Agv` (mixed in)."""
 
@@ -145,8 +150,7 @@ class Charging:
             return None
         best, best_d = None, float("inf")
         for name, server in w.charger_servers.items():
-            ch = w.chargers[name]
-            if server.line or ch.power_kw * 1000.0 * ch.efficiency <= self.battery.idle_w:
+            if server.line or _power_w(w.chargers[name]) <= self.battery.idle_w:
                 continue   # (a charger weaker than the idle draw would only hold it there)
             for cell, holder in zip(server.slots, server.holder):
                 if holder is None or holder.agv == self.idx:   # (its own: after a repair)
@@ -211,7 +215,7 @@ class Charging:
         ch = self.world.chargers[charger]
         self.battery.idle_until(self.env.now)
         self.charging = ChargeSession(charger, point, queued, self.env.now, self.soc,
-                                      ch.power_kw * 1000.0 * ch.efficiency, ch.taper_above_pct,
+                                      _power_w(ch), ch.taper_above_pct,
                                       reason, dock_until=self.env.now + ch.dock_s)
 
     def _charge_left_s(self) -> float:
