@@ -5,13 +5,15 @@ Resources follow :mod:`agv_des.sim.places` (where the deadlock-freedom argument 
 down): a station or charger slot is held from its grant until the route away from it is
 committed; an AGV that finds the slots taken joins the server's first-come-first-served line
 and waits on the line's queue cell, or beyond the queue cells at the nearest free parking
-place (waiting point or depot), and moves up as the line advances. No AGV waits for anything
-while it holds a slot. An AGV with nothing to do parks at the nearest free parking place
-(``policy.park = "depot"``: its own depot when free).
+place (waiting point or depot), and moves up as the line advances, on its way there too
+(:mod:`agv_des.sim.lines`). No AGV waits for anything while it holds a slot. An AGV with
+nothing to do parks at the nearest free parking place (``policy.park = "depot"``: its own
+depot when free).
 
 A task on the way to park (``policy.redirect_parking``): an AGV driving to its parking place
-may be given a task and leaves its route for the pickup at a node ahead (:meth:`Agv._branch`;
-the model and its measurements: :mod:`agv_des.sim.dispatch`).
+may be given a task and leaves its route for the pickup at a node ahead
+(:meth:`~agv_des.sim.lines.InLine._branch`; the model and its measurements:
+:mod:`agv_des.sim.dispatch`).
 
 Charging (:mod:`agv_des.sim.charging`): below ``charge_below_pct`` (checked whenever the AGV
 is free), or when it cannot afford the oldest open task, the AGV goes to the charger where it
@@ -41,8 +43,7 @@ takes the parking place at its end, and goes on waiting.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
-from typing import Callable, Generator
+from typing import Generator
 
 import numpy as np
 import simpy
@@ -51,6 +52,7 @@ from agv_des.errors import SimulationError
 from agv_des.sim.battery import Battery
 from agv_des.sim.charging import ChargeSession, Charging
 from agv_des.sim.dispatch import _task_pct
+from agv_des.sim.lines import InLine, _Hold
 from agv_des.sim.services import AgvServices
 from reports.log import ConflictRecord, StateSpan, TaskRecord
 
@@ -61,22 +63,8 @@ log = logging.getLogger(__name__)
 Cell = tuple[int, int]
 
 
-@dataclass
-class _Hold:
-    """A place an AGV holds at ``cell`` (a slot, a parking place); ``release`` runs once its
-    route away from ``cell`` is committed."""
-
-    cell: Cell
-    release: Callable[[], None]
-
-
 #: A rescued AGV is topped up to this many % above ``charge_below_pct``.
 RESCUE_MARGIN_PCT = 5.0
-
-#: An AGV on its way to park that is given a task leaves its route at the first node it
-#: reaches this many plan steps from now (its new route is planned at the next step boundary,
-#: at least two steps before that node: the vehicle is still a cell or more away from it).
-BRANCH_LEAD_STEPS = 3
 
 #: Routes recorded before they are folded into the AGV's route pieces (``record_route``).
 ROUTE_FOLD = 64
@@ -86,7 +74,7 @@ class _TaskAbandoned(Exception):
     """Unwinds :meth:`Agv.do_task` after a breakdown before loading (the task is requeued)."""
 
 
-class Agv(Charging):
+class Agv(InLine, Charging):
     """State and behaviour of AGV ``idx`` (numbered from 1, as in the paper)."""
 
     def __init__(self, world: AgvServices, idx: int, depot: str, depot_cell: Cell, battery: Battery) -> None:
@@ -260,11 +248,9 @@ class Agv(Charging):
         speed in the time it takes; else the place it drives to (its time there as well)."""
         if self.offer is None or self.offer.triggered:
             return self.cell, 0.0
-        w = self.world
-        now = self.env.now
-        bp = w.mover.branch_point(self.idx, now + BRANCH_LEAD_STEPS * w.traffic.step_s)
+        bp = self._branch_point()
         if bp is not None:
-            return bp[1], (bp[2] - now) * w.fleet.speed_mps
+            return bp[1], (bp[2] - self.env.now) * self.world.fleet.speed_mps
         return self.open_goal, 0.0
 
     def take_place(self, place: Cell) -> None:
@@ -436,129 +422,6 @@ class Agv(Charging):
             self.end_charging(self.env.now)
         w.note_progress()
         return arrived
-
-    def _enter(self, server, travel: str, queue_state: str, away_state: str,
-               under_way=None) -> Generator:
-        """Join ``server``'s line, wait on its queue cells (in ``queue_state``) or a parking
-        place (``away_state``) as the line advances, then drive onto the granted slot;
-        returns the ticket (the slot is released when the route away from it is committed).
-        A charger's queue cell is waiting for the charger, as beyond it: both states are
-        ``waiting_charger``, which ``charging_events.csv`` counts. ``under_way``: the route
-        to a parking place it is driving (:meth:`_branch`)."""
-        t = server.join(self.idx)
-        self.ticket = t
-        try:
-            if under_way is not None:
-                if t.slot is not None:
-                    self._hold_slot(server, t)
-                    goal = t.cell
-                else:
-                    goal = self._spot(server, t)
-                yield from self._branch(under_way, goal, travel, t)
-            while t.slot is None:
-                spot = self._spot(server, t)
-                if self.cell != spot:
-                    changed = server.changed(t)
-                    yield from self.go(spot, travel)
-                    if changed.triggered:
-                        continue  # the line moved on the way: read it again
-                if t.slot is not None:
-                    break
-                self.set_state(queue_state if spot in server.queue else away_state)
-                yield from self._standby(server.changed(t), self.state)
-            self._hold_slot(server, t)
-            self._drop_overflow(t)
-            yield from self.go(t.cell, travel)
-            server.arrived(t)
-            return t
-        finally:
-            self.ticket = None
-
-    def _hold_slot(self, server, t) -> None:
-        """Hold ``t``'s granted slot until the route away from it is committed."""
-        if not any(h.cell == t.cell for h in self.held):
-            self.held.append(_Hold(t.cell, lambda: server.release(t)))
-
-    def _spot(self, server, t) -> Cell:
-        """Where to wait for ``server`` in its line now (ticket ``t`` has no slot): the line
-        position's queue cell, claimed, or a parking place beyond the queue cells."""
-        w = self.world
-        spot = server.wait_place(t)
-        if spot is not None and not server.take_queue(spot, self.idx):
-            # its queue cell is still taken by the AGV ahead: wait where it stands if that
-            # is a place to wait, else at a parking place
-            spot = self.cell if self._waiting_here(server) else None
-        if spot is None:  # beyond the queue cells: a parking place
-            if t.overflow is None or w.parking.claimed_by(t.overflow) != self.idx:
-                t.overflow = self._wait_place(server.slots[0])
-                self.take_place(t.overflow)
-            spot = t.overflow
-        else:
-            self._drop_overflow(t)
-            if spot in server.queue and not any(h.cell == spot for h in self.held):
-                self.held.append(_Hold(spot, lambda c=spot: server.release_queue(c, self.idx)))
-        return spot
-
-    def _drop_overflow(self, t, at: Cell | None = None) -> None:
-        """Give up the parking place ``t`` waits for beyond the queue cells unless the AGV
-        stands on it (or will, ``at``): an AGV given a task on its way to park claims one
-        before it knows whether it can leave its route, and may park first
-        (:meth:`_branch`), then move up or get the slot from there. Kept, the claim had
-        leaked: on warehouse_100 24 AGVs held two places after 7.5 h, and the lead time's
-        p95 rose from 366 to 499 s by the eighth hour (measured)."""
-        if t.overflow is not None and t.overflow != (self.cell if at is None else at):
-            self._leave(t.overflow)
-            t.overflow = None
-
-    def _branch(self, route, goal: Cell, travel: str, t) -> Generator:
-        """Leave ``route`` (to a parking place, under way) for ``goal``: from the first node
-        it reaches :data:`BRANCH_LEAD_STEPS` plan steps from now, planned ahead and driven
-        on without a stop where it can be (:meth:`agv_des.sumo.bridge.SumoBridge.redirect`);
-        the parking place is given up. Where no such route is found it parks first, and
-        drives to ``goal`` from there as usual (a parking place ``goal`` beyond the queue
-        cells of ticket ``t`` is then given up at once)."""
-        w = self.world
-        step = w.traffic.step_s
-        bp = None if self.arrival.triggered else w.mover.branch_point(
-            self.idx, self.env.now + BRANCH_LEAD_STEPS * step)
-        ext = None
-        if bp is not None:
-            j, cell, t_in, h = bp
-            ext = yield w.traffic.request(self.idx, goal, battery=self.soc,
-                                          urgent=w.is_urgent(self),
-                                          branch=(cell, w.traffic.step_at(t_in), h, j))
-        if ext is None:
-            self._drop_overflow(t, at=route.cells[-1])   # it parks first
-            yield self.arrival
-            yield from self._arrived(route.cells[-1])
-            return
-        if self.arrival.triggered:  # pragma: no cover - the branch lies ahead of it
-            raise SimulationError(f"AGV {self.idx}: arrived before its branch at {bp[1]}")
-        w.redirect(self.idx, j, ext)
-        self._leave(route.cells[-1])   # the parking place it no longer drives to
-        self.set_state(travel)
-        self._note_route(ext, first=1)
-        yield self.arrival
-        yield from self._arrived(ext.cells[-1])
-
-    def _waiting_here(self, server) -> bool:
-        """Whether it stands on a place it may wait on for ``server``: one of the server's
-        queue cells or a parking place, held by it."""
-        return any(h.cell == self.cell for h in self.held) and (
-            self.cell in server.queue or self.cell in self.world.parking.names)
-
-    def _wait_place(self, site: Cell) -> Cell:
-        """Where to wait for a server beyond its queue cells: the free parking place nearest
-        to the server (so that it moves up quickly), or where it is parked now when that is
-        no farther."""
-        w = self.world
-        best = w.parking.nearest_free(site)
-        if self._parked() and (best is None or w.distance_m(self.cell, site) <=
-                               w.distance_m(best, site)):
-            return self.cell
-        if best is None:  # pragma: no cover - there are at least as many depots as AGVs
-            raise SimulationError(f"AGV {self.idx}: no free parking place")
-        return best
 
     def go(self, goal: Cell, state: str) -> Generator:
         """Drive to ``goal`` along a planned route; frees what was held for the cell it leaves

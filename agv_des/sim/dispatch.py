@@ -23,7 +23,7 @@ A task on the way to park (``policy.redirect_parking``, on by default): openTCS 
 vehicle a *dispensable* parking order, withdrawn as soon as the vehicle is wanted for a
 transport order. So an AGV driving to its parking place counts as free for the dispatcher,
 which sees it at the first node of its plan it reaches
-:data:`agv_des.sim.agv.BRANCH_LEAD_STEPS` plan steps from now, the metres it drives at top
+:data:`agv_des.sim.lines.BRANCH_LEAD_STEPS` plan steps from now, the metres it drives at top
 speed until then added to its path to the pickup (:meth:`agv_des.sim.agv.Agv.dispatch_cell`).
 Given a task, it asks for the pickup's slot as any AGV setting off does, and its route from
 that node (to the slot, or to its place in the line) is planned at the next step boundary as

@@ -486,7 +486,7 @@ def test_an_agv_on_its_way_to_park_turns_back_for_a_task(tmp_path, redirect):
 
 
 @pytest.mark.slow
-def test_no_agv_keeps_two_parking_places_for_long(tmp_path):
+def test_no_agv_keeps_two_parking_places_or_queue_cells_for_long(tmp_path):
     """factory_20 (1 h) with AGVs given tasks on their way to park: an AGV holds two parking
     places only for the drive from one to the other. An AGV that left its route for a station
     whose queue cells were full had claimed a place beyond them, parked first and kept that
@@ -513,10 +513,74 @@ def test_no_agv_keeps_two_parking_places_for_long(tmp_path):
             for key in double:
                 longest[0] = max(longest[0], now - since.setdefault(key, now))
 
+    stray: list[tuple[float, str, tuple[int, int], int]] = []
+    elsewhere: dict[tuple[int, tuple[int, int]], float] = {}
+    longest_elsewhere = [0.0]
+
+    def claims():
+        """Queue-cell claims: each is held by its AGV, which stands on the cell or drives to
+        it. A turn for a place nearer the front on the way (lines.InLine._line_drive)
+        claims the cell before its branch is planned (for at most a plan step) and gives
+        the claim back when no branch is found."""
+        while True:
+            yield world.env.timeout(1.0)
+            now = world.env.now
+            seen = set()
+            for server in world.station_servers.values():
+                for cell, agv in server.queue_holder.items():
+                    a = world.agvs[agv - 1]
+                    if cell not in [h.cell for h in a.held]:
+                        stray.append((now, server.name, cell, agv))
+                    if cell not in (a.cell, world.traffic.cells.get(agv)):
+                        seen.add((agv, cell))
+            for key in list(elsewhere):
+                if key not in seen:
+                    del elsewhere[key]
+            for key in seen:
+                longest_elsewhere[0] = max(longest_elsewhere[0],
+                                           now - elsewhere.setdefault(key, now))
+
     world.env.process(probe())
+    world.env.process(claims())
     try:
         log = world.run()
     finally:
         world.close()
     assert log.complete and scenario.policy.redirect_parking
     assert longest[0] <= 120.0, longest[0]
+    assert not stray, stray[:5]
+    assert longest_elsewhere[0] <= 3.0, longest_elsewhere[0]
+
+
+# -- moving up in a line while on the way there (agv_des/sim/lines.py) ------------------------
+ON_THE_WAY_SITES = """\
+    [stations]
+    P = [2, 3]
+    D = [8, 6]
+    [chargers.C1]
+    cells = [[7, 6]]
+    [waiting]
+    W1 = [1, 6]
+    [depots]
+    D1 = [13, 6]
+    D2 = [13, 1]
+    """
+
+
+def test_a_loaded_agv_sent_to_wait_turns_for_the_drop_once_its_slot_is_granted(tmp_path):
+    """Two tasks P -> D, 30 s apart. The second AGV, loaded, finds D held by the first
+    (unloading) and, D having no queue cell, sets off for the parking place nearest to D
+    (W1, in the far corner); D's slot is granted to it on the way, and it turns for D from
+    the next node it can (measured: at D 16.0 s after the grant, 48.0 m driven). Driven to
+    W1 first, as before lines.InLine._line_drive, it took 38.4 s and 64.0 m."""
+    (tmp_path / "tasks.csv").write_text("time_s,from,to\n0,P,D\n30,P,D\n")
+    path = write_case(tmp_path, map_rows=HALL, sites=ON_THE_WAY_SITES, count=2, hours=0.1,
+                      tasks="[tasks]\nschedule = \"tasks.csv\"\n")
+    scenario, log = run(path, tmp_path)
+    assert log.complete and delivered(log) == 2 and log.collisions == 0
+    second = log.tasks[1]
+    (visit,) = [v for v in log.station_visits if v.station == "D" and v.agv == second.agv]
+    assert visit.slot_s > visit.joined_s + scenario.plan_step_s   # it did wait in D's line
+    assert visit.arrived_s - visit.slot_s < 25.0
+    (vehicle,) = [v for v in log.vehicles if v.agv == second.agv]
+    assert vehicle.distance_m < 56.0
