@@ -131,6 +131,11 @@ class InLine:
         ext = None if bp is None else (yield from self._try_branch(goal, bp))
         if ext is None:
             self._drop_overflow(t, at=route.cells[-1])   # it parks first
+            if goal in t.server.queue and goal != route.cells[-1]:
+                # and claims its queue cell again from there: held meanwhile, a claim it
+                # never drove to had leaked when the slot came first (measured: a queue
+                # cell of factory_20 held for 1895 s by an AGV working elsewhere)
+                self._leave(goal)
             yield self.arrival
             yield from self._arrived(route.cells[-1])
             return

@@ -3,7 +3,8 @@ plan at a node ahead (the plan-changing half of :class:`agv_des.sumo.bridge.Sumo
 beside :mod:`agv_des.sumo.executor`).
 
 * :meth:`PlanBranches.branch_point`: where an AGV under way can still leave its plan, the
-  first node it reaches from a given time on by the plan's times. A vehicle is never early at
+  first node it reaches from a given time on by the plan's times, less the lead its turns'
+  rounding gives it (:mod:`agv_des.sumo.executor`). A vehicle is never earlier than that at
   a node, so at that time it is at least that far from it, and a plan made at the next step
   boundary reaches SUMO while the vehicle is more than its braking distance away.
 * :meth:`PlanBranches.redirect`: the plan is cut at that node (its later nodes, legs and
@@ -86,8 +87,8 @@ class PlanBranches(PlanExecutor):
 
     def branch_point(self, agv: int, not_before_s: float) -> tuple[int, Cell, float, int | None] | None:
         """Where ``agv``, under way, can still leave its plan for another: the first node of
-        the plan it reaches at or after ``not_before_s`` by the plan's times (a vehicle is
-        never early at a node, so it is at least that far away), as ``(node index, cell,
+        the plan it reaches at or after ``not_before_s`` by the plan's times less its lead
+        (it is never earlier at a node, so it is at least that far away), as ``(node index, cell,
         planned arrival s, heading on arrival)``; None when it stands or runs behind its plan
         (breakdowns, traffic) or the plan ends before."""
         v = self._vehicles.get(agv)
@@ -97,7 +98,7 @@ class PlanBranches(PlanExecutor):
             return None
         for j in range(max(v.decide, v.at + 1, v.hold if v.standing else 0), len(v.nodes)):
             n = v.nodes[j]
-            if n.t_in >= not_before_s - 1e-9:
+            if n.t_in - v.nodes[j - 1].early_s >= not_before_s - 1e-9:
                 return j, n.cell, n.t_in, self._heading_at(v, j)
         return None
 
@@ -112,6 +113,7 @@ class PlanBranches(PlanExecutor):
         n = v.nodes[j]
         n.t_out = n.t_in
         n.turn_s = n.delay_s = 0.0
+        n.early_s = v.nodes[j - 1].early_s if j else 0.0   # the lead it arrives with
         del v.nodes[j + 1:]
         legs = [(a, min(b, j)) for a, b in v.legs if a < j or (a == j == 0)]
         cut_sumo = v.leg == len(legs) - 1 and v.legs[v.leg][1] > j

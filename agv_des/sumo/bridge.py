@@ -121,7 +121,8 @@ class SumoBridge(PlanBranches):
                  robust: bool = True, turn_s: float = 0.0, delay_prob: float = 0.0,
                  delay_mean_s: float = 0.0, speed_factor: tuple[float, float] | None = None,
                  overtake_after_s: float | None = None, replan_after_s: float | None = None,
-                 plan_step_s: float = 1.0, execution_seed: int = 0) -> None:
+                 plan_step_s: float = 1.0, execution_seed: int = 0,
+                 plan_turn_steps: int = 0, stop_s: float = 0.0) -> None:
         self.step_s = float(step_s)
         self.max_speed = float(max_speed_mps)
         #: the dependency graph is used (``[execution] robust``); off: plans run by time only
@@ -135,6 +136,10 @@ class SumoBridge(PlanBranches):
         #: AGVs standing this late (s) at a node are re-planned (None: never; ExecutionSpec)
         self.replan_after_s = None if replan_after_s is None else float(replan_after_s)
         self.plan_step_s = float(plan_step_s)
+        #: plan steps of a quarter turn, and the braking and start-up (v/2b + v/2a, s) a stop
+        #: costs: the turns' rounding (agv_des.sumo.executor)
+        self.plan_turn_steps = int(plan_turn_steps)
+        self.stop_s = float(stop_s)
         #: AGVs found late enough to re-plan (the world takes them between SUMO steps)
         self.replan_ready: list[int] = []
         self.replans = 0

@@ -13,10 +13,27 @@ graph (the plan-executing half of :class:`agv_des.sumo.bridge.SumoBridge`).
   would be ambiguous otherwise). A leg is given to SUMO (``setRoute``) when the vehicle stands
   at its first node, with an open-ended stop at its last node.
 * The bridge releases every stop itself (``resume``), never SUMO's clock: a standing vehicle
-  leaves at the first SUMO step at which (1) the plan's departure time has come, (2) its turn
-  and delay at the node have elapsed since it came to a standstill, (3) it is not broken down,
-  and (4) with ``robust`` on, the dependency graph (:mod:`agv_des.sumo.execution`) lets it into
-  the next cell.
+  leaves at the first SUMO step at which (1) the plan's departure time has come, less the
+  turns' rounding it may save (below), (2) its turn and delay at the node have elapsed since
+  it came to a standstill, (3) it is not broken down, and (4) with ``robust`` on, the
+  dependency graph (:mod:`agv_des.sumo.execution`) lets it into the next cell.
+* **The turns' rounding** (``robust`` only). The planner counts whole plan steps: a quarter
+  turn ``ceil((turn_s + v/2a + v/2b) / step)`` of them (the rotation plus the braking and the
+  start-up the stop implies), a U-turn twice that, a turn from a standstill at a plan's
+  start the same. The turn itself takes ``turn_s`` per quarter, plus ``v/2a + v/2b`` once
+  for the stop on the way (none at the start, where the AGV stands already). The difference,
+  the turn's *surplus* (0 to a step, more for U-turns and starts), is time the AGV would
+  stand only to keep to the plan's clock; it may leave that much earlier, and it keeps that
+  lead along the rest of the plan (``_Node.early_s``, the surplus of the turns up to the
+  node), so a pass through a node is not stopped for being early by it either. The order of
+  the visits (the dependency graph) still holds it: an AGV ahead of its plan waits for those
+  planned into a cell before it. With plans run by time only (``robust`` off) the plan's
+  clock is the only separation and no turn is cut short. Before (measured by a helper's
+  audit on 2026-12-18), the rounding was standing time: at ``turn_s`` = 1.6 s instead of the
+  shipped 1.575 s (one step more per turn) factory_20 (2 h, seeds 1-3) had a mean lead time
+  8.7 % and a p95 11.5 % longer, and 16 AGVs gave the p95 that 14 gave at 1.575 s; turns at
+  a plan's start (61 % of the routes) stood 1.6 s (a quarter) or 3.3 s (a U-turn) longer
+  than they turned, 1.6 % of the fleet's time.
 * A node the plan passes without waiting is *decided* while the vehicle can still stop there:
   when its front is within ``v^2 / 2b + 2 v step + 5 cm`` of the node. It stops there (a SUMO
   stop is placed at that moment) when it has to turn, is delayed, would be early, or the graph
@@ -35,7 +52,7 @@ graph (the plan-executing half of :class:`agv_des.sumo.bridge.SumoBridge`).
   reservation table, and re-times their graph visits the same way.
 
 Lateness is recorded at every node reached (:attr:`PlanExecutor.lags`: front at the node minus
-the planned arrival).
+the planned arrival, less the lead the turns' rounding gives it there: never negative).
 """
 
 from __future__ import annotations
@@ -78,6 +95,7 @@ class _Node:
     t_out: float         # planned departure (s); t_in where the plan does not wait
     turn_s: float = 0.0  # rotation in place before the move out (s)
     delay_s: float = 0.0  # held there by an execution delay (s)
+    early_s: float = 0.0  # it may leave this much before t_out: the turns' surplus so far
 
 
 @dataclass
@@ -161,7 +179,7 @@ class PlanExecutor:
         nodes = [_Node(c, route[k], float(t_in), float(t_out))
                  for k, (c, t_in, t_out) in enumerate(legs)]
         v.start_heading = v.heading
-        v.heading = self._time_nodes(nodes, legs, v.heading, rng)
+        v.heading = self._time_nodes(nodes, legs, v.heading, rng, standing=True)
         v.nodes = nodes
         v.legs = [(a, b) for a, b, _, _ in segments]
         self.forced_halts += sum(f for _, _, _, f in segments)
@@ -188,16 +206,26 @@ class PlanExecutor:
         return route
 
     def _time_nodes(self, nodes: list[_Node], legs: list[list], h: int | None,
-                    rng: np.random.Generator | None) -> int | None:
+                    rng: np.random.Generator | None, *, standing: bool = False) -> int | None:
         """Give each node of ``nodes`` (one per run of ``legs``) the turn in place before its
-        move out, from heading ``h`` on arrival at the first, and its execution delay drawn
+        move out, from heading ``h`` on arrival at the first, the lead its turns' rounding
+        gives it (module docstring; the first node's ``early_s`` is the lead it has on
+        arrival there, ``standing``: it stands there already) and its execution delay drawn
         from ``rng``; returns the heading at the last."""
+        early = nodes[0].early_s
         for k in range(len(legs) - 1):
             out = heading(legs[k][0], legs[k + 1][0])
-            nodes[k].turn_s = _quarter_turns(h, out) * self.turn_s
+            n = nodes[k]
+            n.turn_s = _quarter_turns(h, out) * self.turn_s
+            if n.turn_s > 0.0 and self.robust:
+                planned = turn_cost(h, out, self.plan_turn_steps) * self.plan_step_s
+                early += max(0.0, planned - n.turn_s
+                             - (0.0 if standing and k == 0 else self.stop_s))
+            n.early_s = early
             h = out
             if self.delay_prob > 0.0 and rng.random() < self.delay_prob:
-                nodes[k].delay_s = float(rng.exponential(self.delay_mean_s))
+                n.delay_s = float(rng.exponential(self.delay_mean_s))
+        nodes[-1].early_s = early
         return h
 
     def accepts(self, plans: list[tuple[int, Sequence[Cell], Sequence[float]]], *,
@@ -257,7 +285,7 @@ class PlanExecutor:
     def _ready(self, v: _Vehicle, now: float) -> bool:
         """May ``v``, standing at its stop ``v.hold``, leave now?"""
         n = v.nodes[v.hold]
-        if (now < n.t_out - 1e-9 or now < v.arrived_s + n.turn_s + n.delay_s - 1e-9
+        if (now < n.t_out - n.early_s - 1e-9 or now < v.arrived_s + n.turn_s + n.delay_s - 1e-9
                 or now < v.broken_until - 1e-9 or self._step <= v.stopped_step):
             return False
         if self.robust and not self.graph.may_enter(v.agv, v.hold + 1):
@@ -298,7 +326,6 @@ class PlanExecutor:
     def _release(self, v: _Vehicle, now: float) -> None:
         """Let ``v`` leave its stop: the next leg first where the stop ends one."""
         j = v.hold
-        n = v.nodes[j]
         t = self._traci
         if v.leg < 0 or j == v.legs[v.leg][1]:
             if v.history > HISTORY_EDGES:
@@ -354,7 +381,7 @@ class PlanExecutor:
             self._progress(v, t)
         while v.at < k:
             v.at += 1
-            self.lags.append(t - v.nodes[v.at].t_in)
+            self.lags.append(t - v.nodes[v.at].t_in + v.nodes[v.at - 1].early_s)
             if self.robust:
                 self.graph.left(v.agv, v.at - 1)
 
@@ -512,7 +539,7 @@ class PlanExecutor:
         since = max(v.progress_s, v.broken_until)
         if v.standing:
             n = v.nodes[v.hold]
-            since = max(since, n.t_out, v.arrived_s + n.turn_s + n.delay_s)
+            since = max(since, n.t_out - n.early_s, v.arrived_s + n.turn_s + n.delay_s)
         return since
 
     def _check_stalls(self, now: float) -> None:
@@ -585,7 +612,7 @@ class PlanExecutor:
         """``v`` comes within stopping distance of node ``j``: stop there, or pass it."""
         n = v.nodes[j]
         stop = (n.t_out > n.t_in + 1e-9 or n.turn_s > 0.0 or n.delay_s > 0.0
-                or now + rem / self.max_speed < n.t_out - 1e-9)
+                or now + rem / self.max_speed < n.t_out - n.early_s - 1e-9)
         if not stop and self.robust and not self.graph.may_enter(v.agv, j + 1):
             stop = True
         if stop:

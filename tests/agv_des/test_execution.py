@@ -4,6 +4,7 @@ breakdowns mid-route, and the contrast with plans executed by their times only."
 from __future__ import annotations
 
 import csv
+import math
 import pathlib
 
 import pytest
@@ -227,6 +228,78 @@ def test_a_route_with_k_turns_takes_k_turn_times_longer(tmp_path):
     bound = stop_s + 3 * s0.sumo.step_s + 1e-9
     assert 0.0 <= base - t0[-1] <= bound
     assert 0.0 <= with_turns - t1[-1] <= bound
+
+
+@pytest.mark.parametrize("robust", [True, False])
+def test_a_turn_takes_its_time_not_its_rounding_to_plan_steps(tmp_path, robust):
+    """``turn_s`` = 2 s: with its stop (v/2a + v/2b = 1.625 s) 3.625 s, three plan steps
+    (4.8 s) in the plan. Executed through the dependency graph the AGV leaves as soon as it
+    has turned and keeps that lead: the two turns cost their physical time over the same
+    route without turns. By the plan's times only, it stands out the whole three steps. At
+    1.575 s (two steps exactly, the shipped value) both agree; before the executor let the
+    rounding go (2026-12-18), 1.6 s made every turn a step longer (a helper's audit)."""
+    cells = [(0, 0), (0, 1)] + [(x, 1) for x in range(1, 9)] + [(8, 0)]
+    turns = 2
+    extra_params = {"execution.robust": str(robust).lower()}
+    s0 = _scenario(tmp_path, **{"fleet.turn_s": 0}, **extra_params)
+    step = s0.plan_step_s
+    f = s0.fleet
+    stop_s = f.speed_mps / (2 * f.decel_mps2) + f.speed_mps / (2 * f.accel_mps2)
+    c0, t0 = _plan(cells, step, 0)
+    base, b0 = _drive(s0, tmp_path / "a", c0, t0)
+    b0.close()
+    s1 = _scenario(tmp_path, **{"fleet.turn_s": 2.0}, **extra_params)
+    assert s1.turn_steps == 3
+    c1, t1 = _plan(cells, step, s1.turn_steps)
+    with_turns, b1 = _drive(s1, tmp_path / "b", c1, t1)
+    b1.close()
+    extra = with_turns - base
+    if robust:   # the turn, its stop, a SUMO step: not the 4.8 s of the plan
+        assert turns * 2.0 <= extra <= turns * (2.0 + stop_s + s1.sumo.step_s) + 1e-9, extra
+        # ahead of the plan's clock: by the turns' rounding (2 x 1.175 s) less the lag of a
+        # route's start and end (v/2a + v/2b; measured 0.6 s ahead)
+        assert with_turns < t1[-1], (with_turns, t1[-1])
+    else:         # never before the plan's time: each turn stands out its three steps
+        assert with_turns >= t1[-1] and extra > turns * s1.turn_steps * step - stop_s, extra
+
+
+@pytest.mark.parametrize("robust", [True, False])
+def test_a_turn_from_a_standstill_at_a_plans_start_takes_its_time(tmp_path, robust):
+    """An AGV that stands (facing east after its first route) and starts its next route
+    with a quarter turn north: it turns in ``turn_s`` and drives off. The planner counts the
+    turn as on the way (the braking and start-up included, two plan steps at 1.575 s); by
+    the graph the AGV does not stand out the difference (1.625 s), by time only it does."""
+    from agv_des.sumo.start import start_sumo
+
+    s = _scenario(tmp_path, **{"fleet.turn_s": 1.575,
+                               "execution.robust": str(robust).lower()})
+    step = s.plan_step_s
+    assert s.turn_steps == 2
+    bridge = start_sumo(s, str(tmp_path / "net"), seed=1)
+    try:
+        bridge.add_agv(1, (6, 1))
+        bridge.drive(1, [(6, 1), (7, 1), (8, 1)], [0.0, step, 2 * step])
+        t = 0.0
+        while not bridge.advance(t := t + 1.0, until_arrival=True):
+            assert t < 60
+        k0 = math.ceil(bridge.time / step) + 1
+        start = k0 * step
+        cells = [(8, 1), (8, 1), (8, 1), (8, 0)]   # two steps of turning, one move
+        times = [start, start + step, start + 2 * step, start + 3 * step]
+        bridge.advance(start)
+        bridge.drive(1, cells, times)
+        while not bridge.advance(t := t + 1.0, until_arrival=True):
+            assert t < 120
+        took = bridge.time - start
+        f = s.fleet
+        accel_s, brake_s = f.speed_mps / (2 * f.accel_mps2), f.speed_mps / (2 * f.decel_mps2)
+        if robust:
+            assert took <= 1.575 + step + accel_s + brake_s + 3 * s.sumo.step_s + 1e-9, took
+        else:
+            assert took >= 3 * step - 1e-9, took
+        assert bridge.collisions == 0
+    finally:
+        bridge.close()
 
 
 def _summary(out):

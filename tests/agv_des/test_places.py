@@ -487,16 +487,18 @@ def test_an_agv_on_its_way_to_park_turns_back_for_a_task(tmp_path, redirect):
 
 @pytest.mark.slow
 def test_no_agv_keeps_two_parking_places_or_queue_cells_for_long(tmp_path):
-    """factory_20 (1 h) with AGVs given tasks on their way to park: an AGV holds two parking
-    places only for the drive from one to the other. An AGV that left its route for a station
-    whose queue cells were full had claimed a place beyond them, parked first and kept that
-    claim (measured before the fix: 630 s here, 24 AGVs holding two places after 7.5 h on
-    warehouse_100)."""
+    """factory_20 (2 h, seed 3) with AGVs given tasks on their way to park: an AGV holds two
+    parking places only for the drive from one to the other. An AGV that left its route for a
+    station whose queue cells were full had claimed a place beyond them, parked first and
+    kept that claim (measured before the fix: 630 s on seed 1, 24 AGVs holding two places
+    after 7.5 h on warehouse_100). Likewise a queue cell claimed for such an AGV that parked
+    first and then got the slot: held 736 s here by an AGV working elsewhere, before the
+    fix (2026-12-18)."""
     from agv_des.sim import World
 
     scenario = load_scenario(pathlib.Path(__file__).resolve().parents[2]
                              / "scenarios" / "factory_20.toml")
-    world = World(scenario, seed=1, hours=1.0, out_dir=str(tmp_path))
+    world = World(scenario, seed=3, hours=2.0, out_dir=str(tmp_path))
     since: dict[tuple[int, tuple[int, int]], float] = {}
     longest = [0.0]
 
@@ -521,7 +523,9 @@ def test_no_agv_keeps_two_parking_places_or_queue_cells_for_long(tmp_path):
         """Queue-cell claims: each is held by its AGV, which stands on the cell or drives to
         it. A turn for a place nearer the front on the way (lines.InLine._line_drive)
         claims the cell before its branch is planned (for at most a plan step) and gives
-        the claim back when no branch is found."""
+        the claim back when no branch is found. (An AGV given a task on its way to park
+        that finds no branch parks first, its claim kept, and drives there from the
+        parking place: state "parking", not looked at here.)"""
         while True:
             yield world.env.timeout(1.0)
             now = world.env.now
@@ -531,7 +535,8 @@ def test_no_agv_keeps_two_parking_places_or_queue_cells_for_long(tmp_path):
                     a = world.agvs[agv - 1]
                     if cell not in [h.cell for h in a.held]:
                         stray.append((now, server.name, cell, agv))
-                    if cell not in (a.cell, world.traffic.cells.get(agv)):
+                    if (cell not in (a.cell, world.traffic.cells.get(agv))
+                            and a.state != "parking"):
                         seen.add((agv, cell))
             for key in list(elsewhere):
                 if key not in seen:
