@@ -7,9 +7,12 @@ start at step ``ceil(t / step_s)``, the first step boundary not in the past.
 Batching: all AGVs whose requests share a start step are planned together, at that step's
 boundary, in battery order (lowest SoC first; urgent AGVs before all others), against the
 reservations of AGVs already under way (Algorithm 1 with the start cells of lower-priority
-AGVs avoided). Waiting for the boundary costs nothing, since no AGV could leave earlier,
-and it makes the priority order mean what the paper says: two AGVs that finish loading a
-few tenths of a second apart are still ranked by battery, not by who asked first.
+AGVs avoided). Waiting for the boundary makes the priority order mean what the paper says:
+two AGVs that finish loading a few tenths of a second apart are still ranked by battery, not
+by who asked first. It is not free: a route waits half a plan step on average before it
+starts (measured by a helper's audit on 2026-12-18: 0.53 s a route on factory_20, 0.55 s on
+warehouse_100, about 1 % of a task's lead time), where a fleet manager's control cycle is
+0.1-0.5 s.
 Idle AGVs are obstacles at their cells (``ReservationTable.park``); an AGV that arrives parks
 at its goal until its next plan.
 
