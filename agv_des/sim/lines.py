@@ -147,8 +147,8 @@ class InLine:
     def _branch_point(self) -> tuple | None:
         """Where the route under way can still be left: the first node it reaches
         :data:`BRANCH_LEAD_STEPS` plan steps from now
-        (:meth:`agv_des.sumo.bridge.SumoBridge.branch_point`); None when it stands, runs late
-        or is about to arrive."""
+        (:meth:`agv_des.sumo.bridge.SumoBridge.branch_point`); None when it runs late, is
+        broken down, or arrives before that."""
         w = self.world
         return w.mover.branch_point(self.idx, self.env.now + BRANCH_LEAD_STEPS * w.traffic.step_s)
 
@@ -177,7 +177,7 @@ class InLine:
         route = yield from self._plan_to(spot, travel)
         self._set_off(route, travel)
         goal = route.cells[-1]
-        look = False   # read the line again at once (it may have moved during a branch)
+        look = True    # read the line at once: it may have moved while a route was planned
         failed = None  # when a branch was last not found: not tried again in that instant
         while True:
             if not look:

@@ -44,9 +44,12 @@ Plans are added while others execute: prioritized planning plans a new route aga
 reservations of AGVs under way, so its visits slot in by planned time between theirs. A
 visit whose AGV has already been allowed in (``granted``: it is in the cell or committed to
 the move, too close to stop) is never overtaken: a new visit of that cell goes after it.
-That can only differ from the planned-time order when a new visit would be planned into a
-cell that an AGV is already entering, which the reservation table's window forbids; the
-count of such inversions is kept (:attr:`Dependencies.inversions`) and is 0 in every test.
+That differs from the planned-time order when a new visit is planned into a cell that an AGV
+is already entering. The reservation table's window forbids that for AGVs on their plans'
+times, but an AGV may run ahead of them by its turns' rounding (:mod:`agv_des.sumo.executor`)
+and be let in before its reserved time; the count of such inversions is kept
+(:attr:`Dependencies.inversions`), and a batch of plans that would make one is checked in
+full (:meth:`Dependencies.would_accept`).
 
 Pure bookkeeping: no SUMO, no SimPy. :class:`agv_des.sumo.bridge.SumoBridge` asks
 :meth:`Dependencies.may_enter` before it lets an AGV leave a node, and reports progress
@@ -328,11 +331,14 @@ class Dependencies:
         by ``retimes`` (AGV -> ``t_in`` of :meth:`retime`)?
         Nothing is changed.
 
-        With ``trust_order`` (plans made against reservations of these very planned times)
-        and every queue in planned-time order, the module docstring's argument answers yes
-        without a look; otherwise the events the new plans reach are checked."""
-        if trust_order and not self._unordered and not retimes:
-            return True
+        With ``trust_order`` (plans made against reservations of these very planned times),
+        every queue in planned-time order and none put out of it by the new plans, the
+        module docstring's argument answers yes without a look; otherwise the events the
+        new plans reach are checked. (A new plan is put out of order where an AGV running
+        ahead of its plan, by the turns' rounding of :mod:`agv_des.sumo.executor`, has
+        already been let into a cell the plan passes before it: measured, such a first
+        inversion taken on trust closed a cycle, and factory_20 with ``turn_s`` = 2 s and
+        no overtaking or re-planning stopped by the watchdog after 1.7 h.)"""
         trial = Dependencies.__new__(Dependencies)
         trial._unordered = set()
         trial._queues = dict(self._queues)   # copied on write, per cell (_writable)
@@ -351,6 +357,8 @@ class Dependencies:
             else:
                 trial.plan(agv, cells, t_in)
                 starts += [(agv, k) for k in range(1, len(cells) + 1)]
+        if trust_order and not self._unordered and not retimes and not trial.inversions:
+            return True
         for agv, t_in in (retimes or {}).items():
             trial._mine[agv] = list(trial._mine.get(agv, []))
             starts += [(agv, k) for k, _, _ in trial._retime(agv, t_in)[1]]

@@ -302,6 +302,25 @@ def test_a_turn_from_a_standstill_at_a_plans_start_takes_its_time(tmp_path, robu
         bridge.close()
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("turn_s, seed", [("2", 2), ("1.7", 1)])
+def test_an_agv_ahead_of_its_plan_never_closes_a_cycle_in_the_graph(tmp_path, turn_s, seed):
+    """factory_20, 2 h, turning slower than two plan steps (a lead of up to 1.5 s a turn),
+    no overtaking and no re-planning to clear a jam: an AGV ahead of its plan can be let
+    into a cell that a new plan passes before it (an inversion), and such a batch is
+    checked in full. Taken on trust, the first inversion closed a cycle and the watchdog
+    ended the runs: at 1.5 h with 161 delivered (2 s, seed 2) and at 1.73 h with 216 (1.7 s,
+    seed 1), where they deliver 388 and 385 (found by a helper's review, 2026-12-18)."""
+    from agv_des import load_scenario, run_shift
+
+    s = load_scenario(ROOT / "scenarios" / "factory_20.toml").with_overrides(params={
+        "fleet.turn_s": turn_s, "execution.overtake": "false", "execution.replan": "false"})
+    log = run_shift(s, seed=seed, hours=2.0, out_dir=str(tmp_path))
+    assert log.complete, log.reason
+    assert sum(1 for t in log.tasks if t.delivered_s is not None) >= 380
+    assert log.collisions == 0
+
+
 def _summary(out):
     return next(csv.DictReader(open(out / "shift_summary.csv")))
 
