@@ -177,7 +177,11 @@ class InLine:
         route = yield from self._plan_to(spot, travel)
         self._set_off(route, travel)
         goal = route.cells[-1]
-        look = True    # read the line at once: it may have moved while a route was planned
+        # read again only when the line moves (reading it at once after the route is planned
+        # would catch a grant made while it was planned, 3 of 621 drives in a review, but
+        # a branch asked for in the instant its route was committed made two AGVs share a
+        # start cell in the planner's view on factory_20: left for a closer look)
+        look = False
         failed = None  # when a branch was last not found: not tried again in that instant
         while True:
             if not look:

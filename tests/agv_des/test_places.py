@@ -587,3 +587,24 @@ def test_a_loaded_agv_sent_to_wait_turns_for_the_drop_once_its_slot_is_granted(t
     assert visit.arrived_s - visit.slot_s < 25.0
     (vehicle,) = [v for v in log.vehicles if v.agv == second.agv]
     assert vehicle.distance_m < 56.0
+
+
+@pytest.mark.slow
+def test_a_busy_floor_with_line_drives_runs_its_shift_whole(tmp_path):
+    """factory_20 with 12 AGVs, charging contacts at every station, seed 2, 5 h: a busy
+    floor with many line drives. A line drive that asked for a branch in the instant its
+    own route was committed (reading the line at once, tried in a review on 2026-12-18) made
+    two AGVs share a start cell in the planner's view, and the run ended at 4.88 h with an
+    internal error."""
+    from agv_des.sim import World
+
+    scenario = load_scenario(pathlib.Path(__file__).resolve().parents[2]
+                             / "scenarios" / "factory_20.toml").with_overrides(params={
+        "fleet.count": "12", **{f"stations.S{i:02d}.charge_kw": "0.6" for i in range(1, 11)}})
+    world = World(scenario, seed=2, hours=5.0, out_dir=str(tmp_path))
+    try:
+        log = world.run()
+    finally:
+        world.close()
+    assert log.complete, log.reason
+    assert log.collisions == 0
