@@ -152,11 +152,16 @@ class Scenario:
         """Planner steps a quarter turn costs: ``ceil((turn_s + v / 2a + v / 2b) / step)``,
         the rotation plus the braking to a halt and the acceleration after it that the
         stop at the turn cell implies (0 when ``fleet.turn_s`` is 0: omnidirectional)."""
-        f = self.fleet
-        if f.turn_s <= 0.0:
+        if self.fleet.turn_s <= 0.0:
             return 0
-        stop_s = f.speed_mps / (2 * f.decel_mps2) + f.speed_mps / (2 * f.accel_mps2)
-        return math.ceil((f.turn_s + stop_s) / self.step_s - 1e-9)
+        return math.ceil((self.fleet.turn_s + self.stop_s) / self.step_s - 1e-9)
+
+    @property
+    def stop_s(self) -> float:
+        """What a stop on the way costs beyond driving through: braking to a halt and
+        starting again, ``v / 2b + v / 2a`` seconds."""
+        f = self.fleet
+        return f.speed_mps / (2 * f.decel_mps2) + f.speed_mps / (2 * f.accel_mps2)
 
     @property
     def start_cells(self) -> tuple[Cell, ...]:

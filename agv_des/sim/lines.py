@@ -107,9 +107,15 @@ class InLine:
             spot = t.overflow
         else:
             self._drop_overflow(t)
-            if spot in server.queue and not any(h.cell == spot for h in self.held):
-                self.held.append(_Hold(spot, lambda c=spot: server.release_queue(c, self.idx)))
+            if spot in server.queue:
+                self._hold_queue(server, spot)
         return spot
+
+    def _hold_queue(self, server, cell: Cell) -> None:
+        """Hold ``server``'s queue cell ``cell`` (claimed) until the route away from it is
+        committed."""
+        if not any(h.cell == cell for h in self.held):
+            self.held.append(_Hold(cell, lambda: server.release_queue(cell, self.idx)))
 
     def _drop_overflow(self, t, at: Cell | None = None) -> None:
         """Give up the parking place ``t`` waits for beyond the queue cells unless the AGV
@@ -229,8 +235,7 @@ class InLine:
             return False
         claimed = server.queue_holder.get(cell) is None
         server.take_queue(cell, self.idx)
-        if not any(h.cell == cell for h in self.held):
-            self.held.append(_Hold(cell, lambda c=cell: server.release_queue(c, self.idx)))
+        self._hold_queue(server, cell)
         return claimed
 
     def _waiting_here(self, server) -> bool:

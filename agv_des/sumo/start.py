@@ -60,4 +60,4 @@ def start_sumo(scenario, out_dir: str, *, gui: bool = False, seed: int = 0,
                       replan_after_s=(ex.replan_after_s if ex.replan and ex.robust else None),
                       plan_step_s=scenario.plan_step_s,
                       execution_seed=seed, plan_turn_steps=scenario.turn_steps,
-                      stop_s=f.speed_mps / (2 * f.accel_mps2) + f.speed_mps / (2 * f.decel_mps2))
+                      stop_s=scenario.stop_s)
