@@ -13,8 +13,8 @@ Definitions (units are in the column names; ``reports/README.md`` lists every co
   end are not judged. ``on_time_pct`` = on time / judged, over the tasks delivered (or, if
   open, due) after the warm-up;
 * ``utilisation_pct`` of an AGV = share of the shift it has a task, from assignment to the end
-  of unloading (waits for traffic and stations on the way included); the summary's is the
-  fleet mean;
+  of unloading (waits for traffic and stations on the way included; a task kept for it while
+  it carries another overlaps that one, counted once); the summary's is the fleet mean;
 * the state categories of ``vehicles.csv`` are those of :mod:`reports.states`; the summary's
   ``<category>_pct`` are fleet shares (all AGVs' seconds / (fleet x shift));
 * ``min_soc_pct`` is the smallest SoC sampled on any AGV.
@@ -115,9 +115,11 @@ def state_seconds(log: RunLog) -> dict[int, dict[str, float]]:
 
 
 def _busy_seconds(log: RunLog) -> dict[int, float]:
-    """Seconds each AGV had a task (assignment to delivery, or to its last timestamp)."""
+    """Seconds each AGV had a task (assignment to delivery, or to its last timestamp). A
+    task kept for an AGV that finishes another first (the dispatcher's look-ahead) is
+    assigned before that one is delivered: the time they overlap counts once."""
     end = log.shift_hours * 3600.0
-    out: dict[int, float] = {}
+    spans: dict[int, list[tuple[float, float]]] = {}
     for t in log.tasks:
         if t.agv is None or t.assigned_s is None:
             continue
@@ -126,7 +128,16 @@ def _busy_seconds(log: RunLog) -> dict[int, float]:
             stop = end if not t.failed else max(
                 x for x in (t.assigned_s, t.arrived_pickup_s, t.picked_s, t.arrived_drop_s)
                 if x is not None)
-        out[t.agv] = out.get(t.agv, 0.0) + max(min(stop, end) - t.assigned_s, 0.0)
+        spans.setdefault(t.agv, []).append((t.assigned_s, min(stop, end)))
+    out: dict[int, float] = {}
+    for agv, each in spans.items():
+        total, reach = 0.0, -math.inf
+        for a, b in sorted(each):
+            a = max(a, reach)
+            if b > a:
+                total += b - a
+                reach = b
+        out[agv] = total
     return out
 
 

@@ -223,15 +223,20 @@ def _plain(obj: object) -> object:
     return obj
 
 
-def _hashed(spec, *later: str) -> object:
+def _hashed(spec, *later: str, defaults: Mapping[str, object] | None = None) -> object:
     """``spec``'s hashed values without the keys in ``later`` while they are unset (``None``,
-    0, empty): keys added after the hash existed, so scenarios that do not use them keep the
-    hashes they had before (``shift.start`` names the clock times of the report's files;
-    ``shift.breaks_h``, ``policy.idle_charge_below_pct``, ``chargers.<name>.dock_s``,
-    ``swap_s`` and ``spares``, and ``stations.<name>.charge_kw`` change the runs)."""
+    0, empty), nor those of ``defaults`` while they have that value: keys added after the
+    hash existed, so scenarios that do not use them keep the hashes they had before
+    (``shift.start`` names the clock times of the report's files; ``shift.breaks_h``,
+    ``policy.idle_charge_below_pct`` and ``look_ahead``, ``chargers.<name>.dock_s``,
+    ``swap_s`` and ``spares``, and ``stations.<name>.charge_kw`` change the runs; the
+    package's version tells runs of one scenario by different code apart)."""
     doc = _plain(spec)
     for key in later:
         if not doc.get(key):  # type: ignore[union-attr]
+            doc.pop(key, None)  # type: ignore[union-attr]
+    for key, value in (defaults or {}).items():
+        if doc.get(key) == value:  # type: ignore[union-attr]
             doc.pop(key, None)  # type: ignore[union-attr]
     return doc
 
@@ -249,7 +254,7 @@ def _content_hash(s: Scenario) -> str:
         "fleet": _plain(s.fleet),
         "tasks": [[k, _plain(getattr(s.tasks, k))] for k in
                   ("load_s", "unload_s", "flows", "due_s", "schedule")],
-        "policy": _hashed(s.policy, "idle_charge_below_pct"), "planner": _plain(s.planner),
+        "policy": _hashed(s.policy, "idle_charge_below_pct", defaults={"look_ahead": True}), "planner": _plain(s.planner),
         "shift": _hashed(s.shift, "start", "breaks_h"),
         "sumo": {"step_s": s.sumo.step_s}, "breakdowns": _plain(s.breakdowns),
         "execution": _plain(s.execution),

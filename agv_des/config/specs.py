@@ -375,7 +375,10 @@ class PolicySpec(_Spec):
     (openTCS's dispensable parking orders; :mod:`agv_des.sim.agv`); ``false``: it parks
     first. ``idle_charge_below_pct`` (0: off): an AGV without work below this SoC charges
     at a free point instead of parking, free for work all the while (opportunity charging,
-    openTCS's "recharge idle vehicles"; :mod:`agv_des.sim.charging`).
+    openTCS's "recharge idle vehicles"; :mod:`agv_des.sim.charging`). ``look_ahead``: a
+    task a free AGV would take is kept instead for an AGV finishing its own task that gets
+    to the pickup sooner (it loads on the slot it unloads on when the task starts there;
+    :mod:`agv_des.sim.dispatch`, *Look-ahead*); ``false``: free AGVs only.
     """
 
     dispatch: str = _f(_Choice(DISPATCH_RULES), "nearest")
@@ -385,6 +388,7 @@ class PolicySpec(_Spec):
     idle_charge_below_pct: float = _f(_Num(0, 100, unit="%"), 0.0)
     park: str = _f(_Choice(PARK_RULES), "nearest")
     redirect_parking: bool = _f(_Bool(), True)
+    look_ahead: bool = _f(_Bool(), True)
     rescue_min: float = _f(_Num(0, 1440, lo_open=True, unit="min"), 30.0)
     urgent_agvs: tuple[int, ...] = _f(_AgvNumbers(), ())
 

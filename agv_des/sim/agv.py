@@ -106,6 +106,8 @@ class Agv(InLine, Charging):
         self.breakdowns = 0
         self.movable = False
         self.ticket = None
+        self.free_at: tuple[Cell, float] | None = None   # on its last leg: where, when free
+        self.promised: TaskRecord | None = None   # the task kept for it (look-ahead)
         self.process = self.env.process(self.run())
 
     # -- bookkeeping ----------------------------------------------------------------------
@@ -159,6 +161,9 @@ class Agv(InLine, Charging):
     def run(self) -> Generator:
         w = self.world
         while True:
+            if self.promised is not None and (self.battery.flat or self.broken_pending or
+                                              self.needs_charge()):
+                w.dispatcher.give_back(self)   # it cannot go on at once to the kept task
             if self.battery.flat:
                 yield from self.strand()
                 continue
@@ -305,6 +310,7 @@ class Agv(InLine, Charging):
         Today a pack found flat while the AGV drives is noticed at the end of that leg.
         """
         w = self.world
+        w.dispatcher.give_back(self)
         state = self.state
         self.set_state("stranded")
         rescue_s = w.policy.rescue_min * 60.0
@@ -319,6 +325,7 @@ class Agv(InLine, Charging):
     def fail(self) -> None:
         """A breakdown happens now (see the module docstring for when it takes effect)."""
         self.broken_pending = True
+        self.world.dispatcher.give_back(self)   # a task kept for it goes to another
         if self.wake is not None and not self.wake.triggered and (
                 self.movable or self.state == "idle_charging"):  # idle: at once
             self.world.dispatcher.withdraw(self)
@@ -399,6 +406,7 @@ class Agv(InLine, Charging):
                                                      "unloading", "unload")
         self.loaded = False
         task.delivered_s = self.env.now
+        w.dispatcher.not_finishing(self)   # (it may go to charge next: no task kept from now)
         self.tasks_done += 1
         self.task = None
         yield from self._checkpoint(task)
@@ -414,6 +422,8 @@ class Agv(InLine, Charging):
         arrived = self.env.now
         yield from self._checkpoint(task)
         self.set_state(work)
+        if kind == "unload":
+            self._finishing(station, self.cell, 0.0)
         contact_w = w.contacts.get(station)
         if contact_w:   # charging contacts: it charges while it works (agv_des.sim.charging)
             self.start_contact(station, contact_w)
@@ -422,6 +432,23 @@ class Agv(InLine, Charging):
             self.end_charging(self.env.now)
         w.note_progress()
         return arrived
+
+    def _granted(self, server, t, travel: str) -> None:
+        """``t``'s slot is granted (the drive onto it follows): on the way to the drop, the
+        dispatcher may keep a task for the AGV from now (:mod:`agv_des.sim.dispatch`,
+        *Look-ahead*)."""
+        if travel == "to_drop":
+            self._finishing(server.name, t.cell, self.world.distance_m(self.cell, t.cell))
+
+    def _finishing(self, station: str, cell: Cell, metres: float) -> None:
+        """It expects to be free at ``cell`` (``station``'s slot) once it has driven
+        ``metres`` there at top speed and unloaded (the station's mean time)."""
+        w = self.world
+        if not w.dispatcher.look_ahead:
+            return
+        self.free_at = (cell, self.env.now + metres / w.fleet.speed_mps
+                        + w.handling.mean(station, "unload"))
+        w.dispatcher.finishing_from(self)
 
     def go(self, goal: Cell, state: str) -> Generator:
         """Drive to ``goal`` along a planned route; frees what was held for the cell it leaves

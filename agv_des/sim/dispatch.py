@@ -13,8 +13,34 @@ breakdown goes first among its priority. Two moments assign work:
   - ``battery``: the AGV with the most charge (spreads the wear, keeps low AGVs charging);
 
   ties go to the lower AGV number;
-* an AGV becomes free: it takes the first open task (in that order) it can afford; if
-  there are open tasks but it can afford none, it goes to charge.
+* an AGV becomes free: it takes the task kept for it (below), else the first open task (in
+  that order) it can afford; if there are open tasks but it can afford none, it goes to
+  charge; if there are none, it may take a task kept for another (below).
+
+Look-ahead (``policy.look_ahead``, on by default). The rule above chooses among free AGVs
+only, so a task from a station where an AGV is unloading went to a parked AGV a minute away
+while the one at the station drove off to park seconds later. A fleet manager sees the
+vehicle about to be free. Here an AGV on its last leg (loaded, its drop's slot granted, or
+unloading) is *finishing*: it expects to be free at the slot once it has driven there at
+top speed and unloaded (the station's mean time). When the rule has picked a free AGV for a
+task, a finishing AGV that can be at the pickup sooner (its time to be free plus its path
+from the slot, over the top speed, against the free AGV's path over the top speed) and can
+afford the task after its own (staying above ``charge_below_pct``, so it will not go to
+charge first) gets the task *kept* for it instead, the soonest of them, one task an AGV.
+A task from the station it unloads at is loaded on the same slot without moving (the visit
+ends and the next starts: :meth:`agv_des.sim.places.Server.stay`). The task counts as
+assigned when it is kept, so ``approach_s`` includes the rest of that AGV's task. A kept
+task goes back to the open ones, in its place by age, when its AGV breaks down, runs flat
+or must charge after all; and an AGV that becomes free with no open task takes a task kept
+for another whose pickup it reaches sooner (that one may then be kept another).
+
+A task is kept only when some free AGV could take it. With none free (a saturated floor)
+the first AGV to be free takes the oldest task, as before. The first build kept tasks then
+too, for whichever finishing AGV came first, a choice made a leg earlier than the old rule
+makes it and with fewer AGVs to choose from: on factory_20 with 12 AGVs (8 h, seeds 0-2)
+the lead time's p95 rose from 631 to 703 s with it; as built, it falls from 646 to 590 s
+(the mean from 271 to 246 s; 14 AGVs: p95 276 -> 257 s; 16: 240 -> 221 s; the README has
+the table, 2026-12-18).
 
 The AGV carrying a task of priority > 0 is planned ahead of the battery order, the most
 urgent first (:meth:`agv_des.sim.world.World.is_urgent`, Section 4.2).
@@ -64,7 +90,7 @@ from agv_des.sim.services import DispatchedAgv as Agv
 from agv_des.sim.services import DispatchServices
 from reports.log import TaskRecord
 
-__all__ = ["Dispatcher", "RULES", "affordable"]
+__all__ = ["Dispatcher", "RULES", "affordable", "soonest"]
 
 
 class Dispatcher:
@@ -77,6 +103,9 @@ class Dispatcher:
         self._urgent_open = 0   # open tasks of priority > 0 (none: the queue is in order)
         self.idle: list[Agv] = []
         self.parking: list[Agv] = []   # on their way to a parking place, open to a task
+        self.look_ahead = bool(getattr(world.policy, "look_ahead", False))
+        self.finishing: list[Agv] = []   # loaded, on their last leg: ``free_at`` known
+        self.kept: list[Agv] = []   # those a task is kept for (``promised``), in that order
 
     def add_task(self, task: TaskRecord, assign: bool = True) -> None:
         """Queue ``task``; ``assign=False``: more tasks of this instant follow, and work is
@@ -105,26 +134,107 @@ class Dispatcher:
 
     def agv_idle(self, agv: Agv) -> None:
         self.idle.append(agv)
-        self._assign()
+        self._offer_kept(agv)
 
     def agv_parking(self, agv: Agv) -> None:
         """``agv`` drives to a parking place and may be given a task on the way."""
         self.parking.append(agv)
+        self._offer_kept(agv)
+
+    def _offer_kept(self, agv: Agv) -> None:
+        """``agv`` is free for work: work is assigned as usual; when it is still free and no
+        task is open, it takes a task kept for another that it reaches sooner."""
         self._assign()
+        if not self.open and self.kept and agv in self._free():
+            task = self._take_back(agv)
+            if task is not None:
+                self._wake(agv, task)
+
+    def _take_back(self, agv: Agv) -> TaskRecord | None:
+        """The first task kept for another AGV whose pickup ``agv``, free now, reaches
+        sooner than that AGV will (*Look-ahead*); that AGV may be kept another task. None
+        when there is no such task."""
+        if not self.kept:
+            return None
+        w = self.world
+        cell, extra = agv.dispatch_cell()
+        for other in self.kept:
+            task = other.promised
+            metres = min(w.distance_m(cell, w.stations[p]) for p in w.pickup_options(task))
+            soon = soonest([other], task)   # (None: it could not afford it any more)
+            if soon is not None and soon[1] <= (metres + extra) / w.fleet.speed_mps:
+                continue
+            if not w.affordable(task, [agv]):
+                continue
+            self._unkeep(other)
+            self.finishing.append(other)
+            task.agv = None
+            return task
+        return None
 
     def task_for(self, agv: Agv) -> TaskRecord | str | None:
-        """The first open task (by priority, then age) ``agv`` can afford, ``"charge"`` if it
-        can afford none."""
+        """The task kept for ``agv`` (*Look-ahead*), else the first open task (by priority,
+        then age) it can afford, ``"charge"`` if it can afford none."""
+        self.not_finishing(agv)
+        kept = agv.promised
+        if kept is not None:
+            self._unkeep(agv)
+            if agv.can_afford(kept):
+                return kept
+            self._reopen(kept)   # (its estimate was too low: someone else takes it)
+            self._assign()
         for task in self.in_order():
             if agv.can_afford(task):
                 self._take(task)
                 return task
-        return "charge" if self.open and agv.soc < self.world.policy.resume_above_pct else None
+        if self.open:
+            return "charge" if agv.soc < self.world.policy.resume_above_pct else None
+        task = self._take_back(agv)
+        if task is not None:
+            task.assigned_s = self.world.env.now
+        return task
+
+    def _unkeep(self, agv: Agv) -> None:
+        agv.promised = None
+        self.kept.remove(agv)
 
     def requeue(self, task: TaskRecord) -> None:
         """A task given back (its AGV broke down before loading): first in line again."""
         self.open.appendleft(task)
         self._urgent_open += task.priority > 0
+        self._assign()
+
+    def _reopen(self, task: TaskRecord) -> None:
+        """Put a task kept for an AGV back among the open ones, in the order of arrival."""
+        task.assigned_s = None
+        task.agv = None
+        i = next((i for i, t in enumerate(self.open) if t.created_s > task.created_s),
+                 len(self.open))
+        self.open.insert(i, task)
+        self._urgent_open += task.priority > 0
+
+    def finishing_from(self, agv: Agv) -> None:
+        """``agv`` is on its last leg: it expects to be free at ``agv.free_at`` (*Look-ahead*)."""
+        if not self.look_ahead or agv.promised is not None:
+            return
+        if agv not in self.finishing:
+            self.finishing.append(agv)
+        if self.open:
+            self._assign()
+
+    def not_finishing(self, agv: Agv) -> None:
+        if agv in self.finishing:
+            self.finishing.remove(agv)
+
+    def give_back(self, agv: Agv) -> None:
+        """``agv`` cannot take the task kept for it (it broke down, must charge, ran flat):
+        the task is open again for anyone."""
+        self.not_finishing(agv)
+        kept = agv.promised
+        if kept is None:
+            return
+        self._unkeep(agv)
+        self._reopen(kept)
         self._assign()
 
     def withdraw(self, agv: Agv) -> None:
@@ -143,14 +253,20 @@ class Dispatcher:
         free = self._free()
         if not free:
             return
+        ahead = self.finishing
         for task in self.in_order():
             able = self.world.affordable(task, free)
             if not able:
                 continue
-            agv = self._choose(able)
+            pick = self._choose(able)
+            if ahead:   # an AGV about to finish may get there sooner (*Look-ahead*)
+                soon = soonest(ahead, task)
+                if soon is not None and soon[1] < pick[1] / self.world.fleet.speed_mps:
+                    self._keep(task, soon[0])
+                    continue
             self._take(task)
-            self._wake(agv, task)
-            free.remove(agv)
+            self._wake(pick[0], task)
+            free.remove(pick[0])
             if not free:
                 return
         if not self.idle:
@@ -163,13 +279,23 @@ class Dispatcher:
                         and agv.charging is None:  # (one charging already charges on)
                     self._wake(agv, "charge")
 
-    def _choose(self, able: list[tuple[Agv, float]]) -> Agv:
-        """``able``: the AGVs that can afford the task, each with its metres to the pickup."""
+    def _choose(self, able: list[tuple[Agv, float]]) -> tuple[Agv, float]:
+        """``able``: the AGVs that can afford the task, each with its metres to the pickup;
+        the rule's choice, with its metres."""
         if self.rule == "nearest":
-            return min(able, key=lambda ad: (ad[1], ad[0].idx))[0]
+            return min(able, key=lambda ad: (ad[1], ad[0].idx))
         if self.rule == "fcfs":
-            return min(able, key=lambda ad: (ad[0].idle_since, ad[0].idx))[0]
-        return min(able, key=lambda ad: (-ad[0].soc, ad[0].idx))[0]
+            return min(able, key=lambda ad: (ad[0].idle_since, ad[0].idx))
+        return min(able, key=lambda ad: (-ad[0].soc, ad[0].idx))
+
+    def _keep(self, task: TaskRecord, agv: Agv) -> None:
+        """Keep ``task`` for ``agv``, which finishes its own first (*Look-ahead*)."""
+        self._take(task)
+        self.finishing.remove(agv)
+        agv.promised = task
+        self.kept.append(agv)
+        task.assigned_s = self.world.env.now
+        task.agv = agv.idx
 
     def _wake(self, agv: Agv, what: TaskRecord | str) -> None:
         if isinstance(what, TaskRecord):
@@ -204,6 +330,34 @@ def _task_pct(w, task: TaskRecord, to_pickup_m: dict, capacity_wh):
             pct = 100.0 * wh / capacity_wh
             worst = pct if worst is None else np.maximum(worst, pct)
     return worst
+
+
+def soonest(agvs: list, task: TaskRecord) -> tuple[object, float] | None:
+    """Of ``agvs``, each finishing its task (``free_at``: the cell and the time it expects to
+    be free there), the one that can reach ``task``'s pickup soonest, with the seconds from
+    now until it is there; None when none of them can afford it after its own task and stay
+    above ``charge_below_pct`` (it would go to charge first). Ties go to the lower number."""
+    w = agvs[0].world
+    now = w.env.now
+    fleet = w.fleet
+    options = w.pickup_options(task)
+    best = None
+    for a in agvs:
+        cell, t_free = a.free_at
+        wait = max(t_free - now, 0.0)
+        to_p = {p: w.distance_m(cell, w.stations[p]) for p in options}
+        eta = wait + min(to_p.values()) / fleet.speed_mps
+        if best is not None and (eta, a.idx) >= (best[1], best[0].idx):
+            continue
+        a.book_now()
+        cap = a.battery.capacity_wh
+        left_m = w.distance_m(a.cell, cell)   # (from where it set off: an upper bound)
+        soc = a.soc - 100.0 * (left_m * fleet.wh_per_m_loaded + fleet.idle_w * wait / 3600.0) / cap
+        if soc < w.policy.charge_below_pct or \
+                soc - _task_pct(w, task, to_p, cap) < w.policy.reserve_pct:
+            continue
+        best = (a, eta)
+    return best
 
 
 def affordable(agvs: list, task: TaskRecord) -> list[tuple[object, float]]:

@@ -51,7 +51,8 @@ class _Hold:
 class InLine:
     """Waiting in servers' lines (module docstring); a mixin on the AGV's state (``world``,
     ``idx``, ``cell``, ``held``, ``arrival``, ``ticket``) and its driving (``_plan_to``,
-    ``_set_off``, ``_arrived``, ``_leave``, ``_note_route``, ``_standby``, ``set_state``)."""
+    ``_set_off``, ``_arrived``, ``_leave``, ``_note_route``, ``_standby``, ``set_state``, and
+    ``_granted``, told when a slot is granted)."""
 
     def _enter(self, server, travel: str, queue_state: str, away_state: str,
                under_way=None) -> Generator:
@@ -61,7 +62,11 @@ class InLine:
         A charger's queue cell is waiting for the charger, as beyond it: both states are
         ``waiting_charger``, which ``charging_events.csv`` counts. ``under_way``: the route
         to a parking place it is driving (:meth:`_branch`)."""
-        t = server.join(self.idx)
+        t = server.stay(self.idx, self.cell) if under_way is None else None
+        if t is not None:   # served here again on the slot it holds: its hold is the new visit's
+            self.held = [h for h in self.held if h.cell != self.cell]
+        else:
+            t = server.join(self.idx)
         self.ticket = t
         try:
             if under_way is not None:
@@ -79,6 +84,7 @@ class InLine:
                 self.set_state(queue_state if spot in server.queue else away_state)
                 yield from self._standby(server.changed(t), self.state)
             self._hold_slot(server, t)
+            self._granted(server, t, travel)
             self._drop_overflow(t)
             yield from self.go(t.cell, travel)
             server.arrived(t)
@@ -183,11 +189,9 @@ class InLine:
         route = yield from self._plan_to(spot, travel)
         self._set_off(route, travel)
         goal = route.cells[-1]
-        # read again only when the line moves (reading it at once after the route is planned
-        # would catch a grant made while it was planned, 3 of 621 drives in a review, but
-        # a branch asked for in the instant its route was committed made two AGVs share a
-        # start cell in the planner's view on factory_20: left for a closer look)
-        look = False
+        # read the line at once (a grant made while the route was planned: 3 of 621 drives
+        # in a review), then whenever it moves
+        look = True
         failed = None  # when a branch was last not found: not tried again in that instant
         while True:
             if not look:

@@ -163,6 +163,20 @@ class Server:
         self.line.append(t)
         return t
 
+    def stay(self, agv: int, cell: Cell) -> Ticket | None:
+        """``agv`` stands on ``cell``, a slot it holds from its last visit, and is served
+        here again (it unloaded at a station and loads there): that visit ends now and the
+        next starts on the same slot, granted now, ahead of the line, since it never left.
+        None when it holds no slot at ``cell``. Before, it joined the line behind its own
+        visit, drove to a queue cell to release the slot, and drove back."""
+        for i, h in enumerate(self.holder):
+            if h is not None and h.agv == agv and self.slots[i] == cell:
+                self._log_visit(h)
+                t = Ticket(self, agv, self.env.now, slot=i, slot_s=self.env.now)
+                self.holder[i] = t
+                return t
+        return None
+
     def _grant(self, t: Ticket) -> bool:
         for i, h in enumerate(self.holder):
             if h is None:
@@ -170,6 +184,12 @@ class Server:
                 t.slot, t.slot_s = i, self.env.now
                 return True
         return False
+
+    def _log_visit(self, t: Ticket) -> None:
+        if self._log is not None:
+            self._log.append(StationVisit(
+                station=self.name, kind=self.kind, agv=t.agv, joined_s=t.joined_s,
+                slot_s=t.slot_s, arrived_s=t.arrived_s, left_s=self.env.now))
 
     def arrived(self, t: Ticket) -> None:
         t.arrived_s = self.env.now
@@ -180,10 +200,7 @@ class Server:
             raise RuntimeError(f"{self.kind} {self.name}: release by AGV {t.agv}, which holds "
                                f"no slot")
         self.holder[t.slot] = None
-        if self._log is not None:
-            self._log.append(StationVisit(
-                station=self.name, kind=self.kind, agv=t.agv, joined_s=t.joined_s,
-                slot_s=t.slot_s, arrived_s=t.arrived_s, left_s=self.env.now))
+        self._log_visit(t)
         if self.line and self._grant(self.line[0]):
             self.line.pop(0)
         self._notify()

@@ -30,6 +30,8 @@ class DispatchedAgv(Protocol):
     offer: simpy.Event | None    # on its way to a parking place, open to a task
     state: str
     charging: Any                # its charging session, or None
+    free_at: tuple[Cell, float] | None   # on its last leg: where and when it expects to be free
+    promised: TaskRecord | None  # the task kept for it (the dispatcher's look-ahead)
 
     def book_now(self) -> None: ...
 
@@ -53,6 +55,14 @@ class TaskSource(Protocol):
     def withdraw(self, agv: Any) -> None: ...
 
     def requeue(self, task: TaskRecord) -> None: ...
+
+    look_ahead: bool
+
+    def finishing_from(self, agv: Any) -> None: ...
+
+    def not_finishing(self, agv: Any) -> None: ...
+
+    def give_back(self, agv: Any) -> None: ...
 
 
 class RouteSource(Protocol):

@@ -173,6 +173,7 @@ class Traffic:
         self._batch_step: int | None = None   # start step of the batch being gathered
         #: (time, start step, priority order) of recent batches, for reports and tests
         self.batches: deque[tuple[float, int, tuple[int, ...]]] = deque(maxlen=10_000)
+        self.shared_branch_starts = 0   # branches not planned: another left from their node
         self._on_plan = on_plan
         self._on_conflict = on_conflict
         self._blockers = blockers
@@ -240,12 +241,20 @@ class Traffic:
         now = self.env.now
         self.table.prune(before=k0 - 2 * self.table.dt_steps - 2)
         results: dict[int, Route | None] = {}
-        for r in [r for r in batch if r.branch is not None]:
-            if r.branch[1] <= k0:   # planned too late: it has reached the cell by now
+        # a branch leaves its node at a later step; the planner takes one start cell an agent,
+        # so of two branches off one node (two AGVs due through it at different times) the
+        # one due first is planned and the other drives on as it was (it may ask again; they
+        # had stopped factory_20 with an internal error, 12 AGVs, seed 0, at 2.3 h)
+        taken = {self.cells[r.agv] for r in batch if r.branch is None}
+        for r in sorted((r for r in batch if r.branch is not None),
+                        key=lambda r: (r.branch[1], r.agv)):
+            if r.branch[1] <= k0 or r.branch[0] in taken:   # too late: it is there by now
+                self.shared_branch_starts += r.branch[1] > k0
                 results[r.agv] = None
                 batch.remove(r)
                 r.event.succeed(None)
                 continue
+            taken.add(r.branch[0])
             r.keep = (self.table.snapshot([r.agv]), self.cells[r.agv],
                       self.headings.get(r.agv))
             self.cells[r.agv], self.headings[r.agv] = r.branch[0], r.branch[2]

@@ -592,10 +592,11 @@ def test_a_loaded_agv_sent_to_wait_turns_for_the_drop_once_its_slot_is_granted(t
 @pytest.mark.slow
 def test_a_busy_floor_with_line_drives_runs_its_shift_whole(tmp_path):
     """factory_20 with 12 AGVs, charging contacts at every station, seed 2, 5 h: a busy
-    floor with many line drives. A line drive that asked for a branch in the instant its
-    own route was committed (reading the line at once, tried in a review on 2026-12-18) made
-    two AGVs share a start cell in the planner's view, and the run ended at 4.88 h with an
-    internal error."""
+    floor with many line drives. With the line read at once after a line drive's route was
+    planned, this run had ended at 4.88 h with an internal error (two AGVs sharing a start
+    cell in the planner's view, 2026-12-18): two branches off one node in one batch, which
+    the planner refuses; the traffic now plans the one due first
+    (``test_traffic.test_of_two_branches_off_one_node_in_one_batch_...``)."""
     from agv_des.sim import World
 
     scenario = load_scenario(pathlib.Path(__file__).resolve().parents[2]

@@ -27,7 +27,8 @@ def test_a_free_agv_takes_the_most_urgent_open_task_first(tmp_path):
     assert log.complete and delivered(log) == 3
     t1, t2, t3 = sorted(log.tasks, key=lambda t: t.id)
     assert t3.priority == 5 and t2.priority == 0
-    assert t1.delivered_s <= t3.assigned_s < t2.assigned_s
+    assert t3.assigned_s < t2.assigned_s   # (kept for the AGV on its way to the drop)
+    assert t1.delivered_s <= t3.arrived_pickup_s < t2.arrived_pickup_s
     from reports.shift import TASK_COLUMNS, task_rows
     assert TASK_COLUMNS[-3:] == ("priority", "from_group", "to_group")
     assert [r["priority"] for r in task_rows(log)] == [0, 0, 5]
@@ -38,7 +39,8 @@ def test_tasks_of_one_instant_are_queued_together_before_one_is_assigned(tmp_pat
     _, log = _case(tmp_path, "10,S2,S1,0\n10,S1,S2,5\n")
     assert log.complete and delivered(log) == 2
     plain, urgent = sorted(log.tasks, key=lambda t: t.id)
-    assert urgent.assigned_s == 10.0 and plain.assigned_s > urgent.delivered_s - 1e-9
+    assert urgent.assigned_s == 10.0 and plain.assigned_s > urgent.assigned_s
+    assert plain.arrived_pickup_s > urgent.delivered_s - 1e-9
 
 
 def test_the_agv_carrying_the_most_urgent_task_is_planned_first():

@@ -1042,6 +1042,9 @@ def test_opportunity_charging_and_station_times_change_the_hash_only_when_used()
     assert off.hash == base.hash and off.content_hash == base.content_hash
     on = base.with_overrides(params={"policy.idle_charge_below_pct": 60})
     assert on.content_hash != base.content_hash
+    # the look-ahead (added later, on by default): hashed only when turned off
+    assert base.with_overrides(params={"policy.look_ahead": True}).hash == base.hash
+    assert base.with_overrides(params={"policy.look_ahead": False}).hash != base.hash
     station = next(iter(base.stations))
     own = base.with_overrides(params={f"stations.{station}.load_s": 30})
     assert own.content_hash != base.content_hash

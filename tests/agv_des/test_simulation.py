@@ -256,8 +256,13 @@ def test_reinserted_vehicles_keep_the_invariants_and_their_odometer(tmp_path, mo
     for _, agv, cells, *_ in trace:   # drives, and branches off them (redirects)
         planned[agv] = planned.get(agv, 0) + sum(1 for a, b in zip(cells, cells[1:]) if a != b)
     ref = {v.agv: v.distance_m for v in reference.vehicles}
+    # the odometer runs on across re-insertions: the fleet as far as without them (the runs
+    # drift apart by a few legs: a re-inserted vehicle is a fraction of a second late, and
+    # where the dispatcher compares two close arrival times a task goes to another AGV, so
+    # one AGV's metres move to another's), each AGV a good part of that way (an odometer
+    # reset at each re-insertion would leave it a few metres), and never beyond the moves
+    # planned
+    assert sum(v.distance_m for v in log.vehicles) == pytest.approx(sum(ref.values()), rel=0.02)
     for v in log.vehicles:
-        # the odometer runs on across re-insertions: as far as without them (the runs drift
-        # apart by a few legs at most), and never beyond the moves planned
-        assert v.distance_m == pytest.approx(ref[v.agv], rel=0.03) and ref[v.agv] > 100
+        assert v.distance_m > 0.5 * ref[v.agv] and ref[v.agv] > 100
         assert v.distance_m <= planned[v.agv] * scenario.pitch_m + 1e-6

@@ -239,3 +239,38 @@ def test_planned_waits_counts_the_still_steps_that_are_not_turns():
                 want += still
                 k = j + 1
             assert planned_waits(tuple(cells), start, turn_steps) == want, (cells, start)
+
+
+def test_of_two_branches_off_one_node_in_one_batch_the_one_due_first_is_planned():
+    """AGVs 2 and 1 drive east along a corridor, one behind the other, so both
+    plans pass node (4, 1), AGV 2's a step earlier. Both ask in one instant to leave their
+    route there (for (4, 0) and (4, 2)): the planner takes one start cell an agent, so AGV 2,
+    due first, gets its branch and AGV 1 drives on as it was. Both had been handed to the
+    planner, which refused the batch (two agents sharing a start cell); in a shift, that
+    ended factory_20 (12 AGVs, seed 0) at 2.3 h with an internal error."""
+    hall = Grid.from_strings(["@@@@.@@@@", ".........", "@@@@.@@@@"], pitch=1.6)
+    env, conflicts, tr = _floor(hall, {1: (0, 1), 2: (1, 1)})
+    routes: dict = {}
+
+    def drive(agv, goal):   # (AGV 2, lower, is planned first: AGV 1 stands behind it)
+        routes[agv] = yield tr.request(agv, goal, battery=60.0 - 20.0 * agv)
+
+    env.process(drive(2, (8, 1)))
+    env.process(drive(1, (7, 1)))
+    env.run(until=0.1)
+    assert all((4, 1) in routes[a].cells for a in (1, 2))
+    node = {a: routes[a].cells.index((4, 1)) for a in (1, 2)}
+    steps = {a: routes[a].start_step + node[a] for a in (1, 2)}
+    assert steps[2] < steps[1]
+    branches: dict = {}
+
+    def turn(agv, goal):
+        branches[agv] = yield tr.request(agv, goal, battery=60.0 - 20.0 * agv,
+                                         branch=((4, 1), steps[agv], None, node[agv]))
+
+    env.process(turn(1, (4, 2)))
+    env.process(turn(2, (4, 0)))
+    env.run(until=2.0)
+    assert set(branches) == {1, 2}
+    assert branches[1] is None and branches[2].cells[0] == (4, 1)
+    assert branches[2].cells[-1] == (4, 0) and tr.shared_branch_starts == 1

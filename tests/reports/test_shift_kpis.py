@@ -86,6 +86,16 @@ def test_summary_by_hand():
     assert row["version"] == "9.9" and row["scenario_hash"] == "abc"
 
 
+def test_a_task_kept_for_an_agv_still_busy_counts_its_time_once():
+    """Task 5 kept for AGV 1 at 200 s, while it still carries task 1 (delivered at 300 s;
+    the dispatcher's look-ahead): AGV 1 has a task from 0 to 3940 s, counted once, not
+    0-300 s plus 200-3940 s."""
+    log = toy()
+    log.tasks[4].assigned_s = 200
+    rows = {r["agv"]: r for r in vehicle_rows(log)}
+    assert rows[1]["utilisation_pct"] == pytest.approx(100 * 3940 / END)
+
+
 def test_vehicle_categories_by_hand():
     rows = {r["agv"]: r for r in vehicle_rows(toy())}
     a1, a2 = rows[1], rows[2]
