@@ -444,8 +444,8 @@ class Agv(InLine, Charging):
         """It expects to be free at ``cell`` (``station``'s slot) once it has driven
         ``metres`` there at top speed and unloaded (the station's mean time)."""
         w = self.world
-        if not w.dispatcher.look_ahead:
-            return
+        if not w.dispatcher.look_ahead or self.broken_pending or self.state == "broken":
+            return   # (a breakdown to be repaired first: no estimate, it is not finishing)
         self.free_at = (cell, self.env.now + metres / w.fleet.speed_mps
                         + w.handling.mean(station, "unload"))
         w.dispatcher.finishing_from(self)

@@ -31,8 +31,11 @@ A task from the station it unloads at is loaded on the same slot without moving 
 ends and the next starts: :meth:`agv_des.sim.places.Server.stay`). The task counts as
 assigned when it is kept, so ``approach_s`` includes the rest of that AGV's task. A kept
 task goes back to the open ones, in its place by age, when its AGV breaks down, runs flat
-or must charge after all; and an AGV that becomes free with no open task takes a task kept
-for another whose pickup it reaches sooner (that one may then be kept another).
+or must charge after all, or when it is :data:`LATE_S` past the time it expected to be
+free (held up: it is then no candidate either); and an AGV that becomes free with no open
+task takes a task kept for another whose pickup it reaches sooner (that one may then be
+kept another). With ``look_ahead = false`` the free AGVs alone are seen; the stay on the
+slot stays (it is no part of the look-ahead).
 
 A task is kept only when some free AGV could take it. With none free (a saturated floor)
 the first AGV to be free takes the oldest task, as before. The first build kept tasks then
@@ -90,7 +93,15 @@ from agv_des.sim.services import DispatchedAgv as Agv
 from agv_des.sim.services import DispatchServices
 from reports.log import TaskRecord
 
-__all__ = ["Dispatcher", "RULES", "affordable", "soonest"]
+__all__ = ["Dispatcher", "RULES", "affordable", "soonest", "LATE_S"]
+
+#: A finishing AGV this many seconds past the time it expected to be free is held up (a
+#: breakdown ahead of it, a jam): it is no candidate for a task, and a task kept for it goes
+#: back to the open ones at the next dispatch moment. In runs without breakdowns a kept AGV
+#: started its task at most 31 s after its estimate (a helper's review, 2026-12-18); with
+#: them, a task kept for an AGV already 86 s late, stuck behind one broken down on a queue
+#: cell, waited 467 s for it while free AGVs took younger tasks from the same station.
+LATE_S = 60.0
 
 
 class Dispatcher:
@@ -253,6 +264,12 @@ class Dispatcher:
         free = self._free()
         if not free:
             return
+        late = [a for a in self.kept if self.world.env.now > a.free_at[1] + LATE_S]
+        for agv in late:   # held up: its kept task is open again, in its place by age
+            task = agv.promised
+            self._unkeep(agv)
+            self.not_finishing(agv)
+            self._reopen(task)
         ahead = self.finishing
         for task in self.in_order():
             able = self.world.affordable(task, free)
@@ -344,6 +361,8 @@ def soonest(agvs: list, task: TaskRecord) -> tuple[object, float] | None:
     best = None
     for a in agvs:
         cell, t_free = a.free_at
+        if now > t_free + LATE_S:   # held up: its estimate says nothing
+            continue
         wait = max(t_free - now, 0.0)
         to_p = {p: w.distance_m(cell, w.stations[p]) for p in options}
         eta = wait + min(to_p.values()) / fleet.speed_mps

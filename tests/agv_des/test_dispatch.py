@@ -207,24 +207,30 @@ def test_a_task_kept_for_an_agv_that_breaks_down_goes_to_another(tmp_path):
 
 
 @pytest.mark.slow
-def test_tasks_are_kept_only_for_loaded_agvs_on_their_last_leg(tmp_path):
-    """factory_20 with 14 AGVs (seed 0, 2.5 h; the first AGV goes to charge at 1.8 h): at
-    every second, each AGV the dispatcher may keep a task for, and each it keeps one for,
-    carries a load with its drop's slot granted; every kept task is loaded by its AGV
-    within a few minutes. An AGV that finished its unload and went to charge had stayed
-    among them: tasks were kept for it while it charged, and waited up to 3880 s (measured
-    on the first build of the look-ahead, 2026-12-18)."""
+@pytest.mark.parametrize("seed, breakdowns", [(0, {}), (2, {"breakdowns.mtbf_h": 0.3,
+                                                            "breakdowns.mttr_min": 3})])
+def test_tasks_are_kept_only_for_loaded_agvs_on_their_last_leg(tmp_path, seed, breakdowns):
+    """factory_20 with 14 AGVs, 2.5 h (seed 0: the first AGV goes to charge at 1.8 h; seed
+    2 with frequent breakdowns): at every second, each AGV the dispatcher may keep a task
+    for, and each it keeps one for, carries a load with its drop's slot granted and is not
+    broken down; every kept task is loaded by its AGV within a few minutes. An AGV that
+    finished its unload and went to charge had stayed among them: tasks were kept for it
+    while it charged, and waited up to 3880 s (measured on the first build of the
+    look-ahead, 2026-12-18); one granted its drop's slot with a breakdown pending had stayed
+    among them through its repair (a helper's review)."""
     from agv_des.sim import World
 
-    scenario = load_scenario(SCEN / "factory_20.toml", overrides={"fleet.count": 14})
-    world = World(scenario, seed=0, hours=2.5, out_dir=str(tmp_path))
+    scenario = load_scenario(SCEN / "factory_20.toml",
+                             overrides={"fleet.count": 14, **breakdowns})
+    world = World(scenario, seed=seed, hours=2.5, out_dir=str(tmp_path))
     bad: list[tuple[float, int, str]] = []
 
     def probe():
         while True:
             yield world.env.timeout(1.0)
             for a in world.dispatcher.finishing:
-                if not a.loaded or a.ticket is None and a.state != "unloading":
+                if not a.loaded or a.ticket is None and a.state != "unloading" or \
+                        a.broken_pending or a.state == "broken":
                     bad.append((world.env.now, a.idx, a.state))
             for a in world.agvs:
                 if a.promised is not None and not a.loaded:
@@ -236,8 +242,11 @@ def test_tasks_are_kept_only_for_loaded_agvs_on_their_last_leg(tmp_path):
     finally:
         world.close()
     assert log.complete and len(world.agvs) == 14
-    assert any(c.reason == "low" for c in log.charges)
     assert not bad, bad[:5]
+    if breakdowns:
+        assert sum(c.kind == "breakdown" for c in log.conflicts) > 20
+        return
+    assert any(c.reason == "low" for c in log.charges)
     kept = [t for t in log.tasks if t.picked_s is not None and t.assigned_s is not None]
     assert max(t.arrived_pickup_s - t.assigned_s for t in kept) < 300.0
 
@@ -309,3 +318,25 @@ def test_a_task_is_kept_only_when_a_free_agv_could_take_it():
     d.add_task(task)
     assert one.promised is None and list(d.open) == [task]
     assert d.task_for(one) is task   # it takes it when it is free
+
+
+def test_a_task_kept_for_an_agv_held_up_past_its_estimate_is_open_again():
+    """As above, the task kept for AGV 1 (free at 30 s by its estimate). At 95 s it is still
+    not free (held up behind a breakdown, say), more than LATE_S late: at the next dispatch
+    moment the task is open again and goes to the free AGV 2; AGV 1, late, is no candidate."""
+    from agv_des.sim.dispatch import LATE_S, Dispatcher
+    from reports.log import TaskRecord
+
+    w = _line_world()
+    d = Dispatcher(w, "nearest")
+    one, two = _line_agv(w, 1, 0, free_at=((0, 0), 30.0)), _line_agv(w, 2, 200)
+    d.finishing_from(one)
+    d.agv_idle(two)
+    task = TaskRecord(1, "P", "D", created_s=0.0)
+    d.add_task(task)
+    assert one.promised is task
+    w.env.run(until=30.0 + LATE_S + 5.0)
+    d.add_task(TaskRecord(2, "D", "P", created_s=w.env.now))   # a dispatch moment
+    assert one.promised is None and d.kept == []
+    assert two.wake.triggered and two.wake.value is task and task.assigned_s == w.env.now
+    assert [t.id for t in d.open] == [2]
