@@ -254,7 +254,8 @@ def _content_hash(s: Scenario) -> str:
         "fleet": _plain(s.fleet),
         "tasks": [[k, _plain(getattr(s.tasks, k))] for k in
                   ("load_s", "unload_s", "flows", "due_s", "schedule")],
-        "policy": _hashed(s.policy, "idle_charge_below_pct", defaults={"look_ahead": True}), "planner": _plain(s.planner),
+        "policy": _hashed(s.policy, "idle_charge_below_pct", defaults={"look_ahead": True}),
+        "planner": _plain(s.planner),
         "shift": _hashed(s.shift, "start", "breaks_h"),
         "sumo": {"step_s": s.sumo.step_s}, "breakdowns": _plain(s.breakdowns),
         "execution": _plain(s.execution),

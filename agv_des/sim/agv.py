@@ -161,9 +161,8 @@ class Agv(InLine, Charging):
     def run(self) -> Generator:
         w = self.world
         while True:
-            if self.promised is not None and (self.battery.flat or self.broken_pending or
-                                              self.needs_charge()):
-                w.dispatcher.give_back(self)   # it cannot go on at once to the kept task
+            if self.promised is not None and self.needs_charge():
+                w.dispatcher.give_back(self)   # (a breakdown or a flat pack gave it back already)
             if self.battery.flat:
                 yield from self.strand()
                 continue

@@ -114,7 +114,7 @@ class Dispatcher:
         self._urgent_open = 0   # open tasks of priority > 0 (none: the queue is in order)
         self.idle: list[Agv] = []
         self.parking: list[Agv] = []   # on their way to a parking place, open to a task
-        self.look_ahead = bool(getattr(world.policy, "look_ahead", False))
+        self.look_ahead = world.policy.look_ahead
         self.finishing: list[Agv] = []   # loaded, on their last leg: ``free_at`` known
         self.kept: list[Agv] = []   # those a task is kept for (``promised``), in that order
 
@@ -241,12 +241,15 @@ class Dispatcher:
         """``agv`` cannot take the task kept for it (it broke down, must charge, ran flat):
         the task is open again for anyone."""
         self.not_finishing(agv)
-        kept = agv.promised
-        if kept is None:
-            return
+        if agv.promised is not None:
+            self._release(agv)
+            self._assign()
+
+    def _release(self, agv: Agv) -> None:
+        """The task kept for ``agv`` is open again, in its place by age."""
+        task = agv.promised
         self._unkeep(agv)
-        self._reopen(kept)
-        self._assign()
+        self._reopen(task)
 
     def withdraw(self, agv: Agv) -> None:
         if agv in self.idle:
@@ -264,12 +267,8 @@ class Dispatcher:
         free = self._free()
         if not free:
             return
-        late = [a for a in self.kept if self.world.env.now > a.free_at[1] + LATE_S]
-        for agv in late:   # held up: its kept task is open again, in its place by age
-            task = agv.promised
-            self._unkeep(agv)
-            self.not_finishing(agv)
-            self._reopen(task)
+        for agv in [a for a in self.kept if self.world.env.now > a.free_at[1] + LATE_S]:
+            self._release(agv)   # held up: no estimate to keep a task for
         ahead = self.finishing
         for task in self.in_order():
             able = self.world.affordable(task, free)

@@ -248,7 +248,7 @@ class Traffic:
         taken = {self.cells[r.agv] for r in batch if r.branch is None}
         for r in sorted((r for r in batch if r.branch is not None),
                         key=lambda r: (r.branch[1], r.agv)):
-            if r.branch[1] <= k0 or r.branch[0] in taken:   # too late: it is there by now
+            if r.branch[1] <= k0 or r.branch[0] in taken:   # too late (it is there), or shared
                 self.shared_branch_starts += r.branch[1] > k0
                 results[r.agv] = None
                 batch.remove(r)
