@@ -168,7 +168,8 @@ class Server:
         here again (it unloaded at a station and loads there): that visit ends now and the
         next starts on the same slot, granted now, ahead of the line, since it never left.
         None when it holds no slot at ``cell``. Before, it joined the line behind its own
-        visit, drove to a queue cell to release the slot, and drove back."""
+        visit, drove to a queue cell to release the slot, and drove back. (A station has one
+        slot; chargers, with a slot per point, never serve twice in a row.)"""
         for i, h in enumerate(self.holder):
             if h is not None and h.agv == agv and self.slots[i] == cell:
                 self._log_visit(h)

@@ -486,6 +486,53 @@ def test_an_agv_on_its_way_to_park_turns_back_for_a_task(tmp_path, redirect):
 
 
 @pytest.mark.slow
+def _watch_places(world) -> dict[str, object]:
+    """Probes of ``world``'s parking places and queue-cell claims, filled as it runs:
+    ``double_s``, the longest an AGV held two parking places; ``stray``, queue-cell claims
+    not held by their AGV; ``elsewhere_s``, the longest a queue cell stayed claimed by an
+    AGV neither standing on it nor driving to it.
+
+    A turn for a place nearer the front on the way (lines.InLine._line_drive) claims the
+    cell before its branch is planned (for at most a plan step) and gives the claim back
+    when no branch is found; an AGV given a task on its way to park that finds no branch
+    parks first and gives its claim up (it had leaked)."""
+    seen: dict[str, object] = {"double_s": 0.0, "stray": [], "elsewhere_s": 0.0}
+    since: dict[tuple[int, tuple[int, int]], float] = {}
+    elsewhere: dict[tuple[int, tuple[int, int]], float] = {}
+
+    def longest(key: str, open_: dict, now_held: set, now: float) -> None:
+        for k in list(open_):
+            if k not in now_held:
+                del open_[k]
+        for k in now_held:
+            seen[key] = max(seen[key], now - open_.setdefault(k, now))
+
+    def places():
+        while True:
+            yield world.env.timeout(10.0)
+            double = {(a.idx, h.cell) for a in world.agvs
+                      if sum(h.cell in world.parking.names for h in a.held) > 1
+                      for h in a.held if h.cell in world.parking.names}
+            longest("double_s", since, double, world.env.now)
+
+    def claims():
+        while True:
+            yield world.env.timeout(1.0)
+            away = set()
+            for server in world.station_servers.values():
+                for cell, agv in server.queue_holder.items():
+                    a = world.agvs[agv - 1]
+                    if cell not in [h.cell for h in a.held]:
+                        seen["stray"].append((world.env.now, server.name, cell, agv))
+                    if cell not in (a.cell, world.traffic.cells.get(agv)):
+                        away.add((agv, cell))
+            longest("elsewhere_s", elsewhere, away, world.env.now)
+
+    world.env.process(places())
+    world.env.process(claims())
+    return seen
+
+
 def test_no_agv_keeps_two_parking_places_or_queue_cells_for_long(tmp_path):
     """factory_20 (2 h, seed 3) with AGVs given tasks on their way to park: an AGV holds two
     parking places only for the drive from one to the other. An AGV that left its route for a
@@ -499,60 +546,48 @@ def test_no_agv_keeps_two_parking_places_or_queue_cells_for_long(tmp_path):
     scenario = load_scenario(pathlib.Path(__file__).resolve().parents[2]
                              / "scenarios" / "factory_20.toml")
     world = World(scenario, seed=3, hours=2.0, out_dir=str(tmp_path))
-    since: dict[tuple[int, tuple[int, int]], float] = {}
-    longest = [0.0]
-
-    def probe():
-        while True:
-            yield world.env.timeout(10.0)
-            now = world.env.now
-            double = {(a.idx, h.cell) for a in world.agvs
-                      if sum(h.cell in world.parking.names for h in a.held) > 1
-                      for h in a.held if h.cell in world.parking.names}
-            for key in list(since):
-                if key not in double:
-                    del since[key]
-            for key in double:
-                longest[0] = max(longest[0], now - since.setdefault(key, now))
-
-    stray: list[tuple[float, str, tuple[int, int], int]] = []
-    elsewhere: dict[tuple[int, tuple[int, int]], float] = {}
-    longest_elsewhere = [0.0]
-
-    def claims():
-        """Queue-cell claims: each is held by its AGV, which stands on the cell or drives to
-        it. A turn for a place nearer the front on the way (lines.InLine._line_drive)
-        claims the cell before its branch is planned (for at most a plan step) and gives
-        the claim back when no branch is found; an AGV given a task on its way to park
-        that finds no branch parks first and gives its claim up (it had leaked)."""
-        while True:
-            yield world.env.timeout(1.0)
-            now = world.env.now
-            seen = set()
-            for server in world.station_servers.values():
-                for cell, agv in server.queue_holder.items():
-                    a = world.agvs[agv - 1]
-                    if cell not in [h.cell for h in a.held]:
-                        stray.append((now, server.name, cell, agv))
-                    if cell not in (a.cell, world.traffic.cells.get(agv)):
-                        seen.add((agv, cell))
-            for key in list(elsewhere):
-                if key not in seen:
-                    del elsewhere[key]
-            for key in seen:
-                longest_elsewhere[0] = max(longest_elsewhere[0],
-                                           now - elsewhere.setdefault(key, now))
-
-    world.env.process(probe())
-    world.env.process(claims())
+    seen = _watch_places(world)
     try:
         log = world.run()
     finally:
         world.close()
     assert log.complete and scenario.policy.redirect_parking
-    assert longest[0] <= 120.0, longest[0]
-    assert not stray, stray[:5]
-    assert longest_elsewhere[0] <= 5.0, longest_elsewhere[0]   # a plan step or two
+    assert seen["double_s"] <= 120.0, seen["double_s"]
+    assert not seen["stray"], seen["stray"][:5]
+    assert seen["elsewhere_s"] <= 5.0, seen["elsewhere_s"]   # a plan step or two
+
+
+def test_when_no_branch_is_ever_found_claims_are_given_back_and_the_shift_runs_whole(
+        tmp_path, monkeypatch):
+    """Every branch off a route under way is refused (the planner finds no route: faked
+    here after the plan step a request takes), so every turn for a place nearer the front
+    and every task on the way to park falls back. A queue cell claimed for such a turn goes
+    back when the branch is not found; kept, the AGV drove on to its old place holding it,
+    and the line behind could not move up into it. factory_20, 12 AGVs, seed 0, 1 h."""
+    from agv_des.sim import World
+    from agv_des.sim.lines import InLine
+
+    refused = [0]
+
+    def no_branch(self, goal, bp):
+        yield self.world.env.timeout(self.world.traffic.step_s)
+        refused[0] += 1
+        return None
+
+    monkeypatch.setattr(InLine, "_try_branch", no_branch)
+    scenario = load_scenario(pathlib.Path(__file__).resolve().parents[2]
+                             / "scenarios" / "factory_20.toml").with_overrides(fleet_count=12)
+    world = World(scenario, seed=0, hours=1.0, out_dir=str(tmp_path))
+    seen = _watch_places(world)
+    try:
+        log = world.run()
+    finally:
+        world.close()
+    assert log.complete and refused[0] > 50, refused[0]   # 204 (2026-12-18)
+    # 185 of 193 delivered, as with branches, the lead time 187 s against 155 s with them
+    assert delivered(log) >= 0.93 * len(log.tasks)
+    assert not seen["stray"], seen["stray"][:5]
+    assert seen["elsewhere_s"] <= 5.0, seen["elsewhere_s"]
 
 
 # -- moving up in a line while on the way there (agv_des/sim/lines.py) ------------------------
@@ -609,3 +644,31 @@ def test_a_busy_floor_with_line_drives_runs_its_shift_whole(tmp_path):
         world.close()
     assert log.complete, log.reason
     assert log.collisions == 0
+
+
+def test_an_agv_served_again_on_its_slot_keeps_it_ahead_of_the_line():
+    """places.Server.stay: AGV 1 unloaded on S's one slot and loads there next, while AGV 2
+    waits in S's line. Its visit ends and the next starts on the same slot at once (it never
+    left it); AGV 2 gets the slot only when AGV 1 drives away. Before, AGV 1 joined the
+    line behind AGV 2 (dispatch docstring, *Look-ahead*)."""
+    import simpy
+
+    from agv_des.sim.places import Server
+
+    env = simpy.Environment()
+    visits = []
+    s = Server(env, "S", "station", ((3, 3),), ((3, 4),), visits)
+    first = s.join(1)
+    waiting = s.join(2)
+    assert first.slot == 0 and waiting.slot is None and s.line == [waiting]
+    env.run(until=25.0)
+    assert s.stay(2, (3, 3)) is None   # AGV 2 holds no slot
+    assert s.stay(1, (3, 4)) is None   # not the cell of its slot
+    again = s.stay(1, (3, 3))
+    assert again is not None and again.slot == 0 and again.slot_s == 25.0
+    assert s.holder == [again] and s.line == [waiting]
+    assert [(v.agv, v.left_s) for v in visits] == [(1, 25.0)]
+    env.run(until=45.0)
+    s.release(again)
+    assert waiting.slot == 0 and s.line == []
+    assert [(v.agv, v.slot_s, v.left_s) for v in visits] == [(1, 0.0, 25.0), (1, 25.0, 45.0)]
