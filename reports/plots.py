@@ -581,7 +581,8 @@ def states_png(path: str, vehicles: Sequence[Mapping[str, object]], *, title: st
 
 
 def hourly_png(path: str, hourly: Sequence[Mapping[str, object]], *, title: str) -> str:
-    """Tasks completed per hour (bars) and that hour's lead time p50 and p95 (lines)."""
+    """Tasks completed per hour (bars), the tasks open at each hour's end (the backlog, on
+    the same axis: tasks) and that hour's lead time p50 and p95 (lines)."""
     from matplotlib.ticker import MaxNLocator
 
     fig = _figure(7.0, 3.6)
@@ -590,10 +591,13 @@ def hourly_png(path: str, hourly: Sequence[Mapping[str, object]], *, title: str)
     done = np.array([int(r["tasks_completed"]) for r in hourly])  # type: ignore[call-overload]
     ax.add_collection(_bars(x - 0.4, x + 0.4, np.zeros(len(x)), done, color="#1f77b4",
                             label="tasks completed"), autolim=False)
+    backlog = np.array([int(r["open_at_end"]) for r in hourly])  # type: ignore[call-overload]
+    ax.plot(x, backlog, ":", color="black", marker="s", ms=3, lw=1.0,
+            label="open at the hour's end")
     ax.set_xlim(-0.6, max(len(x), 1) - 0.4)
-    ax.set_ylim(0, max(int(done.max(initial=0)), 1) * 1.1)
+    ax.set_ylim(0, max(int(done.max(initial=0)), int(backlog.max(initial=0)), 1) * 1.1)
     ax.set_xlabel("hour of the shift", fontsize=LABEL)
-    ax.set_ylabel("tasks completed", fontsize=LABEL, color="#1f77b4")
+    ax.set_ylabel("tasks", fontsize=LABEL)
     if len(x) <= 12:
         ax.set_xticks(x)
     else:
@@ -615,7 +619,7 @@ def hourly_png(path: str, hourly: Sequence[Mapping[str, object]], *, title: str)
     ax2.tick_params(labelsize=SMALL)
     handles = ax.get_legend_handles_labels()[0] + ax2.get_legend_handles_labels()[0]
     # under the axis label, out of the bars' and lines' way
-    ax2.legend(handles=handles, fontsize=SMALL, frameon=False, loc="upper center", ncol=3,
+    ax2.legend(handles=handles, fontsize=SMALL, frameon=False, loc="upper center", ncol=4,
                bbox_to_anchor=(0.5, -0.15), borderaxespad=0.0)
     return _save(fig, path)
 
@@ -659,7 +663,8 @@ def warm_up(skip: set[str] | frozenset[str] = frozenset()) -> None:
     series = {0: np.array([[0.0, 90.0], [3600.0, 60.0]]), 1: np.array([[0.0, 80.0], [3600.0, 70.0]])}
     vehicles = [{"agv": a, **{f"{c}_pct": 100.0 / len(CATEGORIES) for c in CATEGORIES}}
                 for a in (0, 1)]
-    hourly = [{"hour": 0, "tasks_completed": 3, "lead_time_p50_s": 60.0, "lead_time_p95_s": 90.0}]
+    hourly = [{"hour": 0, "tasks_completed": 3, "lead_time_p50_s": 60.0, "lead_time_p95_s": 90.0,
+               "open_at_end": 2}]
     with tempfile.TemporaryDirectory(prefix="agv-des-warm-") as tmp:
         if "routes_png" not in skip:
             routes_png(os.path.join(tmp, "r.png"), routes, blocked, title="warm", **sites)

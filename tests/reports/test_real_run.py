@@ -83,6 +83,9 @@ def test_hours_add_up_to_the_totals(run):
     assert sum(int(h["tasks_created"]) for h in hourly) == int(summary["tasks_arrived"])
     for col in ("energy_consumed_wh", "energy_charged_wh"):
         assert sum(_f(h[col]) for h in hourly) == pytest.approx(_f(summary[col]), abs=1e-3)
+    last = hourly[-1]
+    assert int(last["open_at_end"]) == int(summary["tasks_open_at_end"])
+    assert int(last["open_max"]) >= int(last["open_at_end"]) >= int(last["waiting_at_end"])
     tasks = _rows(out / "tasks.csv")
     assert len(tasks) == int(summary["tasks_arrived"])
     assert sum(1 for t in tasks if t["delivered_s"]) == int(summary["tasks_completed"])

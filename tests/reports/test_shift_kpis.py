@@ -139,6 +139,9 @@ def test_tables_by_hand():
     assert h1["throughput_per_hour"] == pytest.approx(2.0)
     assert (h0["energy_consumed_wh"], h0["energy_charged_wh"]) == (20, 30)
     assert (h1["energy_consumed_wh"], h1["energy_charged_wh"]) == (5, 25)  # to the totals
+    # the backlog: task 3 (3000 s) is never served; task 5 (3650-3940 s) and task 4 (5000 s)
+    assert (h0["open_at_end"], h0["open_max"], h0["waiting_at_end"]) == (1, 1, 1)
+    assert (h1["open_at_end"], h1["open_max"], h1["waiting_at_end"]) == (2, 2, 2)
     assert [r["t_s"] for r in t.soc if r["agv"] == 1] == [0, 3600, END]    # closed at the end
     assert t.congestion[0] == {"x_cell": 1, "y_cell": 0, "visits": 2, "wait_steps": 1}
     assert [r["kind"] for r in t.conflicts] == ["wait", "plan_failed", "deadlock"]
@@ -191,3 +194,22 @@ def test_an_empty_shift_still_writes_every_file(tmp_path):
     with open(tmp_path / "chargers.csv", newline="") as fh:
         (row,) = csv.DictReader(fh)
     assert (row["points"], row["sessions"], row["charge_s"]) == ("1", "0", "0")
+
+
+def test_the_hourly_backlog_peaks_between_the_hour_ends():
+    """reports.hourly: three tasks arrive within 200 s and are delivered some 15 minutes
+    later, so the first hour's most open (3) is seen between its ends (0 open at each);
+    a task given to an AGV but not delivered is open and not waiting; an abandoned one is
+    never open."""
+    from reports.hourly import hourly_rows
+
+    log = RunLog(scenario="toy", seed=1, fleet_size=2, shift_hours=2.0, version="9.9",
+                 scenario_hash="abc")
+    log.tasks = [TaskRecord(i, "S1", "S2", created_s=c, assigned_s=c + 50, delivered_s=c + 900)
+                 for i, c in enumerate((100.0, 200.0, 300.0), start=1)]
+    log.tasks += [TaskRecord(4, "S1", "S2", created_s=500.0, failed="no route"),
+                  TaskRecord(5, "S1", "S2", created_s=4000.0, assigned_s=4100.0),
+                  TaskRecord(6, "S1", "S2", created_s=7000.0)]
+    h0, h1 = hourly_rows(log, {})
+    assert (h0["open_at_end"], h0["open_max"], h0["waiting_at_end"]) == (0, 3, 0)
+    assert (h1["open_at_end"], h1["open_max"], h1["waiting_at_end"]) == (2, 2, 1)
