@@ -63,6 +63,8 @@ class TaskRecord:
     group: str = ""                     # the [groups] group it was sent to, if any
     from_group: str = ""                # the [groups] group it was fetched from, if any
     priority: int = 0                   # urgency, 0-100: higher is dispatched first
+    started_s: float | None = None      # its AGV, free, started on it (after its task before,
+                                        # for one kept for it: the dispatcher's look-ahead)
 
 
 def task_final(task: TaskRecord) -> bool:

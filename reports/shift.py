@@ -5,9 +5,11 @@ Definitions (units are in the column names; ``reports/README.md`` lists every co
 * a task *arrives* when it is created; it is *completed* when its unloading ends inside the
   shift; *open at end* are the arrived tasks neither completed nor failed;
 * ``throughput_per_hour`` = tasks completed after the warm-up / (shift hours - warm-up);
-* lead time = delivered - created; queue wait = assigned - created; approach = arrived at
-  pickup - assigned; transport = arrived at drop - picked; the summary's statistics of these
-  are over the tasks completed after the warm-up;
+* lead time = delivered - created; queue wait = started - created (waiting for an AGV to
+  start on it: open, then, for a task kept for an AGV about to be free, kept); kept =
+  started - assigned (0 for a task given to a free AGV); approach = arrived at pickup -
+  started (the empty drive alone); transport = arrived at drop - picked; the summary's
+  statistics of these are over the tasks completed after the warm-up;
 * with a due time, a task is *on time* when delivered at or before it, *late* when delivered
   after it, abandoned, or still open at the shift end past it; open tasks due after the shift
   end are not judged. ``on_time_pct`` = on time / judged, over the tasks delivered (or, if
@@ -48,10 +50,10 @@ __all__ = ["summary_row", "task_rows", "vehicle_rows", "write_csv", "write_text_
 #: Columns that depend on the machine, not on the simulation: excluded from determinism checks.
 WALL_COLUMNS = ("planner_seconds", "wall_seconds")
 
-TASK_COLUMNS = ("id", "from", "to", "agv", "created_s", "assigned_s", "arrived_pickup_s",
-                "picked_s", "arrived_drop_s", "delivered_s", "due_s", "queue_wait_s",
-                "approach_s", "loading_s", "transport_s", "unloading_s", "lead_time_s",
-                "lateness_s", "on_time", "failed", "priority", "from_group", "to_group")
+TASK_COLUMNS = ("id", "from", "to", "agv", "created_s", "assigned_s", "started_s",
+                "arrived_pickup_s", "picked_s", "arrived_drop_s", "delivered_s", "due_s",
+                "queue_wait_s", "kept_s", "approach_s", "loading_s", "transport_s",
+                "unloading_s", "lead_time_s", "lateness_s", "on_time", "failed", "priority", "from_group", "to_group")
 
 VEHICLE_COLUMNS = (("agv", "depot", "tasks_done", "utilisation_pct")
                    + tuple(f"{c}_s" for c in CATEGORIES) + tuple(f"{c}_pct" for c in CATEGORIES)
@@ -88,11 +90,12 @@ def task_rows(log: RunLog) -> list[dict[str, object]]:
         rows.append({
             "id": t.id, "from": t.origin, "to": t.destination, "agv": t.agv,
             "created_s": _time(t.created_s), "assigned_s": _time(t.assigned_s),
-            "arrived_pickup_s": _time(t.arrived_pickup_s), "picked_s": _time(t.picked_s),
+            "started_s": _time(t.started_s), "arrived_pickup_s": _time(t.arrived_pickup_s), "picked_s": _time(t.picked_s),
             "arrived_drop_s": _time(t.arrived_drop_s), "delivered_s": _time(t.delivered_s),
             "due_s": _time(t.due_s),
-            "queue_wait_s": _diff(t.assigned_s, t.created_s),
-            "approach_s": _diff(t.arrived_pickup_s, t.assigned_s),
+            "queue_wait_s": _diff(t.started_s, t.created_s),
+            "kept_s": _diff(t.started_s, t.assigned_s),
+            "approach_s": _diff(t.arrived_pickup_s, t.started_s),
             "loading_s": _diff(t.picked_s, t.arrived_pickup_s),
             "transport_s": _diff(t.arrived_drop_s, t.picked_s),
             "unloading_s": _diff(t.delivered_s, t.arrived_drop_s),
@@ -266,9 +269,9 @@ def _summary(log: RunLog, vehicles: list[dict[str, object]], events: list[dict[s
     lead = [t.delivered_s - t.created_s for t in done]  # type: ignore[operator]
     hours = max(log.shift_hours - log.warmup_hours, 1e-9)
     soc_min = min((s.soc_pct for s in log.soc_samples), default=math.nan)
-    queue = [t.assigned_s - t.created_s for t in done if t.assigned_s is not None]
-    approach = [t.arrived_pickup_s - t.assigned_s for t in done
-                if t.arrived_pickup_s is not None and t.assigned_s is not None]
+    queue = [t.started_s - t.created_s for t in done if t.started_s is not None]
+    approach = [t.arrived_pickup_s - t.started_s for t in done
+                if t.arrived_pickup_s is not None and t.started_s is not None]
     transport = [t.arrived_drop_s - t.picked_s for t in done
                  if t.arrived_drop_s is not None and t.picked_s is not None]
     judged = []
@@ -417,8 +420,8 @@ CSV_FILES: dict[str, tuple[str, Sequence[str] | None]] = {
 
 #: file name -> its time columns (seconds from the shift start) that get a clock twin
 CLOCK_COLUMNS: dict[str, tuple[str, ...]] = {
-    "tasks.csv": ("created_s", "assigned_s", "arrived_pickup_s", "picked_s", "arrived_drop_s",
-                  "delivered_s", "due_s"),
+    "tasks.csv": ("created_s", "assigned_s", "started_s", "arrived_pickup_s", "picked_s",
+                  "arrived_drop_s", "delivered_s", "due_s"),
     "soc_trace.csv": ("t_s",),
     "charging_events.csv": ("queued_s", "start_s", "end_s"),
     "conflicts.csv": ("t_s",),

@@ -374,7 +374,7 @@ class Agv(InLine, Charging):
             # the station it stands on stays held until it drives away after the repair
             self.task = None
             task.agv = None
-            task.assigned_s = None
+            task.assigned_s = task.started_s = None
             if task.from_group:   # its pickup is chosen again by the AGV that takes it
                 task.origin, task.from_group = task.from_group, ""
             self.world.dispatcher.requeue(task)
@@ -389,6 +389,7 @@ class Agv(InLine, Charging):
         task.agv = self.idx
         if task.assigned_s is None:
             task.assigned_s = self.env.now
+        task.started_s = self.env.now
         w = self.world
         if task.origin in w.groups:  # from a group: the station decided now
             task.from_group = task.origin

@@ -29,7 +29,9 @@ afford the task after its own (staying above ``charge_below_pct``, so it will no
 charge first) gets the task *kept* for it instead, the soonest of them, one task an AGV.
 A task from the station it unloads at is loaded on the same slot without moving (the visit
 ends and the next starts: :meth:`agv_des.sim.places.Server.stay`). The task counts as
-assigned when it is kept, so ``approach_s`` includes the rest of that AGV's task. A kept
+assigned when it is kept and as started when the AGV, free, starts on it
+(``TaskRecord.started_s``): the report counts the time between as queue wait (``kept_s``),
+the approach from the start on. A kept
 task goes back to the open ones, in its place by age, when its AGV breaks down, runs flat
 or must charge after all, or when it is :data:`LATE_S` past the time it expected to be
 free (held up: it is then no candidate either); and an AGV that becomes free with no open
@@ -38,7 +40,11 @@ kept another). With ``look_ahead = false`` the free AGVs alone are seen; the sta
 slot stays (it is no part of the look-ahead).
 
 A task is kept only when some free AGV could take it. With none free (a saturated floor)
-the first AGV to be free takes the oldest task, as before. The first build kept tasks then
+the first AGV to be free takes the oldest task, as before. That is openTCS's default
+dispatcher too: with fewer free vehicles than orders it takes the vehicles in turn and
+gives each the first of the orders it can do by deadline, then age
+(``defaultdispatcher.orderCandidatePriorities = BY_DEADLINE`` in its kernel defaults), and
+with one ``tasks.due_s`` for every task the earliest deadline is the oldest task. The first build kept tasks then
 too, for whichever finishing AGV came first, a choice made a leg earlier than the old rule
 makes it and with fewer AGVs to choose from: on factory_20 with 12 AGVs (8 h, seeds 0-2)
 the lead time's p95 rose from 631 to 703 s with it; as built, it falls from 646 to 590 s

@@ -20,7 +20,8 @@ def test_whole_numbers_are_integers_and_other_floats_keep_4_decimals():
 
 def _log(start_s=None) -> RunLog:
     log = RunLog(scenario="toy", seed=1, fleet_size=1, shift_hours=20.0, shift_start_s=start_s)
-    log.tasks = [TaskRecord(1, "A", "B", created_s=1980.0, assigned_s=2000.5, delivered_s=2100.0,
+    log.tasks = [TaskRecord(1, "A", "B", created_s=1980.0, assigned_s=2000.5, started_s=2000.5,
+                            delivered_s=2100.0,
                             agv=1, due_s=80000.0),
                  TaskRecord(2, "A", "B", created_s=3000.0)]
     log.conflicts = [ConflictRecord(1980.0, "wait", 1, 3.2, "rank 2/3"),

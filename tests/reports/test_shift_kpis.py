@@ -25,13 +25,13 @@ def toy() -> RunLog:
     log = RunLog(scenario="toy", seed=1, fleet_size=2, shift_hours=1.5, version="9.9",
                  scenario_hash="abc")
     log.tasks = [
-        TaskRecord(1, "S1", "S2", created_s=0, assigned_s=0, arrived_pickup_s=60, picked_s=100,
+        TaskRecord(1, "S1", "S2", created_s=0, assigned_s=0, started_s=0, arrived_pickup_s=60, picked_s=100,
                    arrived_drop_s=260, delivered_s=300, agv=1, due_s=900),
-        TaskRecord(2, "S2", "S1", created_s=590, assigned_s=600, arrived_pickup_s=700,
+        TaskRecord(2, "S2", "S1", created_s=590, assigned_s=600, started_s=600, arrived_pickup_s=700,
                    picked_s=720, arrived_drop_s=1000, delivered_s=1020, agv=2, due_s=1000),
         TaskRecord(3, "S1", "S2", created_s=3000, due_s=3300),
         TaskRecord(4, "S1", "S2", created_s=5000, due_s=6000),
-        TaskRecord(5, "S2", "S1", created_s=3650, assigned_s=3700, arrived_pickup_s=3760,
+        TaskRecord(5, "S2", "S1", created_s=3650, assigned_s=3700, started_s=3700, arrived_pickup_s=3760,
                    picked_s=3800, arrived_drop_s=3900, delivered_s=3940, agv=1, due_s=4550),
     ]
     s = StateSpan
@@ -94,6 +94,19 @@ def test_a_task_kept_for_an_agv_still_busy_counts_its_time_once():
     log.tasks[4].assigned_s = 200
     rows = {r["agv"]: r for r in vehicle_rows(log)}
     assert rows[1]["utilisation_pct"] == pytest.approx(100 * 3940 / END)
+
+
+def test_a_kept_task_waits_for_its_agv_in_the_queue_wait_not_in_the_approach():
+    """Task 5 (created 3650 s) kept at 3660 s for an AGV that starts on it at 3700 s, once
+    free, and reaches the pickup at 3760 s: queue wait 50 s (10 open, 40 kept), approach
+    60 s, the empty drive alone; the parts still add up to the lead time."""
+    log = toy()
+    log.tasks[4].assigned_s = 3660
+    t = {r["id"]: r for r in build_tables(log, chargers=CHARGERS).tasks}[5]
+    assert (t["queue_wait_s"], t["kept_s"], t["approach_s"]) == (50, 40, 60)
+    parts = ("queue_wait_s", "approach_s", "loading_s", "transport_s", "unloading_s")
+    assert sum(t[k] for k in parts) == t["lead_time_s"] == 290
+    assert {r["id"]: r for r in build_tables(toy(), chargers=CHARGERS).tasks}[5]["kept_s"] == 0
 
 
 def test_vehicle_categories_by_hand():
