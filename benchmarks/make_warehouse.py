@@ -255,7 +255,8 @@ def scenario_toml(agvs: int, name: str, map_rel: str, sites_rel: str | None,
         "reserve_pct = 10",
         "idle_charge_below_pct = 0          # opportunity charging off; 70 = charge when idle "
         "below 70 % (README, Charging)",
-        'park = "nearest"',
+        'park = "waiting"                   # idle AGVs wait at the waiting points by the picks, '
+        "depots only when those are full (README, Parking)",
         "",
         "[planner]",
         f'name = "{planner}"',

@@ -33,8 +33,9 @@ DISPATCH_RULES = ("nearest", "fcfs", "battery")
 #: of factory_20 shuttled between chargers and parking places: in 2 h with a long break, 566
 #: sessions for 27 tasks, 534 of them under a minute, and 44 km driven against 2 km without.
 IDLE_CHARGE_GAP_PCT = 5.0
-#: where an AGV without work parks: the nearest free waiting point or depot, or its own depot
-PARK_RULES = ("nearest", "depot")
+#: where an AGV without work parks: the nearest free waiting point or depot, its own depot,
+#: or the nearest free waiting point before any depot
+PARK_RULES = ("nearest", "depot", "waiting")
 #: Fleet planner names, from the one registry :data:`planner.registry.FLEET_PLANNERS`.
 PLANNERS = tuple(FLEET_PLANNERS)
 _CLOCK_RE = re.compile(r"([01][0-9]|2[0-3]):[0-5][0-9]\Z")

@@ -8,7 +8,7 @@ and waits on the line's queue cell, or beyond the queue cells at the nearest fre
 place (waiting point or depot), and moves up as the line advances, on its way there too
 (:mod:`agv_des.sim.lines`). No AGV waits for anything while it holds a slot. An AGV with
 nothing to do parks at the nearest free parking place (``policy.park = "depot"``: its own
-depot when free).
+depot when free; ``"waiting"``: the nearest free waiting point before any depot).
 
 A task on the way to park (``policy.redirect_parking``): an AGV driving to its parking place
 may be given a task and leaves its route for the pickup at a node ahead
@@ -210,11 +210,14 @@ class Agv(InLine, Charging):
 
     def _park(self) -> Generator:
         """Drive to a parking place: the nearest free one, or (``policy.park = "depot"``) its
-        own depot when that is free."""
+        own depot when that is free, or (``"waiting"``) the nearest free waiting point while
+        there is one."""
         w = self.world
         place = None
         if w.policy.park == "depot" and w.parking.claimed_by(self.depot_cell) is None:
             place = self.depot_cell
+        elif w.policy.park == "waiting":
+            place = w.parking.nearest_free(self.cell, among=w.parking.waiting)
         if place is None:
             place = w.parking.nearest_free(self.cell)
         if place is None:  # cannot happen: there are at least as many depots as AGVs

@@ -18,8 +18,10 @@ The resource model
   Each holds at most one AGV, claimed before the AGV drives there. An AGV that must wait away
   from the queue cells, or has nothing to do, takes the *nearest free* parking place (path
   length), its own depot included but never preferred over a nearer one; with ``policy.park =
-  "depot"`` an idle AGV goes to its own depot when that is free. A loaded AGV never goes
-  home to wait: it waits at the nearest free place.
+  "depot"`` an idle AGV goes to its own depot when that is free, with ``"waiting"`` to the
+  nearest free waiting point, to a depot only when they are all taken (openTCS's parking
+  position priorities, two levels). A loaded AGV never goes home to wait: it waits at the
+  nearest free place.
 * **The mover.** An AGV standing on a queue cell or a parking place (idle, parked, or waiting
   in a line) is *movable*. When a route request fails and movable AGVs stand on the
   requester's shortest path, they are sent to free parking places off that path and the
@@ -248,8 +250,10 @@ class Server:
 class Parking:
     """The parking places (waiting points and depots): at most one AGV claims each."""
 
-    def __init__(self, places: dict[Cell, str], distance_m: Callable[[Cell, Cell], float]) -> None:
+    def __init__(self, places: dict[Cell, str], distance_m: Callable[[Cell, Cell], float],
+                 waiting: frozenset[Cell] = frozenset()) -> None:
         self.names = dict(places)           # cell -> name, waiting points first, then depots
+        self.waiting = waiting              # the cells of the waiting points
         self.claim: dict[Cell, int] = {}
         self._distance = distance_m
 
@@ -267,11 +271,13 @@ class Parking:
         if self.claim.get(cell) == agv:
             del self.claim[cell]
 
-    def nearest_free(self, near: Cell, *, avoid: set[Cell] = frozenset()) -> Cell | None:  # type: ignore[assignment]
-        """The free parking place with the shortest path from ``near`` (ties: file order)."""
+    def nearest_free(self, near: Cell, *, avoid: set[Cell] = frozenset(),  # type: ignore[assignment]
+                     among: frozenset[Cell] | None = None) -> Cell | None:
+        """The free parking place (of ``among``, when given) with the shortest path from
+        ``near`` (ties: file order)."""
         best, best_d = None, float("inf")
         for cell in self.names:
-            if cell in self.claim or cell in avoid:
+            if cell in self.claim or cell in avoid or (among is not None and cell not in among):
                 continue
             d = self._distance(near, cell)
             if d < best_d:

@@ -127,7 +127,7 @@ class World:
         # waiting points first: on equal distance an AGV waits off the depots
         places = {cell: name for name, cell in scenario.waiting.items()}
         places.update({cell: name for name, cell in self.depots.items()})
-        self.parking = Parking(places, self.distance_m)
+        self.parking = Parking(places, self.distance_m, frozenset(scenario.waiting.values()))
 
         self.traffic = Traffic(self.env, self.grid, connectivity=scenario.connectivity,
                                dt_steps=scenario.dt_steps, step_s=scenario.plan_step_s,

@@ -485,7 +485,6 @@ def test_an_agv_on_its_way_to_park_turns_back_for_a_task(tmp_path, redirect):
         assert to_pickup > 90.0
 
 
-@pytest.mark.slow
 def _watch_places(world) -> dict[str, object]:
     """Probes of ``world``'s parking places and queue-cell claims, filled as it runs:
     ``double_s``, the longest an AGV held two parking places; ``stray``, queue-cell claims
@@ -533,6 +532,7 @@ def _watch_places(world) -> dict[str, object]:
     return seen
 
 
+@pytest.mark.slow
 def test_no_agv_keeps_two_parking_places_or_queue_cells_for_long(tmp_path):
     """factory_20 (2 h, seed 3) with AGVs given tasks on their way to park: an AGV holds two
     parking places only for the drive from one to the other. An AGV that left its route for a
@@ -672,3 +672,38 @@ def test_an_agv_served_again_on_its_slot_keeps_it_ahead_of_the_line():
     s.release(again)
     assert waiting.slot == 0 and s.line == []
     assert [(v.agv, v.slot_s, v.left_s) for v in visits] == [(1, 0.0, 25.0), (1, 25.0, 45.0)]
+
+
+WAIT_LINE_SITES = """\
+    [stations]
+    S1 = [4, 3]
+    S2 = [26, 3]
+    [chargers.C1]
+    cells = [[15, 5]]
+    [waiting]
+    W1 = [4, 1]
+    [depots]
+    D1 = [27, 1]
+    """
+
+
+@pytest.mark.parametrize("park", ["nearest", "waiting"])
+def test_park_waiting_sends_an_idle_agv_to_a_waiting_point_before_a_nearer_depot(tmp_path,
+                                                                                    park):
+    """One AGV carries S1 -> S2, its depot D1 beside S2, the waiting point W1 beside S1;
+    a second task from S1 comes 200 s in. ``park = "waiting"``: after its drop it drives
+    to W1 (a waiting point before any depot) and reaches S1 in seconds; ``"nearest"``: it
+    parks at D1 and drives the hall's length back."""
+    (tmp_path / "tasks.csv").write_text("time_s,from,to\n0,S1,S2\n200,S1,S2\n")
+    path = write_case(tmp_path, map_rows=LINE, sites=WAIT_LINE_SITES, count=1, hours=0.12,
+                      tasks="[tasks]\nschedule = \"tasks.csv\"\n",
+                      extra=f"[policy]\npark = \"{park}\"\n")
+    scenario, log = run(path, tmp_path)
+    assert log.complete and delivered(log) == 2 and scenario.policy.park == park
+    first, second = log.tasks
+    assert first.delivered_s < 150.0   # parked before the second task came
+    approach = second.arrived_pickup_s - second.started_s
+    if park == "waiting":
+        assert approach < 10.0, approach
+    else:
+        assert approach > 30.0, approach
