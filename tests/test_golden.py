@@ -33,13 +33,14 @@ def _run(name: str, out: pathlib.Path) -> None:
 
 
 def _comparable(path: pathlib.Path) -> str:
-    """The file's text with the machine-dependent columns blanked."""
+    """The file's text with the machine-dependent columns blanked, and the version (it names
+    the code's digest: :mod:`agv_des.version`)."""
     text = path.read_text()
     if path.name != "shift_summary.csv":
         return text
     rows = list(csv.DictReader(io.StringIO(text)))
     for row in rows:
-        for col in WALL_COLUMNS:
+        for col in (*WALL_COLUMNS, "version"):
             row[col] = ""
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")

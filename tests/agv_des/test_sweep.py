@@ -146,17 +146,22 @@ def test_dask_local_cluster_gives_the_same_sweep_csv(pool2, tmp_path, capsys):
 def test_resume_reruns_only_missing_and_stale_runs(pool2, tmp_path, capsys):
     out = tmp_path / "sweep"
     shutil.copytree(pool2, out)
-    for run in RUN_IDS[2:]:  # as if the sweep had stopped after two runs
+    for run in RUN_IDS[3:]:  # as if the sweep had stopped after three runs
         shutil.rmtree(out / "runs" / run)
     (out / "sweep.csv").unlink()
     stale = out / "runs" / RUN_IDS[1] / "shift_summary.csv"  # an old run of another scenario
     stale.write_text(stale.read_text().replace(_read(stale)[0]["scenario_hash"], "0" * 64))
+    old = out / "runs" / RUN_IDS[2] / "shift_summary.csv"  # a run of other code
+    version = _read(old)[0]["version"]
+    assert "+src." in version
+    old.write_text(old.read_text().replace(version, version.split("+")[0] + "+src.000000000000"))
     before = _mtimes(out)
     assert _main(["sweep", *BASE, "--workers", "2", "--out", str(out)]) == 0
     assert "3 run now, 1 already done, 0 failed" in capsys.readouterr().out
     after = _mtimes(out)
     assert after[RUN_IDS[0]] == before[RUN_IDS[0]]  # kept, not rerun
     assert after[RUN_IDS[1]] != before[RUN_IDS[1]]  # hash mismatch: rerun
+    assert after[RUN_IDS[2]] != before[RUN_IDS[2]]  # other code: rerun
     assert set(after) == set(RUN_IDS)
     assert _without_wall(out / "sweep.csv") == _without_wall(pool2 / "sweep.csv")
     assert _main(["sweep", *BASE, "--out", str(out)]) == 0  # all done: nothing runs
