@@ -53,7 +53,8 @@ WALL_COLUMNS = ("planner_seconds", "wall_seconds")
 TASK_COLUMNS = ("id", "from", "to", "agv", "created_s", "assigned_s", "started_s",
                 "arrived_pickup_s", "picked_s", "arrived_drop_s", "delivered_s", "due_s",
                 "queue_wait_s", "kept_s", "approach_s", "loading_s", "transport_s",
-                "unloading_s", "lead_time_s", "lateness_s", "on_time", "failed", "priority", "from_group", "to_group")
+                "unloading_s", "lead_time_s", "lateness_s", "on_time", "failed", "priority",
+                "from_group", "to_group")
 
 VEHICLE_COLUMNS = (("agv", "depot", "tasks_done", "utilisation_pct")
                    + tuple(f"{c}_s" for c in CATEGORIES) + tuple(f"{c}_pct" for c in CATEGORIES)

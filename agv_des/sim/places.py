@@ -271,7 +271,8 @@ class Parking:
         if self.claim.get(cell) == agv:
             del self.claim[cell]
 
-    def nearest_free(self, near: Cell, *, avoid: set[Cell] = frozenset(),  # type: ignore[assignment]
+    def nearest_free(self, near: Cell, *,
+                     avoid: set[Cell] = frozenset(),  # type: ignore[assignment]
                      among: frozenset[Cell] | None = None) -> Cell | None:
         """The free parking place (of ``among``, when given) with the shortest path from
         ``near`` (ties: file order)."""

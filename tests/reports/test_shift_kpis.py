@@ -25,14 +25,16 @@ def toy() -> RunLog:
     log = RunLog(scenario="toy", seed=1, fleet_size=2, shift_hours=1.5, version="9.9",
                  scenario_hash="abc")
     log.tasks = [
-        TaskRecord(1, "S1", "S2", created_s=0, assigned_s=0, started_s=0, arrived_pickup_s=60, picked_s=100,
-                   arrived_drop_s=260, delivered_s=300, agv=1, due_s=900),
-        TaskRecord(2, "S2", "S1", created_s=590, assigned_s=600, started_s=600, arrived_pickup_s=700,
-                   picked_s=720, arrived_drop_s=1000, delivered_s=1020, agv=2, due_s=1000),
+        TaskRecord(1, "S1", "S2", created_s=0, assigned_s=0, started_s=0, arrived_pickup_s=60,
+                   picked_s=100, arrived_drop_s=260, delivered_s=300, agv=1, due_s=900),
+        TaskRecord(2, "S2", "S1", created_s=590, assigned_s=600, started_s=600,
+                   arrived_pickup_s=700, picked_s=720, arrived_drop_s=1000, delivered_s=1020,
+                   agv=2, due_s=1000),
         TaskRecord(3, "S1", "S2", created_s=3000, due_s=3300),
         TaskRecord(4, "S1", "S2", created_s=5000, due_s=6000),
-        TaskRecord(5, "S2", "S1", created_s=3650, assigned_s=3700, started_s=3700, arrived_pickup_s=3760,
-                   picked_s=3800, arrived_drop_s=3900, delivered_s=3940, agv=1, due_s=4550),
+        TaskRecord(5, "S2", "S1", created_s=3650, assigned_s=3700, started_s=3700,
+                   arrived_pickup_s=3760, picked_s=3800, arrived_drop_s=3900, delivered_s=3940,
+                   agv=1, due_s=4550),
     ]
     s = StateSpan
     log.spans = [s(1, "to_pickup", 0, 60), s(1, "loading", 60, 100), s(1, "to_drop", 100, 260),
