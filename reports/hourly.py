@@ -72,7 +72,9 @@ def hourly_rows(log: RunLog, series: Mapping[int, np.ndarray]) -> list[dict[str,
 
 def _backlog(log: RunLog, edges: np.ndarray) -> tuple[list[int], list[int], list[int]]:
     """Per hour: the open tasks at its end, the most open at any moment of it, and the
-    open tasks at its end that no AGV had been given (module docstring)."""
+    open tasks at its end that no AGV had been given (module docstring). An event exactly
+    at an hour's end belongs to the next hour, as in ``tasks_created`` and
+    ``tasks_completed`` (an event at the shift's end to the last hour)."""
     live = [t for t in log.tasks if not t.failed]
     created = np.sort(np.array([t.created_s for t in live], dtype=float))
     done = np.sort(np.array([math.inf if t.delivered_s is None else t.delivered_s
@@ -80,19 +82,27 @@ def _backlog(log: RunLog, edges: np.ndarray) -> tuple[list[int], list[int], list
     given = np.sort(np.array([math.inf if t.assigned_s is None else t.assigned_s
                               for t in live], dtype=float))
 
-    def open_at(times: np.ndarray, side: str = "right") -> np.ndarray:
-        return np.searchsorted(created, times, side=side) - np.searchsorted(done, times, side=side)
+    def upto(times: np.ndarray, at: np.ndarray) -> np.ndarray:
+        """How many of ``times`` lie before each hour's end (at the shift's end: at or
+        before it)."""
+        n = np.searchsorted(times, at, side="left")
+        n[-1] = np.searchsorted(times, at[-1], side="right")
+        return n
 
     ends = edges[1:]
-    open_end = open_at(ends)
-    waiting_end = np.searchsorted(created, ends, side="right") - np.searchsorted(
-        given, ends, side="right")
-    # the count rises only when a task arrives: the hour's most is at its start or at one
-    # of its arrivals (a task delivered in the same instant as another arrives counts gone)
+    arrived = upto(created, ends)
+    open_end = arrived - upto(done, ends)
+    waiting_end = arrived - upto(given, ends)
+    # the count rises only when a task arrives: the hour's most is at its start (the events
+    # at its start done) or just after one of its arrivals
+    def open_at(times: np.ndarray) -> np.ndarray:
+        return (np.searchsorted(created, times, side="right")
+                - np.searchsorted(done, times, side="right"))
+
     at_arrival = open_at(created)
     first = open_at(edges[:-1])
     lo = np.searchsorted(created, edges[:-1], side="left")
-    hi = np.searchsorted(created, ends, side="left")
+    hi = upto(created, ends)
     peak = [int(max(first[h], at_arrival[lo[h]:hi[h]].max(initial=0)))
             for h in range(len(ends))]
     return [int(x) for x in open_end], peak, [int(x) for x in waiting_end]

@@ -43,7 +43,8 @@ PLOT_FILES = {
     "congestion.png": "Congestion: planned route steps per cell (log scale)",
     "soc.png": "State of charge of each AGV",
     "states.png": "Where each AGV's time went (share of the shift per state)",
-    "hourly.png": "Tasks completed per hour, with that hour's lead time p50 and p95",
+    "hourly.png": ("Tasks completed per hour and tasks open at each hour's end, with that "
+                   "hour's lead time p50 and p95"),
 }
 
 #: Written last: its presence means the report set beside it is whole.

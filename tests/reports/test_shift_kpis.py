@@ -228,3 +228,28 @@ def test_the_hourly_backlog_peaks_between_the_hour_ends():
     h0, h1 = hourly_rows(log, {})
     assert (h0["open_at_end"], h0["open_max"], h0["waiting_at_end"]) == (0, 3, 0)
     assert (h1["open_at_end"], h1["open_max"], h1["waiting_at_end"]) == (2, 2, 1)
+
+
+def test_a_task_on_an_hour_boundary_counts_in_the_next_hour_in_every_column():
+    """reports.hourly: a task created, or delivered, exactly at 3600 s belongs to hour 1 in
+    ``tasks_created`` / ``tasks_completed`` and so in the backlog too: each hour's open
+    tasks at its end = those at the last hour's end + created - completed, and the hour's
+    most open is never below its end count (a review found hour 0 with 4 open at its end
+    and at most 2 open: two tasks made at 3600 s counted there)."""
+    from reports.hourly import hourly_rows
+
+    log = RunLog(scenario="toy", seed=1, fleet_size=1, shift_hours=2.0, version="9.9",
+                 scenario_hash="abc")
+    log.tasks = [TaskRecord(1, "S1", "S2", created_s=0.0, assigned_s=0.0, delivered_s=3600.0),
+                 TaskRecord(2, "S1", "S2", created_s=3598.0, assigned_s=3599.0),
+                 TaskRecord(3, "S1", "S2", created_s=3600.0),
+                 TaskRecord(4, "S1", "S2", created_s=3600.0),
+                 TaskRecord(5, "S1", "S2", created_s=7200.0)]   # at the shift's end
+    h0, h1 = hourly_rows(log, {})
+    assert (h0["tasks_created"], h0["tasks_completed"]) == (2, 0)
+    assert (h0["open_at_end"], h0["open_max"], h0["waiting_at_end"]) == (2, 2, 0)
+    assert (h1["tasks_created"], h1["tasks_completed"]) == (3, 1)
+    assert (h1["open_at_end"], h1["open_max"], h1["waiting_at_end"]) == (4, 4, 3)
+    for before, row in ((0, h0), (h0["open_at_end"], h1)):
+        assert row["open_at_end"] == before + row["tasks_created"] - row["tasks_completed"]
+        assert row["open_max"] >= row["open_at_end"]
