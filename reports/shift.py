@@ -91,7 +91,8 @@ def task_rows(log: RunLog) -> list[dict[str, object]]:
         rows.append({
             "id": t.id, "from": t.origin, "to": t.destination, "agv": t.agv,
             "created_s": _time(t.created_s), "assigned_s": _time(t.assigned_s),
-            "started_s": _time(t.started_s), "arrived_pickup_s": _time(t.arrived_pickup_s), "picked_s": _time(t.picked_s),
+            "started_s": _time(t.started_s), "arrived_pickup_s": _time(t.arrived_pickup_s),
+            "picked_s": _time(t.picked_s),
             "arrived_drop_s": _time(t.arrived_drop_s), "delivered_s": _time(t.delivered_s),
             "due_s": _time(t.due_s),
             "queue_wait_s": _diff(t.started_s, t.created_s),
