@@ -12,16 +12,28 @@ dt of Eq. 2, no swap, no diagonal crossing). The loop, per agent:
    restricted to the route and its neighbours (``corridor`` cells wide; 0 = the route's
    cells only). Entering the goal waits until the AGV can stay there for good;
 3. if that costs more than ``max_wait`` steps over the route's length, or no timing exists,
-   the *conflicting point becomes an obstacle* for this AGV (the cell it waited before
-   first, or the first cell a greedy follower cannot enter in time) and the loop goes back
-   to 1, at most ``attempts`` times, unless the obstacle would be its start or goal.
+   the *conflicting point becomes an obstacle* for this AGV and the loop goes back to 1, at
+   most ``attempts`` times, unless the obstacle would be its start or goal. The point is the
+   paper's intersection point, found by a greedy follower of the route (turn, move when
+   the next cell is free, wait while its own stays free): the first cell it cannot enter
+   in time (it meets a higher-priority AGV head-on), else the cell it waited longest to
+   enter, the goal excepted (only waits to enter the goal: the loop stops).
+
+   Until 2026-12-18 the point was the first cell the timed plan reached later than the
+   route's own schedule. A plan often waits a step at its start for a passing AGV and much
+   longer further on; the start's exit then became the obstacle, which on warehouse_100
+   cuts a pocket off, and the loop ended with its first timing. Traced on warehouse_100
+   (1 h, seed 1), against SIPP on the whole map in the same state, pp-iac's plans were
+   3494 steps longer in all (471 of 3765 plans, up to 46 steps each); with the follower's
+   point, 1027 (277 plans). Over 5 seeds (1 h) the lead time p95 went from 258.4 s to
+   245.7 s, pp-sipp 238.5 s (README, *pp-iac against pp-sipp*).
 
 Turning in place (``turn_steps > 0``, the model of :mod:`planner.sipp`): the AGV starts
 from its ``heading`` and waits on each turn cell for the turn's steps before the move that
-needs them. The route's own schedule (the reference for ``max_wait`` and for the
-conflicting point) is the route with those turn waits in it, so turning is not counted as
-waiting for traffic; the timing SIPP and the greedy follower place the turns as waits that
-must lie inside the turn cell's safe interval.
+needs them. The route's own schedule (the reference for ``max_wait``) is the route with
+those turn waits in it, so turning is not counted as waiting for traffic; the timing SIPP
+and the greedy follower place the turns as waits that must lie inside the turn cell's safe
+interval, and the follower's turns do not count as its waits.
 
 *Straightening* (``straighten=True``, the default; only with ``turn_steps > 0`` on a
 4-connected grid). The colony chooses its route by length alone (the paper's Algorithm 2:
@@ -139,7 +151,15 @@ class ColonyCache:
       computed once; the AGV's own map (lower-priority start cells and conflict points
       removed) is the grid's table with those cells patched out;
     * with ``warm_start``, one :class:`planner.aco.Pheromone` per goal: every route to a
-      destination starts from the pheromone the previous one ended with;
+      destination starts from the pheromone the previous one ended with. When the AGV's own
+      map differs from the one that pheromone was laid on (a conflict point or a start cell
+      now blocks the trail), the warm colony can end on a detour: its route is then longer
+      than the shortest route on the AGV's map (the A* length computed for the stop below),
+      and the colony is run once more from the paper's initial pheromone, the shorter route
+      kept (the memory keeps what the warm run left; ``stats["cold"]`` counts these runs).
+      Measured on warehouse_100 (1 h, seed 1): 82 of 1829 colonies on a map with blocked
+      cells ended longer than the shortest route, 460 moves longer in all; run again cold,
+      98 moves (25 still longer). None of the 1413 colonies on the plain map did;
     * with ``reuse``, the colony's last routes per (start, goal): a route that is still
       legal on the AGV's own map and as short as the shortest route there is taken again
       without running the colony;
@@ -185,7 +205,7 @@ class ColonyCache:
         self._pheromone: OrderedDict[tuple, object] = OrderedDict()
         self._routes: OrderedDict[tuple, list[np.ndarray]] = OrderedDict()
         self._params: dict[tuple, tuple] = {}
-        self.stats = {"colonies": 0, "reused": 0, "iterations": 0, "fallbacks": 0}
+        self.stats = {"colonies": 0, "reused": 0, "iterations": 0, "fallbacks": 0, "cold": 0}
         self._cells: list[Cell] | None = None   # (x, y) by flat index, built on first use
 
     def __repr__(self) -> str:
@@ -249,13 +269,23 @@ class ColonyCache:
             from planner.aco import Pheromone
 
             memory = self._lru(self._pheromone, goal_key, Pheromone, self.max_goals)
-        result = solve(grid, start, goal, connectivity=connectivity, corner_cutting=False,
-                       seed=seed, params=params, rules=rules, algorithm="iac",
-                       pheromone=memory, should_stop=should_stop,
-                       stop_length=best if self.stop_at_optimum else None,
-                       tables=(nbr, cost, eta_b))
-        self.stats["colonies"] += 1
-        self.stats["iterations"] += len(result.history_best)
+        def colony(pheromone: object) -> object:
+            got = solve(grid, start, goal, connectivity=connectivity, corner_cutting=False,
+                        seed=seed, params=params, rules=rules, algorithm="iac",
+                        pheromone=pheromone, should_stop=should_stop,
+                        stop_length=best if self.stop_at_optimum else None,
+                        tables=(nbr, cost, eta_b))
+            self.stats["colonies"] += 1
+            self.stats["iterations"] += len(got.history_best)
+            return got
+
+        result = colony(memory)
+        if memory is not None and result.length > best + 1e-9:
+            # the warm start misled the colony (class docstring): run it cold once
+            self.stats["cold"] += 1
+            cold = colony(None)
+            if cold.length < result.length - 1e-9:
+                result = cold
         if self.reuse:
             flat = _flat(grid, result.cells).astype(self._index_type)
             kept = self._lru(self._routes, pair, list, 16 * self.max_goals)
@@ -327,18 +357,27 @@ class _Timer:
         i = bisect.bisect_right(iv[0], t) - 1
         return i >= 0 and t <= iv[1][i]
 
-    def conflict(self, route: tuple[Cell, ...], goal_from: int) -> Cell:
+    def conflict(self, route: tuple[Cell, ...], goal_from: int, *,
+                 longest: bool = False) -> Cell | None:
         """The conflicting point of ``route``: the first cell a greedy follower (turn, then
-        move when possible, wait while its own cell stays free) cannot enter in time."""
+        move when possible, wait while its own cell stays free) cannot enter in time.
+
+        ``longest``: when the follower gets through, the cell it waited longest to enter
+        (the goal excepted), None when it waited for none; without ``longest`` the goal is
+        returned then."""
         table = self.table
         cnt, lo, hi, ag = table.arrays()
         scratch = np.empty(2 * (int(cnt.max()) + 2), dtype=np.int64)
         turns, _, head0 = turn_args(self.turn_steps, self.heading, 8)
+        waited = np.zeros(len(route), dtype=np.int64)
         k = _follow(_flat(table.grid, route), np.int64(self.t0), np.int64(goal_from),
                     np.int64(self.still), cnt, lo, hi, ag, np.int64(table.dt_steps),
                     np.int64(_agent_key(self.agent)), np.int64(table.grid.width), scratch,
-                    turns, head0)
-        return route[k]
+                    turns, head0, waited)
+        if not longest or k < len(route) - 1:
+            return route[k]
+        j = int(np.argmax(waited[:-1]))
+        return route[j] if waited[j] > 0 else None
 
 
 def pp_iac(grid: Grid, start: Cell, goal: Cell, *, reservations: ReservationTable | None = None,
@@ -469,7 +508,11 @@ def pp_iac(grid: Grid, start: Cell, goal: Cell, *, reservations: ReservationTabl
                 # the cheapest timed plan so far: a detour without waits must not beat a
                 # shorter route with a short wait found on an earlier attempt
                 return best
-            point = _deviation(plan, own)
+            point = timer.conflict(tuple(route), goal_from, longest=True)
+            if point is None:
+                why = ("the IAC route waits for traffic only to enter its goal, which cannot "
+                       "become an obstacle (pp-iac)")
+                break
         if point in (start, goal) or point in obstacles:
             why = (f"the IAC route conflicts with higher-priority traffic at {point}, which "
                    f"cannot become an obstacle (pp-iac)")
@@ -515,15 +558,6 @@ def _with_turns(route: tuple[Cell, ...], heading: int | None,
         out.append(v)
         h, u = d, v
     return tuple(out)
-
-
-def _deviation(plan: Plan, route: tuple[Cell, ...]) -> Cell:
-    """The conflicting point of a timed route: the first route cell the plan does not reach
-    on the route's own schedule (it waited before it or stepped aside)."""
-    for k, cell in enumerate(route):
-        if plan.at(plan.start_time + k) != cell:
-            return cell
-    return route[-1]
 
 
 def _straightened(grid: Grid, route: tuple[Cell, ...], blocked: np.ndarray,
@@ -794,9 +828,11 @@ def _direction(u, v, width):
 
 @njit(cache=True)
 def _follow(route, t0, goal_from, still, cnt, lo, hi, ag, dt, own, width, scratch, turns,
-            head0):
+            head0, waited):
     """:meth:`_Timer.conflict` compiled: the index in ``route`` (flat cells) of the first
     cell the greedy follower cannot enter in time (the last index if it arrives).
+    ``waited[i]`` (zeros on entry) gets the steps it waited for traffic before entering
+    ``route[i]`` (its turns not counted).
 
     Before each move the follower turns: it stays on its cell until ``turns[heading, d]``
     steps after its arrival there (``heading`` 8: unknown, free), and fails on the next
@@ -833,5 +869,6 @@ def _follow(route, t0, goal_from, still, cnt, lo, hi, ag, dt, own, width, scratc
             nxt = max(nxt, goal_from - 1)
         if last <= t or nxt > last:
             return i if into_goal else i + 1
+        waited[i + 1] += nxt - t
         t = nxt
     return n - 1

@@ -67,6 +67,43 @@ def test_when_the_loop_gives_up_the_fallback_takes_sipps_plan_on_the_whole_map()
         pp_iac(g, (5, 0), (0, 0), fallback=1, **FAST)
 
 
+def test_the_obstacle_is_where_the_route_waits_longest_not_its_first_wait():
+    """The AGV starts in a pocket whose only exit is (1, 2). AGV 1 passes that exit at step
+    1 (a one-step wait), AGV 3 comes head-on down the lane from step 2. Timed on the direct
+    lane, the plan waits in the pocket until AGV 3 has passed (cost 23). The conflicting
+    point is where the greedy follower meets AGV 3, in the lane; the re-route takes the
+    upper lane (16, SIPP's cost on the whole map). The first deviation from the route's own
+    schedule would be the pocket's exit: as an obstacle it cuts the start off and the loop
+    ends with the 23-step plan."""
+    g = Grid.from_strings(["@...........", "..@@@@@@@@@.", "............", "@.@@@@@@@@@@"])
+    table = ReservationTable(g)
+    a = Plan(1, 0, [(2, 2), (1, 2), (0, 2), (0, 1)])
+    b = Plan(3, 2, [(x, 2) for x in range(11, -1, -1)])
+    table.reserve(a)
+    table.reserve(b)
+    p = pp_iac(g, (1, 3), (11, 2), reservations=table, agent=2, seed=1, **FAST)
+    assert p.cost == 16 and (1, 0) in p.cells
+    validate(g, [a, b, p])
+
+
+def test_the_follower_names_the_cell_it_waited_longest_for():
+    """Along a lane AGV 1 crosses at x=3 first (the follower waits a step or two), AGV 3
+    stands on the crossing at x=7 until step 14 (a long wait): the longest wait is for
+    (7, 1), the first for (3, 1). A wait only to enter the goal gives None."""
+    from planner.pp_iac import _Timer
+
+    g = Grid.from_strings(["@@@.@@@.@@", "..........", "@@@.@@@.@@"])
+    table = ReservationTable(g)
+    table.reserve(Plan(1, 2, [(3, 0), (3, 1), (3, 2)]))
+    table.reserve(Plan(3, 0, [(7, 0)] + [(7, 1)] * 14 + [(7, 2)]))
+    lane = tuple((x, 1) for x in range(10))
+    timer = _Timer(table, 2, 0)
+    goal_from = table.free_from(lane[-1], agent=2)
+    assert timer.conflict(lane, goal_from, longest=True) == (7, 1)
+    assert timer.conflict(lane[:3], goal_from) == (2, 1)          # no wait: the goal
+    assert timer.conflict(lane[:3], 5, longest=True) is None       # waits for the goal only
+
+
 def test_a_conflict_point_becomes_an_obstacle_and_the_route_changes():
     g = Grid.from_strings([".....", ".....", "....."])
     table = ReservationTable(g)
@@ -293,7 +330,7 @@ def test_cache_routes_are_never_longer_than_the_colony_alone(warm_start):
             assert path_length(route) == pytest.approx(astar(grid, a, b).length)
         # the first route is optimal and stays legal: the next two calls reuse it
         assert cache.stats == {"colonies": 1, "reused": 2, "iterations": cache.stats["iterations"],
-                               "fallbacks": 0}
+                               "fallbacks": 0, "cold": 0}
 
 
 @settings(max_examples=60, deadline=None)
@@ -326,6 +363,28 @@ def test_own_table_is_the_table_of_the_grid_with_the_cells_blocked(seed, conn, k
         assert got == pytest.approx(best)
 
 
+def test_a_warm_colony_misled_by_a_blocked_trail_is_run_again_cold():
+    """Five routes along the middle lane teach the pheromone for the goal; then a cell of that
+    lane is blocked. The warm colony (5 ants, 3 iterations) ends on a route longer than the
+    shortest one round the block (17 moves); the cache runs it again from the initial
+    pheromone, which finds the 17, and counts the cold run."""
+    g = Grid.from_strings(["..............", ".@@@@@@@@@@@@.", ".@@@@@@@@@@@@.",
+                           "..............", ".@@@@@@@@@@@@.", ".............."])
+    small = dict(ants=5, iterations=3)
+    cache = ColonyCache(g, reuse=False)
+    free = np.zeros(g.width * g.height, dtype=bool)
+    for k in range(5):
+        cache.route((0, 3), (13, 3), free, connectivity=4, seed=500 + k, should_stop=None,
+                    colony=small)
+    assert cache.stats["cold"] == 0
+    blocked = free.copy()
+    blocked[g.index((10, 3))] = True
+    route = cache.route((0, 3), (13, 3), blocked, connectivity=4, seed=5, should_stop=None,
+                        colony=small)
+    assert len(route) - 1 == 17 and (10, 3) not in route
+    assert cache.stats["cold"] == 1 and cache.stats["colonies"] == 7
+
+
 def test_cache_option_errors():
     g = read_map(MAPS / "factory_large.map")
     other = Grid.from_strings(["...", "..."])
@@ -342,9 +401,12 @@ def test_cache_option_errors():
         ColonyCache(g, reuse=1)
 
 
-def _conflict_step_by_step(timer, route, goal_from):
-    """The greedy follower one step at a time: the reference for the compiled one."""
+def _conflict_step_by_step(timer, route, goal_from, longest=False):
+    """The greedy follower one step at a time: the reference for the compiled one. With
+    ``longest``, a follower that gets through gives the cell it waited longest to enter
+    (the first of equals; the goal excepted), None when it waited for none."""
     t, i = timer.t0, 0
+    waited = [0] * len(route)
     while i < len(route) - 1:
         u, v = route[i], route[i + 1]
         into_goal = i + 1 == len(route) - 1
@@ -353,9 +415,13 @@ def _conflict_step_by_step(timer, route, goal_from):
             t, i = t + 1, i + 1
         elif timer.free(u, t + 1) and t < timer.still:
             t += 1
+            waited[i + 1] += 1
         else:
             return u if into_goal else v
-    return route[-1]
+    if not longest:
+        return route[-1]
+    most = max(waited[:-1])
+    return route[waited.index(most)] if most > 0 else None
 
 
 @settings(max_examples=80, deadline=None)
@@ -386,3 +452,5 @@ def test_compiled_follower_finds_the_conflict_point_of_the_step_by_step_one(seed
     timer = _Timer(table, 9, t0)
     assert timer.conflict(tuple(route), goal_from) == \
         _conflict_step_by_step(_Timer(table, 9, t0), tuple(route), goal_from)
+    assert timer.conflict(tuple(route), goal_from, longest=True) == \
+        _conflict_step_by_step(_Timer(table, 9, t0), tuple(route), goal_from, longest=True)
