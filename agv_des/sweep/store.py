@@ -7,6 +7,8 @@
 * **Resume**: a run is done when ``DIR/runs/<run id>/shift_summary.csv`` exists and its
   ``scenario_hash``, ``version`` and ``seed`` match what the plan would run now. A rerun of
   the same command skips done runs and retries runs that raised (they have no summary).
+  Stored rows of other code or of another scenario are not loaded, so ``sweep.csv`` never
+  lists them, even when the resume is itself interrupted before they are run again.
 * :meth:`Sweep.finish` writes ``DIR/sweep_summary.csv`` (per parameter values and fleet
   size: stability, means, intervals or min-max over seeds, see :mod:`agv_des.sweep.stats`),
   ``DIR/sweep_plot.png``, ``DIR/sweep_recommendation.txt`` and ``DIR/sweep_report.html``,
@@ -68,10 +70,11 @@ class Sweep:
         self.done: set[str] = set()
         for spec in plan.runs:
             row = self._stored_row(spec)
-            if row is not None:
-                self.rows[spec.run_id] = row
-                if self._is_done(spec, row):
-                    self.done.add(spec.run_id)
+            if row is None or not self._is_current(spec, row):
+                continue   # a run of other code or another scenario: no row until it reruns
+            self.rows[spec.run_id] = row
+            if self._is_done(spec, row):
+                self.done.add(spec.run_id)
         self.failed: list[RunResult] = []
         self.summary: list[dict] = []  # set by finish()
 
@@ -106,6 +109,14 @@ class Sweep:
         except (OSError, ValueError):
             return None
         return row if isinstance(row, dict) and row.get("run") == spec.run_id else None
+
+    def _is_current(self, spec: RunSpec, row: dict) -> bool:
+        """The stored row was made by this code from this run's scenario (a failed run's row
+        too). Rows of other code or another scenario are not loaded: ``sweep.csv`` is written
+        from the loaded rows after every run, and a resume interrupted after a code change
+        would otherwise list old results beside new ones until each is run again."""
+        return (row.get("version") == self.plan.version
+                and row.get("scenario_hash") == self.plan.scenario(spec).hash)
 
     def _is_done(self, spec: RunSpec, row: dict) -> bool:
         """The resume key: the run's summary exists with the planned hash, version and seed."""

@@ -9,6 +9,7 @@ The sweeps are real (SUMO, one process per run) but tiny: ``paper_avoidance.toml
 from __future__ import annotations
 
 import csv
+import json
 import math
 import pathlib
 import shutil
@@ -167,6 +168,27 @@ def test_resume_reruns_only_missing_and_stale_runs(pool2, tmp_path, capsys):
     assert _main(["sweep", *BASE, "--out", str(out)]) == 0  # all done: nothing runs
     assert "0 run now, 4 already done" in capsys.readouterr().out
     assert _mtimes(out) == after
+
+
+def test_rows_of_other_code_are_not_listed_before_they_are_run_again(pool2, tmp_path):
+    """A resume after a code change, interrupted before it reruns a run: ``sweep.csv`` (written
+    from the loaded rows) lists the current runs only, never an old result beside new ones."""
+    from agv_des.config import load_scenario
+    from agv_des.sweep import Sweep, plan_sweep
+
+    out = tmp_path / "sweep"
+    shutil.copytree(pool2, out)
+    row_file = out / "runs" / RUN_IDS[2] / "sweep_row.json"
+    row = json.loads(row_file.read_text())
+    row["version"] = row["version"].split("+")[0] + "+src.000000000000"
+    row_file.write_text(json.dumps(row))
+    plan = plan_sweep(load_scenario(SCEN / "paper_avoidance.toml"), fleets=[1, 2], seeds=2,
+                      params=[("fleet.initial_soc_pct", ["50"])], hours=0.05)
+    with Sweep(plan, out) as sweep:
+        assert [r["run"] for r in sweep.sweep_rows()] == [RUN_IDS[0], RUN_IDS[1], RUN_IDS[3]]
+        assert RUN_IDS[2] not in sweep.done
+        sweep.write_sweep_csv()
+    assert [r["run"] for r in _read(out / "sweep.csv")] == [RUN_IDS[0], RUN_IDS[1], RUN_IDS[3]]
 
 
 def blocking_after_seed_0(task):
