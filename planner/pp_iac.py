@@ -25,8 +25,10 @@ dt of Eq. 2, no swap, no diagonal crossing). The loop, per agent:
    cuts a pocket off, and the loop ended with its first timing. Traced on warehouse_100
    (1 h, seed 1), against SIPP on the whole map in the same state, pp-iac's plans were
    3494 steps longer in all (471 of 3765 plans, up to 46 steps each); with the follower's
-   point, 1027 (277 plans). Over 5 seeds (1 h) the lead time p95 went from 258.4 s to
-   245.7 s, pp-sipp 238.5 s (README, *pp-iac against pp-sipp*).
+   point, 1027 (277 plans), and 943 with the cold rerun of :class:`ColonyCache`. The lead
+   time p95 over seeds 0-4 (1 h) was 258.4 s against pp-sipp's 238.5 s before; over 10
+   seeds it is now 245.2 s against 242.3 s, paired +2.9 s (95 % interval -3.7 to +9.6;
+   README, Benchmarks).
 
 Turning in place (``turn_steps > 0``, the model of :mod:`planner.sipp`): the AGV starts
 from its ``heading`` and waits on each turn cell for the turn's steps before the move that
@@ -376,6 +378,8 @@ class _Timer:
                     turns, head0, waited)
         if not longest or k < len(route) - 1:
             return route[k]
+        if len(route) < 2:   # start and goal are one cell: nothing to enter
+            return None
         j = int(np.argmax(waited[:-1]))
         return route[j] if waited[j] > 0 else None
 

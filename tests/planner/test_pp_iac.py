@@ -102,6 +102,7 @@ def test_the_follower_names_the_cell_it_waited_longest_for():
     assert timer.conflict(lane, goal_from, longest=True) == (7, 1)
     assert timer.conflict(lane[:3], goal_from) == (2, 1)          # no wait: the goal
     assert timer.conflict(lane[:3], 5, longest=True) is None       # waits for the goal only
+    assert timer.conflict(lane[:1], 9, longest=True) is None       # start is the goal
 
 
 def test_a_conflict_point_becomes_an_obstacle_and_the_route_changes():
