@@ -159,6 +159,7 @@ class ColonyCache:
       than the shortest route on the AGV's map (the A* length computed for the stop below),
       and the colony is run once more from the paper's initial pheromone, the shorter route
       kept (the memory keeps what the warm run left; ``stats["cold"]`` counts these runs).
+      A goal's first colony, whose memory is still empty, already starts cold: not rerun.
       Measured on warehouse_100 (1 h, seed 1): 82 of 1829 colonies on a map with blocked
       cells ended longer than the shortest route, 460 moves longer in all; run again cold,
       98 moves (25 still longer). None of the 1413 colonies on the plain map did;
@@ -281,11 +282,12 @@ class ColonyCache:
             self.stats["iterations"] += len(got.history_best)
             return got
 
+        warm = memory is not None and memory.tau is not None   # an empty memory starts cold
         result = colony(memory)
-        if memory is not None and result.length > best + 1e-9:
+        if warm and result.length > best + 1e-9:
             # the warm start misled the colony (class docstring): run it cold once
-            self.stats["cold"] += 1
             cold = colony(None)
+            self.stats["cold"] += 1
             if cold.length < result.length - 1e-9:
                 result = cold
         if self.reuse:

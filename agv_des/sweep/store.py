@@ -7,8 +7,10 @@
 * **Resume**: a run is done when ``DIR/runs/<run id>/shift_summary.csv`` exists and its
   ``scenario_hash``, ``version`` and ``seed`` match what the plan would run now. A rerun of
   the same command skips done runs and retries runs that raised (they have no summary).
-  Stored rows of other code or of another scenario are not loaded, so ``sweep.csv`` never
-  lists them, even when the resume is itself interrupted before they are run again.
+  Stored rows of other code or of another scenario are not loaded, and ``sweep.csv`` is
+  rewritten without them as the sweep opens, so it never lists them, even when the resume is
+  itself interrupted before they are run again. (``sweep_summary.csv`` and the pages of an
+  earlier finished sweep stay until :meth:`Sweep.finish` writes them anew.)
 * :meth:`Sweep.finish` writes ``DIR/sweep_summary.csv`` (per parameter values and fleet
   size: stability, means, intervals or min-max over seeds, see :mod:`agv_des.sweep.stats`),
   ``DIR/sweep_plot.png``, ``DIR/sweep_recommendation.txt`` and ``DIR/sweep_report.html``,
@@ -68,13 +70,19 @@ class Sweep:
             shutil.rmtree(stale, ignore_errors=True)
         self.rows: dict[str, dict] = {}
         self.done: set[str] = set()
+        dropped = False
         for spec in plan.runs:
             row = self._stored_row(spec)
-            if row is None or not self._is_current(spec, row):
-                continue   # a run of other code or another scenario: no row until it reruns
+            if row is not None and not self._is_current(spec, row):
+                dropped = True   # a run of other code or another scenario: no row until it reruns
+                continue
+            if row is None:
+                continue
             self.rows[spec.run_id] = row
             if self._is_done(spec, row):
                 self.done.add(spec.run_id)
+        if dropped and (self.out / SWEEP_CSV).exists():
+            self.write_sweep_csv()   # at once: a stop before the first run leaves no old row
         self.failed: list[RunResult] = []
         self.summary: list[dict] = []  # set by finish()
 

@@ -184,10 +184,10 @@ def test_rows_of_other_code_are_not_listed_before_they_are_run_again(pool2, tmp_
     row_file.write_text(json.dumps(row))
     plan = plan_sweep(load_scenario(SCEN / "paper_avoidance.toml"), fleets=[1, 2], seeds=2,
                       params=[("fleet.initial_soc_pct", ["50"])], hours=0.05)
-    with Sweep(plan, out) as sweep:
+    assert len(_read(out / "sweep.csv")) == 4
+    with Sweep(plan, out) as sweep:   # opened, then stopped before any run
         assert [r["run"] for r in sweep.sweep_rows()] == [RUN_IDS[0], RUN_IDS[1], RUN_IDS[3]]
         assert RUN_IDS[2] not in sweep.done
-        sweep.write_sweep_csv()
     assert [r["run"] for r in _read(out / "sweep.csv")] == [RUN_IDS[0], RUN_IDS[1], RUN_IDS[3]]
 
 

@@ -384,6 +384,13 @@ def test_a_warm_colony_misled_by_a_blocked_trail_is_run_again_cold():
                         colony=small)
     assert len(route) - 1 == 17 and (10, 3) not in route
     assert cache.stats["cold"] == 1 and cache.stats["colonies"] == 7
+    # a goal's first colony starts from the initial pheromone already: never run twice
+    # (seed 15 with 3 ants and 2 iterations ends longer than the shortest route)
+    fresh = ColonyCache(g, reuse=False)
+    route = fresh.route((0, 3), (13, 3), blocked, connectivity=4, seed=15, should_stop=None,
+                        colony=dict(ants=3, iterations=2))
+    assert len(route) - 1 > 17
+    assert fresh.stats["cold"] == 0 and fresh.stats["colonies"] == 1
 
 
 def test_cache_option_errors():
