@@ -413,14 +413,25 @@ def _conflict_step_by_step(timer, route, goal_from, longest=False):
     """The greedy follower one step at a time: the reference for the compiled one. With
     ``longest``, a follower that gets through gives the cell it waited longest to enter
     (the first of equals; the goal excepted), None when it waited for none."""
+    from planner.grid import _HEADING, turn_rows
+
+    rows = turn_rows(timer.turn_steps)
     t, i = timer.t0, 0
+    arrived, head = t, 8 if timer.heading is None else timer.heading
     waited = [0] * len(route)
     while i < len(route) - 1:
         u, v = route[i], route[i + 1]
         into_goal = i + 1 == len(route) - 1
+        d = _HEADING[(v[0] - u[0], v[1] - u[1])]
+        ready = arrived + rows[head][d]           # turn on u first: u must stay free
+        while t < ready:
+            if not timer.free(u, t + 1):
+                return u if into_goal else v
+            t += 1
         if (timer.free(v, t + 1) and not timer.table.move_blocked(u, v, t, agent=timer.agent)
                 and (not into_goal or t + 1 >= goal_from)):
             t, i = t + 1, i + 1
+            arrived, head = t, d
         elif timer.free(u, t + 1) and t < timer.still:
             t += 1
             waited[i + 1] += 1
@@ -432,9 +443,12 @@ def _conflict_step_by_step(timer, route, goal_from, longest=False):
     return route[waited.index(most)] if most > 0 else None
 
 
-@settings(max_examples=80, deadline=None)
-@given(seed=st.integers(0, 10**6), conn=st.sampled_from([4, 8]), dt=st.sampled_from([0, 1, 2]))
-def test_compiled_follower_finds_the_conflict_point_of_the_step_by_step_one(seed, conn, dt):
+@settings(max_examples=120, deadline=None)
+@given(seed=st.integers(0, 10**6), conn=st.sampled_from([4, 8]), dt=st.sampled_from([0, 1, 2]),
+       turn_steps=st.sampled_from([0, 0, 2]), heading=st.sampled_from([None, 0, 1, 2, 3]))
+def test_compiled_follower_finds_the_conflict_point_of_the_step_by_step_one(seed, conn, dt,
+                                                                           turn_steps,
+                                                                           heading):
     from planner.astar import astar
     from planner.pp_iac import _Timer
 
@@ -457,8 +471,10 @@ def test_compiled_follower_finds_the_conflict_point_of_the_step_by_step_one(seed
         return
     t0 = int(rng.integers(0, 4))
     goal_from = table.free_from(goal, agent=9)
-    timer = _Timer(table, 9, t0)
+    turn = dict(heading=heading, turn_steps=turn_steps)
+    timer = _Timer(table, 9, t0, **turn)
     assert timer.conflict(tuple(route), goal_from) == \
-        _conflict_step_by_step(_Timer(table, 9, t0), tuple(route), goal_from)
+        _conflict_step_by_step(_Timer(table, 9, t0, **turn), tuple(route), goal_from)
     assert timer.conflict(tuple(route), goal_from, longest=True) == \
-        _conflict_step_by_step(_Timer(table, 9, t0), tuple(route), goal_from, longest=True)
+        _conflict_step_by_step(_Timer(table, 9, t0, **turn), tuple(route), goal_from,
+                               longest=True)
