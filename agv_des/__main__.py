@@ -11,6 +11,12 @@ broken install. So :func:`main` notes every SIGINT in a flag (its handler then r
 :class:`KeyboardInterrupt` exactly as Python's own does), and any error after a SIGINT is
 reported as the interruption it is. The commands install their own handlers later (a
 graceful stop mid-run); the flag only covers the time before.
+
+Nor can a :class:`KeyboardInterrupt` leave every place it is raised in: in a callback such as
+the weak-reference one of an import's module lock, or a ``__del__``, Python prints it as
+"Exception ignored in ..." with a traceback and carries on (seen once in a CI run: the shift
+then ran to its end with exit code 0). :func:`main` silences those (the flag has noted the
+SIGINT) and, once the command returns, reports the interruption: exit 130 and one line.
 """
 
 from __future__ import annotations
@@ -28,11 +34,21 @@ def main(argv: list[str] | None = None) -> int:
         interrupted.append(signum)
         raise KeyboardInterrupt
 
+    hook = sys.unraisablehook
+
+    def _unraisable(info: object) -> None:
+        if not (isinstance(info.exc_type, type) and issubclass(info.exc_type, KeyboardInterrupt)):
+            hook(info)   # a Ctrl-C that could not be raised is noted: main reports it below
+
     try:
         _watch_sigint(_on_sigint)
+        sys.unraisablehook = _unraisable
         from agv_des.cli import main as cli_main
 
-        return cli_main(argv)
+        code = cli_main(argv)
+        if interrupted and code != 130:   # swallowed where Python cannot raise (module doc)
+            return _interrupted()
+        return code
     except KeyboardInterrupt:
         return _interrupted()
     except Exception:
@@ -40,6 +56,7 @@ def main(argv: list[str] | None = None) -> int:
             return _interrupted()
         raise
     finally:
+        sys.unraisablehook = hook
         _exiting()
 
 

@@ -99,6 +99,23 @@ def test_a_ctrl_c_that_an_extension_turns_into_an_import_error_is_still_130(main
     assert capsys.readouterr().err == "agv-des: interrupted\n"
 
 
+def test_a_ctrl_c_that_python_cannot_raise_is_still_130(main_with_cli, capsys):
+    """A Ctrl-C handled inside a ``__del__`` (or an import lock's weak-reference callback, the
+    flaky case of the ``python -m`` test above, seen once in a CI run) cannot propagate:
+    Python printed "Exception ignored" with a traceback and the command went on to exit 0.
+    Now the command's own code is returned only when no SIGINT was noted."""
+    class Dropped:
+        def __del__(self):
+            signal.getsignal(signal.SIGINT)(signal.SIGINT, None)
+
+    def cli_main(argv):
+        Dropped()   # collected at once: the handler's KeyboardInterrupt is unraisable
+        return 0
+
+    assert main_with_cli(cli_main) == 130
+    assert capsys.readouterr().err == "agv-des: interrupted\n"
+
+
 def test_an_import_error_without_a_ctrl_c_is_not_hidden(main_with_cli):
     def cli_main(argv):
         raise ImportError("a broken install")
