@@ -89,16 +89,17 @@ def _backlog(log: RunLog, edges: np.ndarray) -> tuple[list[int], list[int], list
         n[-1] = np.searchsorted(times, at[-1], side="right")
         return n
 
+    def open_at(times: np.ndarray) -> np.ndarray:
+        """How many tasks are open just after each of ``times`` (its events done)."""
+        return (np.searchsorted(created, times, side="right")
+                - np.searchsorted(done, times, side="right"))
+
     ends = edges[1:]
     arrived = upto(created, ends)
     open_end = arrived - upto(done, ends)
     waiting_end = arrived - upto(given, ends)
     # the count rises only when a task arrives: the hour's most is at its start (the events
     # at its start done) or just after one of its arrivals
-    def open_at(times: np.ndarray) -> np.ndarray:
-        return (np.searchsorted(created, times, side="right")
-                - np.searchsorted(done, times, side="right"))
-
     at_arrival = open_at(created)
     first = open_at(edges[:-1])
     lo = np.searchsorted(created, edges[:-1], side="left")

@@ -46,10 +46,10 @@ gives each the first of the orders it can do by deadline, then age
 (``defaultdispatcher.orderCandidatePriorities = BY_DEADLINE`` in its kernel defaults), and
 with one ``tasks.due_s`` for every task the earliest deadline is the oldest task. The first
 build kept tasks then too, for whichever finishing AGV came first, a choice made a leg
-earlier than the old rule makes it and with fewer AGVs to choose from: on factory_20 with 12 AGVs (8 h, seeds 0-2)
-the lead time's p95 rose from 631 to 703 s with it; as built, it falls from 646 to 590 s
-(the mean from 271 to 246 s; 14 AGVs: p95 276 -> 257 s; 16: 240 -> 221 s; the README has
-the table, 2026-12-18).
+earlier than the old rule makes it and with fewer AGVs to choose from: on factory_20 with
+12 AGVs (8 h, seeds 0-2) the lead time's p95 rose from 631 to 703 s with it; as built, it
+falls from 646 to 590 s (the mean from 271 to 246 s; 14 AGVs: p95 276 -> 257 s; 16: 240 ->
+221 s; the README has the table, 2026-12-18).
 
 The AGV carrying a task of priority > 0 is planned ahead of the battery order, the most
 urgent first (:meth:`agv_des.sim.world.World.is_urgent`, Section 4.2).

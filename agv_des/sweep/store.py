@@ -73,10 +73,10 @@ class Sweep:
         dropped = False
         for spec in plan.runs:
             row = self._stored_row(spec)
-            if row is not None and not self._is_current(spec, row):
-                dropped = True   # a run of other code or another scenario: no row until it reruns
-                continue
             if row is None:
+                continue
+            if not self._is_current(spec, row):
+                dropped = True   # a run of other code or another scenario: no row until it reruns
                 continue
             self.rows[spec.run_id] = row
             if self._is_done(spec, row):
