@@ -13,8 +13,9 @@ import pytest
 from agv_des.cli import main
 from agv_des.config import load_scenario
 from agv_des.sim import World, run_shift, task_stream
-from reports import PLOT_FILES, write_report
+from reports import PLOT_FILES, summary_row, write_report
 from reports.shift import WALL_COLUMNS
+from reports.states import CATEGORIES
 from reports.workers import default_worker_count
 from tests.pictures import assert_drawn
 
@@ -72,6 +73,29 @@ def test_lag_against_the_plan_on_shipped_scenarios(name, tmp_path):
         params={"execution.robust": False})
     log = run_shift(scenario, hours=0.25, out_dir=str(tmp_path))
     check_invariants(log, scenario)
+
+
+@pytest.mark.slow
+def test_sumo_step_does_not_change_the_answers(tmp_path):
+    """SUMO's step length is a numerical choice, not a model one: factory_20 for an hour
+    (seed 3) at 0.05 s and at 0.2 s steps delivers the same tasks with the same lead times,
+    distances and shares of AGV time (README, *SUMO's step*, measured over seeds up to
+    0.8 s). Releases that waited a step longer than they must add some 0.15 s a stop at
+    0.2 s, and lead times grow with the step: measured, 8 s (6 %) of this hour's mean."""
+    base = load_scenario(SCEN / "factory_20.toml")
+    rows = {}
+    for step in (0.05, 0.2):
+        scenario = base.with_overrides(params={"sumo.step_s": step})
+        log = run_shift(scenario, seed=3, hours=1.0, out_dir=str(tmp_path))
+        check_invariants(log, scenario)
+        rows[step] = summary_row(log)
+    fine, coarse = rows[0.05], rows[0.2]
+    assert abs(fine["tasks_completed"] - coarse["tasks_completed"]) <= 1
+    assert coarse["lead_time_mean_s"] == pytest.approx(fine["lead_time_mean_s"], rel=0.005)
+    assert coarse["lead_time_p95_s"] == pytest.approx(fine["lead_time_p95_s"], rel=0.01)
+    assert coarse["distance_m"] == pytest.approx(fine["distance_m"], rel=0.005)
+    for c in CATEGORIES:
+        assert abs(coarse[f"{c}_pct"] - fine[f"{c}_pct"]) <= 0.2, c
 
 
 def _schedule_scenario(tmp_path, rows, *, extra="", fleet=None) -> pathlib.Path:
