@@ -270,7 +270,8 @@ def scenario_toml(agvs: int, name: str, map_rel: str, sites_rel: str | None,
         "warmup_h = 0.25",
         "",
         "[sumo]",
-        "step_s = 0.1",
+        "step_s = 0.2                       # 0.05 to 0.2 s give the same answers (README, "
+        "SUMO's step)",
         "gui = false",
     ]
     return "\n".join(lines) + "\n"
