@@ -21,7 +21,10 @@ the west and east sides. The layout, mirrored on both sides (x -> 160 - x):
   beside the second point.
 * **depots** in columns west of the service column (x = 15, 14, 12, 11, ...; two depot columns
   between one-cell aisles), rows 2-60 except cross aisles every 10 rows; filled alternately
-  west and east, nearest the floor first.
+  west and east, nearest the floor first; 1.5 times the fleet (at most the 1080 cells of the
+  depot field), so that fleet-size sweeps can try larger fleets on the same floor: the
+  shipped 100-AGV floor holds 150 (``agv-des sweep scenarios/warehouse_100.toml --fleet
+  60:140:20``). The AGVs start on the first depots, nearest the floor.
 
 Demand: every pick station sends one Poisson flow to a packing station of its nearer side
 (:func:`flows`); the total rate scales with the fleet (``--rate-per-agv``). The default, 8.5
@@ -51,6 +54,9 @@ SERVICE_X, QUEUE_X, AISLE_X = 20, (19, 18), 17
 DEPOT_X = (15, 14, 12, 11, 9, 8, 6, 5, 3, 2)    # nearest the floor first
 CROSS_Y = (11, 21, 31, 41, 51)                  # cross aisles through the depot field
 ROWS = range(2, 61)
+#: depots for this many times the fleet (as far as the depot field goes: 1080 cells), so that
+#: a sweep can try bigger fleets on the same floor (``--fleet 60:140:20`` on the shipped one)
+DEPOT_ROOM = 1.5
 
 
 def mirror(cell: tuple[int, int], side: int) -> tuple[int, int]:
@@ -115,12 +121,14 @@ def layout(agvs: int) -> dict:
                 picks.append((f"A{len(picks) + 1:03d}", (xg, yb), [(xg, yb + 1)]))
             else:
                 waiting.append((f"W{len(waiting) + 1:02d}", (xg, yb)))
-    n_depots = max(agvs + 4, math.ceil(agvs * 1.04))
     columns = [[mirror((x, y), side) for y in ROWS if y not in CROSS_Y]
                for x in DEPOT_X for side in (0, 1)]
     cells = [c for col in columns for c in col]
+    n_depots = max(agvs + 4, math.ceil(agvs * 1.04))   # the fleet and a few spare
     if n_depots > len(cells):
         raise SystemExit(f"{agvs} AGVs: {n_depots} depots wanted, {len(cells)} depot cells")
+    # room for fleet-size what-ifs: a scenario holds as many AGVs as it has depots
+    n_depots = max(n_depots, min(len(cells), math.ceil(agvs * DEPOT_ROOM)))
     # fill column by column, but list them alternately west / east so that AGV i and i + 1
     # start on opposite sides
     used = cells[:n_depots]

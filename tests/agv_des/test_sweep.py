@@ -531,6 +531,24 @@ def test_a_fleet_beyond_the_depots_of_factory_20(tmp_path, capsys):
     assert "fleet.count: expected at most 24 AGVs" in err and "got 28" in err
 
 
+@pytest.mark.slow
+def test_the_shipped_warehouse_sweeps_60_to_140_agvs(tmp_path, capsys):
+    """Issue 14's sweep over the big floor: its generator gives depots for 1.5 times the fleet
+    (150), so every size runs to the end; one beyond them is refused by name."""
+    argv = ["sweep", str(SCEN / "warehouse_100.toml"), "--fleet", "60:140:20", "--seeds", "1",
+            "--hours", "0.06", "--param", "shift.warmup_h=0", "--out", str(tmp_path / "s")]
+    assert cli.main(argv) == 0, capsys.readouterr().err
+    rows = _read(tmp_path / "s" / "sweep.csv")
+    assert sorted(int(r["fleet_size"]) for r in rows) == [60, 80, 100, 120, 140]
+    assert all(r["complete"] == "true" and int(r["collisions"]) == 0 for r in rows)
+    assert all(int(r["tasks_completed"]) > 0 for r in rows)
+    argv[3] = "151"
+    argv[-1] = str(tmp_path / "t")
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert "fleet.count: expected at most 150 AGVs" in err and "got 151" in err
+
+
 def _quick_or_die(task):
     """A stand-in run (in the worker process): seed 1's process dies without a result."""
     import os
