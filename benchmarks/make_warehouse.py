@@ -24,7 +24,9 @@ the west and east sides. The layout, mirrored on both sides (x -> 160 - x):
   west and east, nearest the floor first; 1.5 times the fleet (at most the 1080 cells of the
   depot field), so that fleet-size sweeps can try larger fleets on the same floor: the
   shipped 100-AGV floor holds 150 (``agv-des sweep scenarios/warehouse_100.toml --fleet
-  60:140:20``). The AGVs start on the first depots, nearest the floor.
+  60:140:20``). The AGVs start on the first depots, nearest the floor, as before; the
+  spare ones are parking places too, which changed nothing on the 100-AGV floor (seed 1's
+  hour, to the byte) and let the 500-AGV floor deliver 1405 instead of 1402 tasks in its.
 
 Demand: every pick station sends one Poisson flow to a packing station of its nearer side
 (:func:`flows`); the total rate scales with the fleet (``--rate-per-agv``). The default, 8.5
