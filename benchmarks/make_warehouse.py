@@ -26,7 +26,8 @@ the west and east sides. The layout, mirrored on both sides (x -> 160 - x):
   shipped 100-AGV floor holds 150 (``agv-des sweep scenarios/warehouse_100.toml --fleet
   60:140:20``). The AGVs start on the first depots, nearest the floor, as before; the
   spare ones are parking places too, which changed nothing on the 100-AGV floor (seed 1's
-  hour, to the byte) and let the 500-AGV floor deliver 1405 instead of 1402 tasks in its.
+  hour, to the byte) and let the 500-AGV floor deliver 1405 instead of 1402 tasks in
+  seed 1's hour.
 
 Demand: every pick station sends one Poisson flow to a packing station of its nearer side
 (:func:`flows`); the total rate scales with the fleet (``--rate-per-agv``). The default, 8.5
